@@ -1,0 +1,1 @@
+"""lanetrack's command-line application (the library is `lanetrack`)."""

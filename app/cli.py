@@ -1,0 +1,40 @@
+"""`lanetrack` command: one subcommand per module in app.commands."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from app.commands import calibrate, config_cmd, process
+from app.errors import USER_ERRORS
+
+COMMANDS = (process, calibrate, config_cmd)
+EXIT_ERROR = 1
+EXIT_INTERRUPTED = 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lanetrack",
+        description="Real-time dashcam lane tracking: annotated MP4, telemetry and a live Rerun view.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for command in COMMANDS:
+        command.add_parser(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except USER_ERRORS as exc:
+        print(f"lanetrack {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"lanetrack {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

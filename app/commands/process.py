@@ -1,0 +1,88 @@
+"""`lanetrack process`: video in, annotated H.264 MP4 (and optional telemetry) out."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+from tqdm import tqdm
+
+from app.commands.common import add_config_options, add_input_argument, config_from_args
+from lanetrack.config import LanetrackConfig
+from lanetrack.engine import LaneEngine
+from lanetrack.telemetry import TelemetryWriter, frame_record
+from lanetrack.video import VideoSink, read_frames
+
+PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser("process", help="annotate a video: lane overlay, HUD, mini-map")
+    add_input_argument(parser)
+    parser.add_argument("-o", "--output", type=Path, default=None,
+                        help="annotated MP4 (default: out/<input name>_lanes.mp4)")
+    add_config_options(parser)
+    parser.add_argument("--telemetry", type=Path, default=None, metavar="FILE.jsonl",
+                        help="write one JSON object per frame")
+    parser.add_argument("--no-tracking", action="store_true",
+                        help="raw per-frame detector: no Kalman filter, look-ahead or sanity checks")
+    parser.add_argument("--preset", choices=PRESETS, default=None, help="x264 preset (default from config)")
+    parser.add_argument("--crf", type=int, default=None, help="x264 quality, 0-51 (default from config)")
+    parser.add_argument("--frames", type=int, default=None, help="process only the first N frames")
+    parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(run=run)
+
+
+def effective_config(args: argparse.Namespace) -> LanetrackConfig:
+    extra = ["tracking.enabled=false"] if args.no_tracking else []
+    if args.preset:
+        extra.append(f"output.preset={args.preset}")
+    if args.crf is not None:
+        extra.append(f"output.crf={args.crf}")
+    return config_from_args(args, extra)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = effective_config(args)
+    output = args.output or config.output.directory / f"{args.input.stem}_lanes.mp4"
+    info, frames = read_frames(args.input, limit=args.frames)
+    engine = LaneEngine(config, info)
+    total = info.frame_count if args.frames is None else min(args.frames, info.frame_count or args.frames)
+    processed = detected = 0
+    processing_s = 0.0
+    started = time.perf_counter()
+    with ExitStack() as stack:
+        stack.callback(frames.close)
+        sink = stack.enter_context(VideoSink(
+            output, info, codec=config.output.codec, preset=config.output.preset, crf=config.output.crf,
+            overwrite=args.overwrite,
+        ))
+        telemetry = (stack.enter_context(TelemetryWriter(args.telemetry, overwrite=args.overwrite))
+                     if args.telemetry else None)
+        progress = stack.enter_context(tqdm(
+            total=total, unit="frame", desc=args.input.name, disable=args.quiet or None, file=sys.stderr,
+        ))
+        try:
+            for result in engine.run(frames):
+                sink.write(result.annotated)
+                if telemetry is not None:
+                    telemetry.write(frame_record(result))
+                processed += 1
+                detected += result.lane.detected
+                processing_s += sum(result.timings_ms.values()) / 1e3
+                progress.update()
+        except KeyboardInterrupt:
+            progress.close()
+            stack.close()
+            where = sink.final_path or "nothing"
+            print(f"interrupted: {sink.frames_written} frames written to {where}", file=sys.stderr)
+            return 130
+    wall = time.perf_counter() - started
+    print(f"{processed} frames, lanes found on {detected} ({100 * detected / max(processed, 1):.1f}%),"
+          f" {processed / wall:.1f} FPS end-to-end, {processed / max(processing_s, 1e-9):.0f} FPS processing")
+    print(f"wrote {sink.final_path}" + (f" and {telemetry.final_path}" if telemetry else ""))
+    return 0

@@ -1,0 +1,16 @@
+"""Errors the user can fix, shown as one line without a traceback."""
+
+from __future__ import annotations
+
+from lanetrack.camera import CalibrationError
+from lanetrack.config import ConfigError
+from lanetrack.outputs import OutputExistsError
+from lanetrack.video import VideoError
+
+
+class UserError(Exception):
+    """Bad input or a request that cannot be met; the message says what and how to fix it."""
+
+
+# Library errors whose messages are already written for the user.
+USER_ERRORS = (UserError, ConfigError, CalibrationError, VideoError, OutputExistsError)

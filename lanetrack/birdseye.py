@@ -1,0 +1,194 @@
+"""Bird's-eye view of the road plane: the homography, one fused remap from the input frame, and
+point transforms between the input image, the undistorted image and the bird's-eye canvas.
+
+Coordinates used throughout lanetrack:
+- input: pixels of the frame as decoded (lens-distorted);
+- undistorted: pixels after removing lens distortion (the perspective `src` quad lives here);
+- canvas: the bird's-eye image the perspective `dst` rectangle is given in (1280x720 by default);
+  all fits x = A y^2 + B y + C are in canvas pixels;
+- work: the canvas scaled by `work_scale`, the resolution the mask is computed at.
+
+Undistortion and the perspective warp are fused into a single `cv2.remap` whose map goes from
+work pixels straight to input pixels (`initUndistortRectifyMap` with a new camera matrix of
+S·H·K), so a frame is resampled once, at the small size the search needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from lanetrack.camera import CameraModel
+from lanetrack.config import PerspectiveConfig
+
+CURVE_SAMPLES = 48
+CURVE_TOP_MARGIN = 0.05  # of the canvas height, so curves reach the quad's top row
+CURVE_BOTTOM_MARGIN = 0.08  # of the image height, below the undistorted image's bottom
+
+
+@dataclass(frozen=True)
+class RoadPose:
+    """Pose of the road plane in camera coordinates (x right, y down, z forward), meters.
+
+    `rotation` has the road axes as columns (X right, Y forward, Z up); `origin` is where the
+    canvas's top-left corner lies on the road. `height_m` is the camera's height above the road,
+    `pitch_deg` is positive when the camera looks down, `skew_deg` how far the quad is from a
+    true rectangle on the road (0 for a consistent preset).
+    """
+
+    rotation: np.ndarray
+    origin: np.ndarray
+    height_m: float
+    pitch_deg: float
+    skew_deg: float
+
+
+def homography(cfg: PerspectiveConfig, input_size: tuple[int, int]) -> np.ndarray:
+    """Undistorted-image -> canvas homography; the src quad scales with the input size."""
+    sx = input_size[0] / cfg.reference_size[0]
+    sy = input_size[1] / cfg.reference_size[1]
+    src = np.float32(cfg.src) * np.float32([sx, sy])
+    return cv2.getPerspectiveTransform(src, np.float32(cfg.dst)).astype(np.float64)
+
+
+def road_pose(camera: CameraModel, canvas_from_undistorted: np.ndarray, xm_per_px: float,
+              ym_per_px: float) -> RoadPose:
+    """Recover the road plane's pose from K and the homography (plane-induced homography)."""
+    m = np.linalg.inv(camera.matrix) @ np.linalg.inv(canvas_from_undistorted)
+    scale = np.linalg.norm(m[:, 0]) / xm_per_px
+    if m[2, 2] < 0:  # choose the sign that puts the road in front of the camera
+        m = -m
+    r1 = m[:, 0] / np.linalg.norm(m[:, 0])
+    r2 = -m[:, 1] / np.linalg.norm(m[:, 1])
+    skew = float(np.degrees(np.arcsin(np.clip(abs(r1 @ r2), 0, 1))))
+    r3 = np.cross(r1, r2)
+    r3 /= np.linalg.norm(r3)
+    r2 = np.cross(r3, r1)
+    origin = m[:, 2] / scale
+    height = float(-(r3 @ origin))
+    pitch = float(np.degrees(np.arcsin(np.clip(-r2[1], -1, 1))))
+    return RoadPose(np.column_stack([r1, r2, r3]), origin, height, pitch, skew)
+
+
+def derive_ym_per_px(camera: CameraModel, canvas_from_undistorted: np.ndarray, xm_per_px: float) -> float:
+    """Forward meters per canvas pixel implied by the camera's intrinsics.
+
+    The homography from the road plane to the image is K [r1 r2 t]; in canvas units its first
+    two columns are mx·r1 and my·r2 with r1, r2 unit vectors, so my = mx·|K⁻¹H⁻¹ e2| / |K⁻¹H⁻¹ e1|.
+    """
+    m = np.linalg.inv(camera.matrix) @ np.linalg.inv(canvas_from_undistorted)
+    return float(xm_per_px * np.linalg.norm(m[:, 1]) / np.linalg.norm(m[:, 0]))
+
+
+@dataclass(frozen=True)
+class Birdseye:
+    """The bird's-eye stage of one video: maps built once, transforms for points both ways."""
+
+    camera: CameraModel
+    canvas_from_undistorted: np.ndarray
+    canvas_size: tuple[int, int]
+    work_scale: float
+    xm_per_px: float
+    ym_per_px: float
+    map1: np.ndarray
+    map2: np.ndarray
+    vehicle_point: tuple[float, float]
+    curve_rows: tuple[float, float]
+
+    @property
+    def work_size(self) -> tuple[int, int]:
+        return self.map1.shape[1], self.map1.shape[0]
+
+    def warp(self, frame: np.ndarray) -> np.ndarray:
+        """Input frame -> undistorted bird's-eye image at work resolution (one remap)."""
+        return cv2.remap(frame, self.map1, self.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+    def canvas_to_undistorted(self, points: np.ndarray) -> np.ndarray:
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 1, 2)
+        inverse = np.linalg.inv(self.canvas_from_undistorted)
+        return cv2.perspectiveTransform(pts, inverse).reshape(-1, 2)
+
+    def canvas_to_input(self, points: np.ndarray) -> np.ndarray:
+        return self.camera.distort_points(self.canvas_to_undistorted(points))
+
+    def input_to_canvas(self, points: np.ndarray) -> np.ndarray:
+        undistorted = self.camera.undistort_points(points).reshape(-1, 1, 2)
+        return cv2.perspectiveTransform(undistorted, self.canvas_from_undistorted).reshape(-1, 2)
+
+
+def build_birdseye(camera: CameraModel, cfg: PerspectiveConfig) -> Birdseye:
+    """Build the fused input -> work bird's-eye map for a camera at its frame size."""
+    canvas_from_undistorted = homography(cfg, camera.size)
+    ym = cfg.ym_per_px
+    if ym is None:
+        if camera.is_ideal:
+            raise ValueError(
+                "perspective.ym_per_px must be set for an uncalibrated camera (it cannot be derived)"
+            )
+        ym = derive_ym_per_px(camera, canvas_from_undistorted, cfg.xm_per_px)
+    scale = cfg.work_scale
+    work_size = (round(cfg.size[0] * scale), round(cfg.size[1] * scale))
+    work_from_canvas = np.diag([work_size[0] / cfg.size[0], work_size[1] / cfg.size[1], 1.0])
+    new_matrix = work_from_canvas @ canvas_from_undistorted @ camera.matrix
+    map1, map2 = cv2.initUndistortRectifyMap(
+        camera.matrix, camera.dist, np.eye(3), new_matrix, work_size, cv2.CV_16SC2
+    )
+    return Birdseye(
+        camera, canvas_from_undistorted, tuple(cfg.size), work_size[0] / cfg.size[0],
+        cfg.xm_per_px, ym, map1, map2, vehicle_point(camera, canvas_from_undistorted, cfg.xm_per_px, ym),
+        curve_rows(camera, canvas_from_undistorted, cfg.size[1]),
+    )
+
+
+def curve_rows(camera: CameraModel, canvas_from_undistorted: np.ndarray, canvas_height: int) -> tuple[float, float]:
+    """Canvas rows over which lane curves are drawn and projected: from a little above the
+    canvas top to the canvas row that is CURVE_BOTTOM_MARGIN below the undistorted image's
+    bottom, so the projected curve covers the input's bottom corners without approaching the
+    row under the camera (which projects to infinity)."""
+    h = camera.size[1]
+    below = np.array([[[camera.matrix[0, 2], h * (1 + CURVE_BOTTOM_MARGIN)]]], np.float64)
+    bottom = float(cv2.perspectiveTransform(below, canvas_from_undistorted)[0, 0, 1])
+    return -CURVE_TOP_MARGIN * canvas_height, bottom
+
+
+def vehicle_point(camera: CameraModel, canvas_from_undistorted: np.ndarray, xm_per_px: float,
+                  ym_per_px: float) -> tuple[float, float]:
+    """Canvas point of the vehicle (camera), where offset, width and curvature are measured.
+
+    x: the canvas column straight ahead of the camera, i.e. the image of the principal point's
+    column at the bottom row (the image center when uncalibrated). y: the road point under a
+    calibrated camera, behind the canvas bottom; the canvas bottom when uncalibrated.
+    """
+    w, h = camera.size
+    ahead_x = camera.matrix[0, 2] if not camera.is_ideal else w / 2
+    bottom = cv2.perspectiveTransform(np.array([[[ahead_x, h]]], np.float64), canvas_from_undistorted)
+    x, y = float(bottom[0, 0, 0]), float(bottom[0, 0, 1])
+    if not camera.is_ideal:
+        pose = road_pose(camera, canvas_from_undistorted, xm_per_px, ym_per_px)
+        y = float(pose.rotation[:, 1] @ pose.origin / ym_per_px)
+    return x, y
+
+
+def curve_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
+    """Points (N, 2) of x = f(y) over the birdseye's curve rows, in canvas pixels."""
+    y = np.linspace(*birdseye.curve_rows, samples)
+    a, b, c = coeffs
+    return np.column_stack([(a * y + b) * y + c, y])
+
+
+def curve_in_input(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
+    """A canvas fit drawn as a polyline (N, 2) in input-image pixels (through the lens)."""
+    return birdseye.canvas_to_input(curve_in_canvas(birdseye, coeffs, samples))
+
+
+def x_at_rows(polyline: np.ndarray, rows: np.ndarray) -> list[float | None]:
+    """x of a polyline (y increasing) at the given rows; None outside its y range."""
+    y, x = polyline[:, 1], polyline[:, 0]
+    if len(y) < 2 or np.any(np.diff(y) <= 0):
+        order = np.argsort(y)
+        y, x = y[order], x[order]
+    values = np.interp(rows, y, x)
+    inside = (rows >= y[0]) & (rows <= y[-1])
+    return [round(float(v), 2) if ok else None for v, ok in zip(values, inside)]

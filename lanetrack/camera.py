@@ -1,0 +1,190 @@
+"""Camera model: chessboard calibration, lens (un)distortion of points and undistortion maps.
+
+The lens is OpenCV's pinhole + (k1, k2, p1, p2, k3) model. A model calibrated at one size is
+scaled to another frame size (the intrinsics scale with the frame, distortion coefficients are
+unitless), so a 1280x720 calibration serves a 640x360 copy of the same video.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
+SUBPIX_WINDOW = (11, 11)
+SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
+MIN_CALIBRATION_IMAGES = 3
+MAX_SIZE_SLACK_PX = 4  # images this much larger than the common size are cropped, not rejected
+
+
+class CalibrationError(ValueError):
+    """Calibration cannot be done or loaded."""
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Intrinsics `matrix` (3x3), distortion `dist` (k1 k2 p1 p2 k3) for frames of `size` (w, h)."""
+
+    matrix: np.ndarray
+    dist: np.ndarray
+    size: tuple[int, int]
+    rms_px: float | None = None
+
+    @classmethod
+    def ideal(cls, size: tuple[int, int]) -> CameraModel:
+        """A distortion-free camera, for footage without a calibration (frames used as they are)."""
+        w, h = size
+        focal = float(max(w, h))
+        matrix = np.array([[focal, 0, w / 2], [0, focal, h / 2], [0, 0, 1]], dtype=np.float64)
+        return cls(matrix, np.zeros(5), (w, h))
+
+    @property
+    def is_ideal(self) -> bool:
+        return not np.any(self.dist)
+
+    @classmethod
+    def load(cls, path: Path | str) -> CameraModel:
+        try:
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
+            return cls(
+                np.asarray(data["camera_matrix"], dtype=np.float64).reshape(3, 3),
+                np.asarray(data["dist_coeffs"], dtype=np.float64).reshape(-1)[:5],
+                (int(data["image_size"][0]), int(data["image_size"][1])),
+                data.get("rms_px"),
+            )
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise CalibrationError(f"{path}: not a lanetrack calibration file ({exc})") from None
+
+    def scaled_to(self, size: tuple[int, int]) -> CameraModel:
+        """The same lens for frames of another size; aspect ratio must match within 1%."""
+        if tuple(size) == tuple(self.size):
+            return self
+        sx, sy = size[0] / self.size[0], size[1] / self.size[1]
+        if abs(sx / sy - 1) > 0.01:
+            raise CalibrationError(
+                f"video is {size[0]}x{size[1]} but the calibration is {self.size[0]}x{self.size[1]}"
+                " with another aspect ratio; calibrate this camera at this size"
+            )
+        matrix = self.matrix.copy()
+        matrix[0] *= sx
+        matrix[1] *= sy
+        return CameraModel(matrix, self.dist.copy(), (int(size[0]), int(size[1])), self.rms_px)
+
+    def undistort_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """Fixed-point remap maps (CV_16SC2) from the undistorted image to the input, built once."""
+        return cv2.initUndistortRectifyMap(self.matrix, self.dist, None, self.matrix, self.size, cv2.CV_16SC2)
+
+    def distort_points(self, points: np.ndarray) -> np.ndarray:
+        """Undistorted pixel coordinates (N, 2) -> where they appear in the input image."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if self.is_ideal or len(points) == 0:
+            return points.copy()
+        inv = np.linalg.inv(self.matrix)
+        normalized = np.c_[points, np.ones(len(points))] @ inv.T
+        projected, _ = cv2.projectPoints(normalized, np.zeros(3), np.zeros(3), self.matrix, self.dist)
+        return projected.reshape(-1, 2)
+
+    def undistort_points(self, points: np.ndarray) -> np.ndarray:
+        """Input-image pixel coordinates (N, 2) -> undistorted pixel coordinates."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 1, 2)
+        if self.is_ideal or len(points) == 0:
+            return points.reshape(-1, 2).copy()
+        return cv2.undistortPoints(points, self.matrix, self.dist, P=self.matrix).reshape(-1, 2)
+
+
+@dataclass
+class CalibrationResult:
+    """What `calibrate` found: the model plus which images were used and why others were not."""
+
+    camera: CameraModel
+    board: tuple[int, int]
+    used: list[str] = field(default_factory=list)
+    rejected: dict[str, str] = field(default_factory=dict)
+    per_image_rms_px: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        cam = self.camera
+        return json.dumps(
+            {
+                "camera_matrix": cam.matrix.round(6).tolist(),
+                "dist_coeffs": cam.dist.round(8).tolist(),
+                "dist_model": "k1 k2 p1 p2 k3",
+                "image_size": list(cam.size),
+                "rms_px": round(float(cam.rms_px or 0.0), 4),
+                "board_inner_corners": list(self.board),
+                "used": self.used,
+                "rejected": self.rejected,
+                "per_image_rms_px": {k: round(v, 4) for k, v in self.per_image_rms_px.items()},
+            },
+            indent=2,
+        )
+
+
+def calibration_images(pattern_or_dir: str) -> list[Path]:
+    """Image files of a folder, or matching a glob pattern, sorted by name."""
+    path = Path(pattern_or_dir)
+    if path.is_dir():
+        files = [p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
+    else:
+        files = [Path(p) for p in glob.glob(pattern_or_dir)]
+    return sorted(files, key=lambda p: p.name)
+
+
+def find_board_corners(gray: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
+    """Sub-pixel chessboard inner corners (N, 1, 2) float32, or None when the board is not found."""
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    found, corners = cv2.findChessboardCorners(gray, board, flags=flags)
+    if not found:
+        return None
+    return cv2.cornerSubPix(gray, corners, SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA)
+
+
+def calibrate(files: list[Path], board: tuple[int, int]) -> CalibrationResult:
+    """Calibrate from chessboard photos; images of another size are cropped if barely larger."""
+    if not files:
+        raise CalibrationError("no calibration images found")
+    grays: dict[str, np.ndarray] = {}
+    rejected: dict[str, str] = {}
+    for file in files:
+        gray = cv2.imread(str(file), cv2.IMREAD_GRAYSCALE)
+        if gray is None:
+            rejected[file.name] = "unreadable"
+        else:
+            grays[file.name] = gray
+    if not grays:
+        raise CalibrationError("none of the calibration images could be read")
+    shapes = [g.shape for g in grays.values()]
+    common = max(set(shapes), key=shapes.count)
+    template = np.zeros((board[0] * board[1], 3), np.float32)
+    template[:, :2] = np.mgrid[0 : board[0], 0 : board[1]].T.reshape(-1, 2)
+    names, object_points, image_points = [], [], []
+    for name, gray in grays.items():
+        extra_h, extra_w = gray.shape[0] - common[0], gray.shape[1] - common[1]
+        if not (0 <= extra_h <= MAX_SIZE_SLACK_PX and 0 <= extra_w <= MAX_SIZE_SLACK_PX):
+            rejected[name] = f"size {gray.shape[1]}x{gray.shape[0]} differs from {common[1]}x{common[0]}"
+            continue
+        corners = find_board_corners(gray[: common[0], : common[1]], board)
+        if corners is None:
+            rejected[name] = f"{board[0]}x{board[1]} corners not found"
+            continue
+        names.append(name)
+        object_points.append(template)
+        image_points.append(corners)
+    if len(names) < MIN_CALIBRATION_IMAGES:
+        raise CalibrationError(
+            f"only {len(names)} usable image(s) with {board[0]}x{board[1]} inner corners;"
+            f" need at least {MIN_CALIBRATION_IMAGES}"
+        )
+    size = (common[1], common[0])
+    rms, matrix, dist, rvecs, tvecs = cv2.calibrateCamera(object_points, image_points, size, None, None)
+    per_image = {}
+    for name, obj, img, rvec, tvec in zip(names, object_points, image_points, rvecs, tvecs):
+        projected, _ = cv2.projectPoints(obj, rvec, tvec, matrix, dist)
+        per_image[name] = float(np.sqrt(np.mean(np.sum((projected - img) ** 2, axis=2))))
+    camera = CameraModel(matrix, dist.reshape(-1)[:5], size, float(rms))
+    return CalibrationResult(camera, board, names, rejected, per_image)

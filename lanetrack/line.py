@@ -1,0 +1,295 @@
+"""Tracking: a Kalman-filtered `Line` per lane boundary and the `LaneTracker` that runs the
+search, checks each measurement for sanity and decides what the frame reports.
+
+Each line's state is (A, B, C, dA, dB, dC) of x = A y^2 + B y + C in canvas pixels, with a
+constant-velocity model. A measurement (a fresh fit) is folded in only when it passes a
+Mahalanobis gate against the prediction and the lane-level checks (plausible width, parallel
+lines, similar curvature); otherwise the frame uses the prediction. Measurement noise grows
+when a fit rests on few pixels or fits them badly, so weak evidence moves the state less.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from lanetrack.birdseye import Birdseye
+from lanetrack.config import SearchConfig, TrackingConfig
+from lanetrack.measure import LaneMeasurement, evaluate, measure_lane, signed_curvature
+from lanetrack.search import LineFit, SearchResult, Side, look_ahead_search, sliding_window_search
+
+Source = Literal["sliding_window", "look_ahead", "predicted", "none"]
+STATE_DIM = 6
+COEFFS = 3
+RESIDUAL_REFERENCE_PX = 4.0  # fit residual at which measurement noise doubles
+MAX_NOISE_INFLATION = 100.0
+HOLD_NOISE_INFLATION = 4.0  # a held line's pseudo-measurement counts this much less
+CONFIDENCE_DECAY = 0.8  # per frame without an accepted measurement
+SANITY_ROWS = 9  # canvas rows (top to bottom) at which lane width is checked
+
+
+@dataclass
+class Line:
+    """One lane boundary: its Kalman filter and what it last saw.
+
+    `kf.x[:3]` is the filtered (A, B, C); `last_fit` the last accepted measurement;
+    `history` the recent filtered fits (for display); `frames_since_update` counts frames with
+    no accepted measurement (0 on a frame that had one).
+    """
+
+    side: Side
+    cfg: TrackingConfig
+    kf: KalmanFilter | None = None
+    last_fit: LineFit | None = None
+    frames_since_update: int = 0
+    history: deque = field(default_factory=deque)
+
+    @property
+    def initialized(self) -> bool:
+        return self.kf is not None
+
+    @property
+    def coeffs(self) -> np.ndarray | None:
+        return None if self.kf is None else self.kf.x[:COEFFS, 0].copy()
+
+    def measurement_noise(self, fit: LineFit, *, nominal: bool = False) -> np.ndarray:
+        """R for a fit: the nominal noise, inflated for weak pixel support and large residuals."""
+        base = np.diag(np.square(self.cfg.measurement_noise))
+        if nominal:
+            return base
+        support = self.cfg.well_supported_pixels / max(fit.support_px, 1)
+        quality = 1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2
+        return base * float(np.clip(max(support, 1.0) * quality, 1.0, MAX_NOISE_INFLATION))
+
+    def start(self, coeffs: np.ndarray, noise: np.ndarray) -> None:
+        kf = KalmanFilter(dim_x=STATE_DIM, dim_z=COEFFS)
+        kf.F = np.block([[np.eye(3), np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
+        kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+        kf.Q = np.diag(np.square([*self.cfg.process_noise, *self.cfg.rate_noise]))
+        kf.x = np.r_[coeffs, np.zeros(3)].reshape(-1, 1)
+        kf.P = np.diag([*np.diag(noise), *np.square(np.asarray(self.cfg.rate_noise) * 10)])
+        self.kf = kf
+
+    def predict(self) -> None:
+        if self.kf is not None:
+            self.kf.predict()
+
+    def gate_distance(self, fit: LineFit) -> float:
+        """Squared Mahalanobis distance of a fit from the prediction, with nominal noise."""
+        innovation = fit.coeffs - self.kf.x[:COEFFS, 0]
+        covariance = self.kf.P[:COEFFS, :COEFFS] + self.measurement_noise(fit, nominal=True)
+        return float(innovation @ np.linalg.solve(covariance, innovation))
+
+    def accept(self, fit: LineFit) -> None:
+        noise = self.measurement_noise(fit)
+        if self.kf is None:
+            self.start(fit.coeffs, noise)
+        else:
+            self.kf.update(fit.coeffs, R=noise)
+        self.last_fit = fit
+        self.frames_since_update = 0
+
+    def hold(self, coeffs: np.ndarray) -> None:
+        """Pseudo-measurement for a lost line, e.g. the other line shifted by the lane width."""
+        noise = np.diag(np.square(self.cfg.measurement_noise)) * HOLD_NOISE_INFLATION
+        if self.kf is None:
+            self.start(coeffs, noise)
+        else:
+            self.kf.update(coeffs, R=noise)
+        self.frames_since_update += 1
+
+    def miss(self) -> None:
+        if self.kf is not None:
+            self.kf.update(None)
+        self.frames_since_update += 1
+
+    def remember(self) -> None:
+        if self.kf is not None:
+            self.history.append(self.coeffs)
+            while len(self.history) > self.cfg.history:
+                self.history.popleft()
+
+    def reset(self) -> None:
+        self.kf, self.last_fit, self.frames_since_update = None, None, 0
+        self.history.clear()
+
+
+@dataclass(frozen=True)
+class LaneEstimate:
+    """What the tracker reports for one frame (canvas-pixel fits, metric measurement)."""
+
+    source: Source
+    left: np.ndarray | None
+    right: np.ndarray | None
+    measurement: LaneMeasurement | None
+    confidence: float
+    accepted: tuple[bool, bool]
+    events: tuple[str, ...] = ()
+
+    @property
+    def detected(self) -> bool:
+        return self.left is not None and self.right is not None
+
+
+def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, cfg: TrackingConfig) -> str | None:
+    """Lane-level sanity of two fits; the name of the failed check, or None when plausible."""
+    rows = np.linspace(0, birdseye.canvas_size[1], SANITY_ROWS)
+    widths = (evaluate(right, rows) - evaluate(left, rows)) * birdseye.xm_per_px
+    low, high = cfg.lane_width_m
+    if widths[-1] < low or widths[-1] > high:
+        return f"lane width {widths[-1]:.2f} m outside {low}-{high} m"
+    if widths.min() < low * 0.75 or widths.max() > high * 1.25:
+        return f"lane width {widths.min():.2f}-{widths.max():.2f} m along the lane"
+    if widths.max() - widths.min() > cfg.max_width_change_m:
+        return f"lines not parallel (width changes {widths.max() - widths.min():.2f} m)"
+    y = birdseye.vehicle_point[1]
+    kl = signed_curvature(left, y, birdseye.xm_per_px, birdseye.ym_per_px)
+    kr = signed_curvature(right, y, birdseye.xm_per_px, birdseye.ym_per_px)
+    straight = 1.0 / cfg.straight_radius_m
+    if abs(kl) > straight and abs(kr) > straight:
+        ratio = max(abs(kl), abs(kr)) / min(abs(kl), abs(kr))
+        if ratio > cfg.curvature_ratio or np.sign(kl) != np.sign(kr):
+            return f"curvatures differ (radius {1 / abs(kl):.0f} m vs {1 / abs(kr):.0f} m)"
+    return None
+
+
+class LaneTracker:
+    """Per-video tracking state: `search(mask)` then `update(result)` for each frame."""
+
+    def __init__(self, birdseye: Birdseye, search: SearchConfig, tracking: TrackingConfig) -> None:
+        self.birdseye, self.search_cfg, self.cfg = birdseye, search, tracking
+        self.lines = {"left": Line("left", tracking), "right": Line("right", tracking)}
+        self.lane_width_px: float | None = None
+
+    def reset(self) -> None:
+        for line in self.lines.values():
+            line.reset()
+        self.lane_width_px = None
+
+    def _search(self, mask: np.ndarray) -> SearchResult:
+        b = self.birdseye
+        left, right = self.lines["left"], self.lines["right"]
+        tracked = all(
+            ln.initialized and ln.frames_since_update < self.cfg.max_lost_frames for ln in (left, right)
+        )
+        if self.cfg.enabled and tracked:
+            return look_ahead_search(mask, b.work_scale, self.search_cfg, left.coeffs, right.coeffs)
+        center_x = b.vehicle_point[0]
+        if left.coeffs is not None and right.coeffs is not None:
+            center_x = float(evaluate((left.coeffs + right.coeffs) / 2, b.canvas_size[1]))
+        return sliding_window_search(mask, b.work_scale, self.search_cfg, b.canvas_size[1], center_x)
+
+    def search(self, mask: np.ndarray) -> SearchResult:
+        """Predict both lines to this frame, then search the mask (look-ahead when tracked)."""
+        for line in self.lines.values():
+            line.predict()
+        return self._search(mask)
+
+    def update(self, result: SearchResult) -> LaneEstimate:
+        """Fold this frame's sane measurements in and report the lane."""
+        if not self.cfg.enabled:
+            return self._raw_estimate(result)
+        events: list[str] = []
+        accepted = self._validate(result, events)
+        for side, line in self.lines.items():
+            fit = result.fit(side)
+            was_lost = line.initialized and line.frames_since_update >= self.cfg.max_lost_frames
+            if accepted[side]:
+                line.accept(fit)
+                if was_lost:
+                    events.append(f"{side} line recovered")
+        self._hold_or_miss(accepted, events)
+        return self._estimate(result, accepted, events)
+
+    def _validate(self, result: SearchResult, events: list[str]) -> dict[str, bool]:
+        """Which measured fits may be folded in; rejected ones are named in `events`."""
+        gated: dict[str, bool] = {}
+        for side, line in self.lines.items():
+            fit = result.fit(side)
+            if fit is None:
+                gated[side] = False
+            elif line.initialized and line.frames_since_update < self.cfg.max_lost_frames:
+                distance = line.gate_distance(fit)
+                gated[side] = distance <= self.cfg.gate_chi2
+                if not gated[side]:
+                    events.append(f"{side} measurement rejected: far from prediction (d2={distance:.0f})")
+            else:
+                gated[side] = True
+        left_fit, right_fit = result.left, result.right
+        if gated["left"] and gated["right"]:
+            problem = check_pair(left_fit.coeffs, right_fit.coeffs, self.birdseye, self.cfg)
+            if problem is None:
+                return gated
+            events.append(f"measurement rejected: {problem}")
+            return {"left": False, "right": False}
+        for side, other in (("left", "right"), ("right", "left")):
+            partner = self.lines[other].coeffs
+            if gated[side] and partner is not None and self.lines[other].frames_since_update <= self.cfg.hold_frames:
+                pair = (result.fit(side).coeffs, partner) if side == "left" else (partner, result.fit(side).coeffs)
+                problem = check_pair(*pair, self.birdseye, self.cfg)
+                if problem is not None:
+                    events.append(f"{side} measurement rejected: {problem}")
+                    gated[side] = False
+            elif gated[side] and not self.lines[side].initialized:
+                gated[side] = False  # a lone line cannot start a lane: wait for both
+        return gated
+
+    def _hold_or_miss(self, accepted: dict[str, bool], events: list[str]) -> None:
+        if accepted["left"] and accepted["right"]:
+            self.lane_width_px = float(self.lines["right"].coeffs[2] - self.lines["left"].coeffs[2])
+        for side, other in (("left", "right"), ("right", "left")):
+            line = self.lines[side]
+            if accepted[side]:
+                continue
+            if (accepted[other] and self.lane_width_px is not None
+                    and line.frames_since_update < self.cfg.hold_frames):
+                shift = -self.lane_width_px if side == "left" else self.lane_width_px
+                line.hold(self.lines[other].coeffs + np.array([0.0, 0.0, shift]))
+            else:
+                line.miss()
+            if line.frames_since_update == self.cfg.max_lost_frames:
+                events.append(f"{side} line lost")
+        if all(ln.frames_since_update > max(self.cfg.hold_frames, self.cfg.max_lost_frames)
+               for ln in self.lines.values()):
+            if any(ln.initialized for ln in self.lines.values()):
+                events.append("lane lost: search restarted")
+            self.reset()
+
+    def _estimate(self, result: SearchResult, accepted: dict[str, bool], events: list[str]) -> LaneEstimate:
+        left, right = self.lines["left"], self.lines["right"]
+        for line in (left, right):
+            line.remember()
+        if left.coeffs is None or right.coeffs is None:
+            return LaneEstimate("none", None, None, None, 0.0, (False, False), tuple(events))
+        source: Source = result.method if (accepted["left"] or accepted["right"]) else "predicted"
+        measurement = self._measure(left.coeffs, right.coeffs)
+        confidence = float(np.mean([self._line_confidence(ln) for ln in (left, right)]))
+        if check_pair(left.coeffs, right.coeffs, self.birdseye, self.cfg) is not None:
+            confidence *= 0.5
+        return LaneEstimate(source, left.coeffs, right.coeffs, measurement, confidence,
+                            (accepted["left"], accepted["right"]), tuple(events))
+
+    def _line_confidence(self, line: Line) -> float:
+        fit = line.last_fit
+        if fit is None:
+            return 0.0
+        support = min(1.0, fit.support_px / self.cfg.well_supported_pixels)
+        quality = 1.0 / (1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2)
+        return float(np.sqrt(support) * quality * CONFIDENCE_DECAY**line.frames_since_update)
+
+    def _raw_estimate(self, result: SearchResult) -> LaneEstimate:
+        """The per-frame detector's answer: fits as measured, no sanity checks."""
+        if result.left is None or result.right is None:
+            return LaneEstimate("none", None, None, None, 0.0, (False, False))
+        measurement = self._measure(result.left.coeffs, result.right.coeffs)
+        support = min(result.left.support_px, result.right.support_px) / self.cfg.well_supported_pixels
+        return LaneEstimate(result.method, result.left.coeffs, result.right.coeffs, measurement,
+                            float(min(1.0, support)), (True, True))
+
+    def _measure(self, left: np.ndarray, right: np.ndarray) -> LaneMeasurement:
+        b = self.birdseye
+        return measure_lane(left, right, b.vehicle_point, b.canvas_size[1], b.xm_per_px, b.ym_per_px)

@@ -1,0 +1,77 @@
+"""Lane geometry in meters from canvas-pixel fits: curvature, radius, vehicle offset, lane width.
+
+Conventions (shared with telemetry and ground truth): a fit is x = A y^2 + B y + C in canvas
+pixels, y growing toward the vehicle. Signed curvature is positive when the road bends to the
+right; the offset is positive when the vehicle is right of the lane center. A straight road has
+curvature 0 and its radius is reported as MAX_RADIUS_M.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+MAX_RADIUS_M = 100_000.0
+
+
+def fit_to_meters(coeffs: np.ndarray, xm_per_px: float, ym_per_px: float) -> np.ndarray:
+    """(A, B, C) of x(y) in canvas px -> the same curve with x and y in meters."""
+    a, b, c = np.asarray(coeffs, dtype=np.float64)
+    return np.array([a * xm_per_px / ym_per_px**2, b * xm_per_px / ym_per_px, c * xm_per_px])
+
+
+def signed_curvature(coeffs: np.ndarray, y_px: float, xm_per_px: float, ym_per_px: float) -> float:
+    """Signed curvature (1/m) of x = f(y) at canvas row y_px; positive bends right."""
+    a, b, _ = fit_to_meters(coeffs, xm_per_px, ym_per_px)
+    slope = 2 * a * (y_px * ym_per_px) + b
+    return float(2 * a / (1 + slope**2) ** 1.5)
+
+
+def radius_from_curvature(curvature_1pm: float) -> float:
+    """Unsigned radius (m), MAX_RADIUS_M for a straight line."""
+    return float(min(MAX_RADIUS_M, 1.0 / max(abs(curvature_1pm), 1.0 / MAX_RADIUS_M)))
+
+
+def evaluate(coeffs: np.ndarray, y: np.ndarray | float) -> np.ndarray:
+    """x of the fit at canvas rows y."""
+    a, b, c = coeffs
+    y = np.asarray(y, dtype=np.float64)
+    return (a * y + b) * y + c
+
+
+@dataclass(frozen=True)
+class LaneMeasurement:
+    """Metric description of the lane at the vehicle."""
+
+    curvature_1pm: float
+    radius_m: float
+    left_radius_m: float
+    right_radius_m: float
+    offset_m: float
+    lane_width_m: float
+    width_spread_m: float
+
+
+def measure_lane(left: np.ndarray, right: np.ndarray, vehicle: tuple[float, float], canvas_height: int,
+                 xm_per_px: float, ym_per_px: float) -> LaneMeasurement:
+    """Curvature of the lane center, offset and width at the vehicle's canvas point `vehicle`.
+
+    The width spread is max-min of the width over the visible canvas rows: a large spread means
+    the two fits are not parallel.
+    """
+    vx, vy = vehicle
+    center = (np.asarray(left) + np.asarray(right)) / 2
+    curvature = signed_curvature(center, vy, xm_per_px, ym_per_px)
+    rows = np.linspace(0, canvas_height, 9)
+    widths = (evaluate(right, rows) - evaluate(left, rows)) * xm_per_px
+    width_at_vehicle = float((evaluate(right, vy) - evaluate(left, vy)) * xm_per_px)
+    return LaneMeasurement(
+        curvature_1pm=curvature,
+        radius_m=radius_from_curvature(curvature),
+        left_radius_m=radius_from_curvature(signed_curvature(left, vy, xm_per_px, ym_per_px)),
+        right_radius_m=radius_from_curvature(signed_curvature(right, vy, xm_per_px, ym_per_px)),
+        offset_m=float((vx - evaluate(center, vy)) * xm_per_px),
+        lane_width_m=width_at_vehicle,
+        width_spread_m=float(widths.max() - widths.min()),
+    )

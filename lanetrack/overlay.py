@@ -1,0 +1,151 @@
+"""Drawing: the lane area reprojected onto the frame, a HUD, and a bird's-eye mini-map.
+
+The lane polygon is built in the bird's-eye canvas and its points are projected back (inverse
+homography, then the lens model when drawing on the input frame); only the polygon's bounding
+box is blended, so the cost does not grow with the frame size.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from lanetrack.birdseye import Birdseye, curve_in_canvas, curve_in_input
+from lanetrack.config import OverlayConfig
+from lanetrack.line import LaneEstimate
+from lanetrack.search import SearchResult
+
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+HUD_SCALE = 0.8
+HUD_LINE_PX = 34
+HUD_MARGIN = 16
+WHITE, BLACK = (255, 255, 255), (0, 0, 0)
+LEFT_COLOR, RIGHT_COLOR = (255, 80, 0), (0, 80, 255)  # BGR: blue left, red right
+WINDOW_COLOR, BAND_COLOR, FIT_COLOR = (0, 255, 0), (0, 120, 0), (0, 255, 255)
+STATUS_COLORS = {"predicted": (0, 200, 255), "none": (0, 0, 255)}
+
+
+def lane_polygons(birdseye: Birdseye, left: np.ndarray, right: np.ndarray,
+                  canvas: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Left boundary, right boundary and lane polygon in `canvas` ("input" or "undistorted") pixels."""
+    if canvas == "input":
+        left_pts, right_pts = curve_in_input(birdseye, left), curve_in_input(birdseye, right)
+    else:
+        left_pts = birdseye.canvas_to_undistorted(curve_in_canvas(birdseye, left))
+        right_pts = birdseye.canvas_to_undistorted(curve_in_canvas(birdseye, right))
+    polygon = np.vstack([left_pts, right_pts[::-1]])
+    return left_pts, right_pts, polygon
+
+
+@lru_cache(maxsize=4)
+def _solid(shape: tuple[int, ...], dtype: str, color: tuple[int, int, int]) -> np.ndarray:
+    """A read-only image of one color, made once per frame size (blending reads slices of it)."""
+    solid = np.empty(shape, np.dtype(dtype))
+    solid[:] = color
+    solid.flags.writeable = False
+    return solid
+
+
+def fill_lane(image: np.ndarray, polygon: np.ndarray, color: tuple[int, int, int], alpha: float) -> None:
+    """Blend a filled polygon into `image` in place, touching only its bounding box."""
+    height, width = image.shape[:2]
+    x0, y0 = np.floor(polygon.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(polygon.max(axis=0)).astype(int)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1 + 1, width), min(y1 + 1, height)
+    if x1 <= x0 or y1 <= y0:
+        return
+    roi = image[y0:y1, x0:x1]
+    stencil = np.zeros(roi.shape[:2], np.uint8)
+    cv2.fillPoly(stencil, [np.round(polygon - (x0, y0)).astype(np.int32)], 255)
+    solid = _solid(image.shape, image.dtype.str, color)[y0:y1, x0:x1]
+    tinted = cv2.addWeighted(roi, 1 - alpha, solid, alpha, 0)
+    cv2.copyTo(tinted, stencil, roi)
+
+
+def draw_lane(image: np.ndarray, birdseye: Birdseye, estimate: LaneEstimate, cfg: OverlayConfig) -> None:
+    """Lane area and boundaries onto `image` (in place), in the config's canvas."""
+    if not estimate.detected:
+        return
+    left_pts, right_pts, polygon = lane_polygons(birdseye, estimate.left, estimate.right, cfg.canvas)
+    fill_lane(image, polygon, cfg.lane_color, cfg.alpha)
+    for points, color in ((left_pts, LEFT_COLOR), (right_pts, RIGHT_COLOR)):
+        cv2.polylines(image, [np.round(points).astype(np.int32)], False, color, cfg.line_thickness, cv2.LINE_AA)
+
+
+def describe_offset(offset_m: float) -> str:
+    """'0.21 m left of center' style text; the vehicle is right of center when offset > 0."""
+    if abs(offset_m) < 0.005:
+        return "centered in lane"
+    return f"{abs(offset_m):.2f} m {'right' if offset_m > 0 else 'left'} of center"
+
+
+def describe_radius(radius_m: float, curvature_1pm: float) -> str:
+    if radius_m >= 5000:
+        return "straight"
+    return f"{radius_m:,.0f} m {'right' if curvature_1pm > 0 else 'left'}"
+
+
+def hud_lines(estimate: LaneEstimate, fps: float | None) -> list[tuple[str, tuple[int, int, int]]]:
+    m = estimate.measurement
+    lines: list[tuple[str, tuple[int, int, int]]] = []
+    if m is None:
+        lines.append(("lane lost", STATUS_COLORS["none"]))
+    else:
+        lines.append((f"Radius: {describe_radius(m.radius_m, m.curvature_1pm)}", WHITE))
+        lines.append((f"Vehicle: {describe_offset(m.offset_m)}", WHITE))
+        status = f"Lane {m.lane_width_m:.2f} m  conf {estimate.confidence:.2f}  {estimate.source}"
+        lines.append((status, STATUS_COLORS.get(estimate.source, WHITE)))
+    if fps is not None:
+        lines.append((f"{fps:.0f} FPS", WHITE))
+    return lines
+
+
+def draw_hud(image: np.ndarray, estimate: LaneEstimate, fps: float | None) -> None:
+    """Radius, offset, confidence/source and FPS at the top left (in place)."""
+    for index, (text, color) in enumerate(hud_lines(estimate, fps)):
+        origin = (HUD_MARGIN, HUD_MARGIN + HUD_LINE_PX * (index + 1) - 8)
+        cv2.putText(image, text, origin, FONT, HUD_SCALE, BLACK, 4, cv2.LINE_AA)
+        cv2.putText(image, text, origin, FONT, HUD_SCALE, color, 2, cv2.LINE_AA)
+
+
+def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate: LaneEstimate) -> np.ndarray:
+    """The bird's-eye mask at work size with the search (windows or band), pixels and fits."""
+    view = cv2.cvtColor(mask // 3, cv2.COLOR_GRAY2BGR)
+    scale = birdseye.work_scale
+    for pixels, color in ((search.left_pixels, LEFT_COLOR), (search.right_pixels, RIGHT_COLOR)):
+        if len(pixels):
+            cols = np.clip(((pixels.x + 0.5) * scale).astype(np.intp), 0, view.shape[1] - 1)
+            rows = np.clip(((pixels.y + 0.5) * scale).astype(np.intp), 0, view.shape[0] - 1)
+            view[rows, cols] = color
+    for window in search.windows:
+        p0 = (round(window.x_low * scale), round(window.y_low * scale))
+        p1 = (round(window.x_high * scale), round(window.y_high * scale))
+        cv2.rectangle(view, p0, p1, WINDOW_COLOR, 1)
+    for coeffs in search.band_fits:
+        if coeffs is not None:
+            center = curve_in_canvas(birdseye, coeffs)
+            for shift in (-search.band_margin, search.band_margin):
+                band = (center + (shift, 0)) * scale
+                cv2.polylines(view, [np.round(band).astype(np.int32)], False, BAND_COLOR, 1)
+    for fit in (search.left, search.right):
+        if fit is not None:
+            cv2.polylines(view, [np.round(curve_in_canvas(birdseye, fit.coeffs) * scale).astype(np.int32)],
+                          False, WHITE, 1)
+    for coeffs in (estimate.left, estimate.right):
+        if coeffs is not None:
+            points = np.round(curve_in_canvas(birdseye, coeffs) * scale).astype(np.int32)
+            cv2.polylines(view, [points], False, FIT_COLOR, 2, cv2.LINE_AA)
+    return view
+
+
+def place_minimap(image: np.ndarray, view: np.ndarray, width: int) -> None:
+    """Paste the mini-map, resized to `width`, in the top-right corner (in place)."""
+    height = round(view.shape[0] * width / view.shape[1])
+    if height + HUD_MARGIN > image.shape[0] or width + HUD_MARGIN > image.shape[1]:
+        return
+    small = cv2.resize(view, (width, height), interpolation=cv2.INTER_AREA)
+    x0 = image.shape[1] - width - HUD_MARGIN
+    image[HUD_MARGIN : HUD_MARGIN + height, x0 : x0 + width] = small
+    cv2.rectangle(image, (x0 - 1, HUD_MARGIN - 1), (x0 + width, HUD_MARGIN + height), WHITE, 1)

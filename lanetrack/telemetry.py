@@ -1,0 +1,99 @@
+"""Per-frame telemetry: one JSON object per frame (JSON Lines), nulls where a value is unknown.
+
+The record format is shared with the synthetic ground truth, so `lanetrack eval` can compare
+the two directly. See the README for the field list and conventions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any, Self
+
+from lanetrack.outputs import check_target, finish, temporary_path
+
+TELEMETRY_DECIMALS = 6
+
+
+def _finite(value: float | None, decimals: int = TELEMETRY_DECIMALS) -> float | None:
+    if value is None or not math.isfinite(value):
+        return None
+    return round(float(value), decimals)
+
+
+def frame_record(result) -> dict[str, Any]:
+    """The telemetry object of one `engine.FrameResult`."""
+    lane, m = result.lane, result.lane.measurement
+    return {
+        "frame": result.index,
+        "time_s": _finite(result.time_s),
+        "detected": lane.detected,
+        "source": lane.source,
+        "curvature_1pm": _finite(m.curvature_1pm, 8) if m else None,
+        "radius_m": _finite(m.radius_m, 2) if m else None,
+        "left_radius_m": _finite(m.left_radius_m, 2) if m else None,
+        "right_radius_m": _finite(m.right_radius_m, 2) if m else None,
+        "offset_m": _finite(m.offset_m, 4) if m else None,
+        "lane_width_m": _finite(m.lane_width_m, 4) if m else None,
+        "confidence": _finite(lane.confidence, 4) or 0.0,
+        "events": list(lane.events),
+        "timings_ms": {stage: round(ms, 3) for stage, ms in result.timings_ms.items()},
+        "rows": [int(r) for r in result.rows],
+        "left_x": result.left_x,
+        "right_x": result.right_x,
+    }
+
+
+def dumps(record: dict[str, Any]) -> str:
+    return json.dumps(record, allow_nan=False, separators=(",", ":"))
+
+
+class TelemetryWriter:
+    """JSONL writer with the same temp-then-rename behaviour as the video sink."""
+
+    def __init__(self, path: Path | str, *, overwrite: bool = False) -> None:
+        self.path = Path(path)
+        check_target(self.path, overwrite)
+        self._tmp = temporary_path(self.path)
+        self._file = None
+        self.records_written = 0
+        self.final_path: Path | None = None
+
+    def __enter__(self) -> Self:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self._tmp, "w", encoding="utf-8")
+        return self
+
+    def write(self, record: dict[str, Any]) -> None:
+        self._file.write(dumps(record) + "\n")
+        self.records_written += 1
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self._file.close()
+        self.final_path = finish(self._tmp, self.path, exc_type, self.records_written)
+
+
+def read_records(path: Path | str) -> list[dict[str, Any]]:
+    """All records of a JSONL file; a bad line is a ValueError naming its line number."""
+    records = []
+    with open(path, encoding="utf-8") as handle:
+        for number, line in enumerate(handle, 1):
+            if line.strip():
+                try:
+                    records.append(json.loads(line))
+                except json.JSONDecodeError as exc:
+                    raise ValueError(f"{path}:{number}: not JSON ({exc.msg})") from None
+    return records
+
+
+def write_records(path: Path | str, records: Iterable[dict[str, Any]], *, overwrite: bool = True) -> None:
+    with TelemetryWriter(path, overwrite=overwrite) as writer:
+        for record in records:
+            writer.write(record)
+
+
+def iter_records(results: Iterable) -> Iterator[dict[str, Any]]:
+    for result in results:
+        yield frame_record(result)
