@@ -60,6 +60,8 @@ class ThresholdConfig(StageConfig):
     magnitude: Range8 = (30, 255)
     direction: tuple[float, float] = Field((0.0, 0.9), description="radians from vertical edges")
     gradient_min_lightness: int = Field(60, ge=0, le=255)
+    ridge_width: int = Field(80, ge=3, description="canvas px of road a line must be lighter than")
+    ridge_contrast: int = Field(15, ge=0, le=255, description="how much lighter (HLS L levels)")
 
     @field_validator("hls_s", "hls_l", "lab_b", "sobel_x", "magnitude")
     @classmethod
@@ -111,18 +113,21 @@ class TrackingConfig(StageConfig):
 
     enabled: bool = True
     process_noise: tuple[float, float, float] = Field(
-        (1e-8, 1e-5, 0.5), description="std per frame of (A, B, C) of x = A y^2 + B y + C (canvas px)"
+        (2e-6, 3e-3, 1.0),
+        description="std per frame of (a, b, c) of x = a (y-v)^2 + b (y-v) + c about the vehicle row v",
     )
     rate_noise: tuple[float, float, float] = Field(
-        (1e-9, 1e-6, 0.1), description="std per frame of the coefficients' rates"
+        (5e-7, 5e-4, 0.2), description="std per frame of the coefficients' rates"
     )
+    rate_damping: float = Field(0.8, ge=0, le=1, description="rates decay by this per frame (coasting)")
     measurement_noise: tuple[float, float, float] = Field(
-        (2e-5, 1.5e-2, 4.0), description="std of a well-supported fit's (A, B, C)"
+        (3e-5, 0.03, 6.0), description="std of a well-supported fit's (a, b, c) about the vehicle row"
     )
-    well_supported_pixels: int = Field(3000, ge=1, description="pixel count at which noise stops shrinking")
+    max_residual_px: float = Field(20.0, gt=0, description="fits whose pixels scatter more are refused")
+    well_supported_pixels: int = Field(3000, ge=1, description="mask area (canvas px) of a confident fit")
     gate_chi2: float = Field(16.3, gt=0, description="Mahalanobis^2 gate (3 dof, 99.9%)")
     lane_width_m: tuple[float, float] = (2.8, 4.6)
-    max_width_change_m: float = Field(0.7, gt=0, description="max spread of the width along the lane")
+    max_width_change_m: float = Field(1.0, gt=0, description="max spread of the width along the lane")
     curvature_ratio: float = Field(4.0, ge=1, description="max ratio of the two lines' curvatures")
     straight_radius_m: float = Field(1500, gt=0, description="lines above this radius skip the ratio test")
     max_lost_frames: int = Field(5, ge=1, description="frames without a good fit before a fresh search")

@@ -86,7 +86,7 @@ class LaneEngine:
         marks = [clock()]
         birdseye = self.birdseye.warp(frame)
         marks.append(clock())
-        mask = lane_mask(birdseye, self.config.threshold)
+        mask = lane_mask(birdseye, self.config.threshold, scale=self.birdseye.work_scale)
         marks.append(clock())
         search = self.tracker.search(mask)
         marks.append(clock())

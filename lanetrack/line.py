@@ -25,28 +25,46 @@ from lanetrack.search import LineFit, SearchResult, Side, look_ahead_search, sli
 Source = Literal["sliding_window", "look_ahead", "predicted", "none"]
 STATE_DIM = 6
 COEFFS = 3
-RESIDUAL_REFERENCE_PX = 4.0  # fit residual at which measurement noise doubles
+RESIDUAL_REFERENCE_PX = 8.0  # fit residual at which measurement noise doubles
 MAX_NOISE_INFLATION = 100.0
+INITIAL_RATE_VARIANCE = 100.0  # a new line's rates are unknown: 10x their process noise (std)
 HOLD_NOISE_INFLATION = 4.0  # a held line's pseudo-measurement counts this much less
 CONFIDENCE_DECAY = 0.8  # per frame without an accepted measurement
 SANITY_ROWS = 9  # canvas rows (top to bottom) at which lane width is checked
+
+
+def pivot_transform(pivot_y: float) -> np.ndarray:
+    """T with (a, b, c) = T (A, B, C), where x = a (y - p)^2 + b (y - p) + c about row p.
+
+    About the vehicle's row the three coefficients are nearly independent physical quantities
+    (curvature, heading, lateral position), which is what a diagonal process noise assumes.
+    """
+    p = pivot_y
+    return np.array([[1.0, 0.0, 0.0], [2 * p, 1.0, 0.0], [p * p, p, 1.0]])
 
 
 @dataclass
 class Line:
     """One lane boundary: its Kalman filter and what it last saw.
 
-    `kf.x[:3]` is the filtered (A, B, C); `last_fit` the last accepted measurement;
-    `history` the recent filtered fits (for display); `frames_since_update` counts frames with
-    no accepted measurement (0 on a frame that had one).
+    The filter state `kf.x` is (a, b, c, da, db, dc): the fit written about the vehicle's canvas
+    row `pivot_y` and its per-frame rates (constant-velocity model). `coeffs` gives the filtered
+    fit in canvas form (A, B, C); `last_fit` is the last accepted measurement; `history` the
+    recent filtered fits (for display); `frames_since_update` counts frames without an accepted
+    measurement (0 on a frame that had one). `update(None)` on a miss keeps the prediction.
     """
 
     side: Side
     cfg: TrackingConfig
+    pivot_y: float
     kf: KalmanFilter | None = None
     last_fit: LineFit | None = None
     frames_since_update: int = 0
     history: deque = field(default_factory=deque)
+
+    def __post_init__(self) -> None:
+        self._to_pivot = pivot_transform(self.pivot_y)
+        self._from_pivot = np.linalg.inv(self._to_pivot)
 
     @property
     def initialized(self) -> bool:
@@ -54,52 +72,49 @@ class Line:
 
     @property
     def coeffs(self) -> np.ndarray | None:
-        return None if self.kf is None else self.kf.x[:COEFFS, 0].copy()
+        return None if self.kf is None else self._from_pivot @ self.kf.x[:COEFFS, 0]
 
-    def measurement_noise(self, fit: LineFit, *, nominal: bool = False) -> np.ndarray:
-        """R for a fit: the nominal noise, inflated for weak pixel support and large residuals."""
-        base = np.diag(np.square(self.cfg.measurement_noise))
-        if nominal:
-            return base
-        support = self.cfg.well_supported_pixels / max(fit.support_px, 1)
-        quality = 1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2
-        return base * float(np.clip(max(support, 1.0) * quality, 1.0, MAX_NOISE_INFLATION))
+    def measurement_noise(self, fit: LineFit) -> np.ndarray:
+        """R (pivot form) for a fit: the configured noise of a well-supported fit, inflated when
+        the fit rests on less mask area or its pixels scatter around the curve."""
+        support = max(1.0, self.cfg.well_supported_pixels / max(fit.support_px, 1.0))
+        scatter = 1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2
+        inflation = float(np.clip(support * scatter, 1.0, MAX_NOISE_INFLATION))
+        return np.diag(np.square(self.cfg.measurement_noise)) * inflation
 
-    def start(self, coeffs: np.ndarray, noise: np.ndarray) -> None:
-        kf = KalmanFilter(dim_x=STATE_DIM, dim_z=COEFFS)
-        kf.F = np.block([[np.eye(3), np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
-        kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
-        kf.Q = np.diag(np.square([*self.cfg.process_noise, *self.cfg.rate_noise]))
-        kf.x = np.r_[coeffs, np.zeros(3)].reshape(-1, 1)
-        kf.P = np.diag([*np.diag(noise), *np.square(np.asarray(self.cfg.rate_noise) * 10)])
-        self.kf = kf
+    def _fold_in(self, coeffs: np.ndarray, r: np.ndarray) -> None:
+        z = self._to_pivot @ coeffs
+        if self.kf is None:
+            kf = KalmanFilter(dim_x=STATE_DIM, dim_z=COEFFS)
+            kf.F = np.block([[np.eye(3), np.eye(3)], [np.zeros((3, 3)), np.eye(3) * self.cfg.rate_damping]])
+            kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+            kf.Q = np.diag(np.square([*self.cfg.process_noise, *self.cfg.rate_noise]))
+            kf.x = np.r_[z, np.zeros(3)].reshape(-1, 1)
+            kf.P = np.block([[r, np.zeros((3, 3))],
+                             [np.zeros((3, 3)), np.diag(np.square(self.cfg.rate_noise) * INITIAL_RATE_VARIANCE)]])
+            self.kf = kf
+        else:
+            self.kf.update(z, R=r)
 
     def predict(self) -> None:
         if self.kf is not None:
             self.kf.predict()
 
     def gate_distance(self, fit: LineFit) -> float:
-        """Squared Mahalanobis distance of a fit from the prediction, with nominal noise."""
-        innovation = fit.coeffs - self.kf.x[:COEFFS, 0]
-        covariance = self.kf.P[:COEFFS, :COEFFS] + self.measurement_noise(fit, nominal=True)
+        """Squared Mahalanobis distance of a fit from the prediction."""
+        innovation = self._to_pivot @ fit.coeffs - self.kf.x[:COEFFS, 0]
+        covariance = self.kf.P[:COEFFS, :COEFFS] + self.measurement_noise(fit)
         return float(innovation @ np.linalg.solve(covariance, innovation))
 
     def accept(self, fit: LineFit) -> None:
-        noise = self.measurement_noise(fit)
-        if self.kf is None:
-            self.start(fit.coeffs, noise)
-        else:
-            self.kf.update(fit.coeffs, R=noise)
+        self._fold_in(fit.coeffs, self.measurement_noise(fit))
         self.last_fit = fit
         self.frames_since_update = 0
 
-    def hold(self, coeffs: np.ndarray) -> None:
-        """Pseudo-measurement for a lost line, e.g. the other line shifted by the lane width."""
-        noise = np.diag(np.square(self.cfg.measurement_noise)) * HOLD_NOISE_INFLATION
-        if self.kf is None:
-            self.start(coeffs, noise)
-        else:
-            self.kf.update(coeffs, R=noise)
+    def hold(self, coeffs: np.ndarray, noise: np.ndarray) -> None:
+        """Pseudo-measurement (pivot-form noise) for a lost line, e.g. the other line shifted by
+        the lane width, with the noise of the measurement it was derived from (inflated)."""
+        self._fold_in(coeffs, noise * HOLD_NOISE_INFLATION)
         self.frames_since_update += 1
 
     def miss(self) -> None:
@@ -162,7 +177,8 @@ class LaneTracker:
 
     def __init__(self, birdseye: Birdseye, search: SearchConfig, tracking: TrackingConfig) -> None:
         self.birdseye, self.search_cfg, self.cfg = birdseye, search, tracking
-        self.lines = {"left": Line("left", tracking), "right": Line("right", tracking)}
+        pivot = birdseye.vehicle_point[1]
+        self.lines = {side: Line(side, tracking, pivot) for side in ("left", "right")}
         self.lane_width_px: float | None = None
 
     def reset(self) -> None:
@@ -212,6 +228,9 @@ class LaneTracker:
             fit = result.fit(side)
             if fit is None:
                 gated[side] = False
+            elif fit.residual_px > self.cfg.max_residual_px:
+                gated[side] = False
+                events.append(f"{side} measurement rejected: scattered pixels (residual {fit.residual_px:.0f} px)")
             elif line.initialized and line.frames_since_update < self.cfg.max_lost_frames:
                 distance = line.gate_distance(fit)
                 gated[side] = distance <= self.cfg.gate_chi2
@@ -248,7 +267,9 @@ class LaneTracker:
             if (accepted[other] and self.lane_width_px is not None
                     and line.frames_since_update < self.cfg.hold_frames):
                 shift = -self.lane_width_px if side == "left" else self.lane_width_px
-                line.hold(self.lines[other].coeffs + np.array([0.0, 0.0, shift]))
+                partner = self.lines[other]
+                line.hold(partner.coeffs + np.array([0.0, 0.0, shift]),
+                          partner.measurement_noise(partner.last_fit))
             else:
                 line.miss()
             if line.frames_since_update == self.cfg.max_lost_frames:

@@ -42,7 +42,8 @@ def evaluate(coeffs: np.ndarray, y: np.ndarray | float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LaneMeasurement:
-    """Metric description of the lane at the vehicle."""
+    """Metric description of the lane at the vehicle; line bases are lateral positions of the
+    lines relative to the vehicle (left negative)."""
 
     curvature_1pm: float
     radius_m: float
@@ -51,6 +52,8 @@ class LaneMeasurement:
     offset_m: float
     lane_width_m: float
     width_spread_m: float
+    left_base_m: float
+    right_base_m: float
 
 
 def measure_lane(left: np.ndarray, right: np.ndarray, vehicle: tuple[float, float], canvas_height: int,
@@ -74,4 +77,6 @@ def measure_lane(left: np.ndarray, right: np.ndarray, vehicle: tuple[float, floa
         offset_m=float((vx - evaluate(center, vy)) * xm_per_px),
         lane_width_m=width_at_vehicle,
         width_spread_m=float(widths.max() - widths.min()),
+        left_base_m=float((evaluate(left, vy) - vx) * xm_per_px),
+        right_base_m=float((evaluate(right, vy) - vx) * xm_per_px),
     )

@@ -137,7 +137,7 @@ def sliding_window_search(mask: np.ndarray, scale: float, cfg: SearchConfig, can
             windows.append(Window(side, x_low, x_high, y_low, y_high, len(inside)))
             chosen[side].append(inside)
             if len(inside) >= minpix:
-                centers[side] = float(xs[inside].mean())
+                centers[side] = float(np.median(xs[inside]))  # robust to scattered noise
     pixels = {side: _gather(xs, ys, chosen[side]) for side in chosen}
     return SearchResult(
         "sliding_window",

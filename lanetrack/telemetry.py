@@ -37,6 +37,8 @@ def frame_record(result) -> dict[str, Any]:
         "right_radius_m": _finite(m.right_radius_m, 2) if m else None,
         "offset_m": _finite(m.offset_m, 4) if m else None,
         "lane_width_m": _finite(m.lane_width_m, 4) if m else None,
+        "left_base_m": _finite(m.left_base_m, 4) if m else None,
+        "right_base_m": _finite(m.right_base_m, 4) if m else None,
         "confidence": _finite(lane.confidence, 4) or 0.0,
         "events": list(lane.events),
         "timings_ms": {stage: round(ms, 3) for stage, ms in result.timings_ms.items()},

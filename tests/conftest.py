@@ -1,0 +1,68 @@
+"""Shared fixtures: the real Udacity/P1 data (skipped with a reason when absent) and generated data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lanetrack.birdseye import build_birdseye
+from lanetrack.camera import CameraModel
+from lanetrack.config import CONFIG_DIR, PROJECT_ROOT, load_config
+
+DATA_DIR = PROJECT_ROOT.parent / "shared" / "data"
+UDACITY = DATA_DIR / "udacity"
+P1 = DATA_DIR / "p1"
+UDACITY_CLIP = UDACITY / "clips" / "project_video_first7s.mp4"
+
+
+def require(path: Path) -> Path:
+    if not path.exists():
+        pytest.skip(f"real data not available: {path} (the shared data folder is absent)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def udacity_config():
+    return load_config(CONFIG_DIR / "udacity.toml")
+
+
+@pytest.fixture(scope="session")
+def udacity_camera() -> CameraModel:
+    return CameraModel.load(CONFIG_DIR / "udacity_camera.json")
+
+
+@pytest.fixture(scope="session")
+def udacity_birdseye(udacity_camera, udacity_config):
+    return build_birdseye(udacity_camera, udacity_config.perspective)
+
+
+@pytest.fixture(scope="session")
+def udacity_images() -> list[Path]:
+    return sorted(require(UDACITY / "test_images").glob("*.jpg"))
+
+
+@pytest.fixture(scope="session")
+def udacity_clip() -> Path:
+    return require(UDACITY_CLIP)
+
+
+def draw_lane_mask(shape: tuple[int, int], scale: float, fits: list[np.ndarray], width_px: float = 14,
+                   dashed: tuple[int, ...] = (), rng: np.random.Generator | None = None,
+                   noise: float = 0.0) -> np.ndarray:
+    """A work-resolution bird's-eye mask with lines x = f(y) (canvas px), optionally dashed
+    (indices into `fits`) and with a fraction `noise` of random pixels switched on."""
+    height, width = shape
+    mask = np.zeros(shape, np.uint8)
+    y_canvas = (np.arange(height) + 0.5) / scale - 0.5
+    x_canvas = (np.arange(width) + 0.5) / scale - 0.5
+    for index, coeffs in enumerate(fits):
+        center = np.polyval(coeffs, y_canvas)
+        on = np.abs(x_canvas[None, :] - center[:, None]) <= width_px / 2
+        if index in dashed:
+            on &= ((y_canvas // 60) % 3 == 0)[:, None]
+        mask[on] = 255
+    if noise and rng is not None:
+        mask[rng.random(shape) < noise] = 255
+    return mask

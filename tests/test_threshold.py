@@ -1,0 +1,77 @@
+"""The color/gradient mask on drawn bird's-eye roads and on real frames."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from lanetrack.config import ThresholdConfig
+from lanetrack.threshold import bright_mask, gradient_mask, lane_mask, ridge_mask, yellow_mask
+
+YELLOW, WHITE, ASPHALT = (0, 190, 230), (235, 235, 235), (95, 95, 95)
+
+
+def drawn_road(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A 640x360 bird's-eye road with a yellow and a white line, plus where the paint is."""
+    rng = np.random.default_rng(seed)
+    image = np.clip(rng.normal(ASPHALT[0], 8, (360, 640, 3)), 0, 255).astype(np.uint8)
+    paint = np.zeros((360, 640), np.uint8)
+    for x, color in ((160, YELLOW), (480, WHITE)):
+        cv2.rectangle(image, (x - 4, 0), (x + 4, 359), color, -1)
+        cv2.rectangle(paint, (x - 4, 0), (x + 4, 359), 255, -1)
+    return cv2.GaussianBlur(image, (3, 3), 0), paint
+
+
+def test_mask_covers_paint_and_not_asphalt():
+    image, paint = drawn_road()
+    mask = lane_mask(image, ThresholdConfig(), scale=0.5)
+    assert set(np.unique(mask)) <= {0, 255}
+    on_paint = mask[paint > 0].mean() / 255
+    away = cv2.dilate(paint, np.ones((1, 31), np.uint8)) == 0
+    assert on_paint > 0.9
+    assert mask[away].mean() / 255 < 0.01
+
+
+def test_color_tests_separate_yellow_and_white():
+    image, _ = drawn_road()
+    yellow = yellow_mask(image, ThresholdConfig())
+    assert yellow[:, 157:164].mean() > 200 and yellow[:, 470:490].mean() < 10
+    bright = bright_mask(cv2.cvtColor(image, cv2.COLOR_BGR2HLS), ThresholdConfig())
+    assert bright[:, 477:484].mean() > 200 and bright[:, 200:440].mean() < 1
+
+
+def test_pale_concrete_and_dark_seams_are_not_ridges():
+    lightness = np.full((50, 200), 200, np.uint8)  # pale concrete: bright, but no stripe
+    lightness[:, 60:64] = 120  # dark tar seam
+    lightness[:, 140:150] = 235  # a painted line on the concrete
+    ridge = ridge_mask(lightness, ThresholdConfig(), 0.5)
+    assert ridge[:, 140:150].all()
+    assert not ridge[:, :130].any()
+
+
+def test_gradient_needs_vertical_edges():
+    horizontal = np.full((100, 100), 90, np.uint8)
+    horizontal[50:] = 220
+    mask = gradient_mask(horizontal, ThresholdConfig())
+    assert mask.max() == 0
+    assert gradient_mask(np.ascontiguousarray(horizontal.T), ThresholdConfig()).max() == 255
+
+
+def test_input_is_checked_and_not_modified():
+    image, _ = drawn_road()
+    copy = image.copy()
+    lane_mask(image, ThresholdConfig())
+    assert np.array_equal(image, copy)
+    with pytest.raises(ValueError, match="BGR uint8"):
+        lane_mask(image[..., 0], ThresholdConfig())
+
+
+def test_real_frames_give_a_sparse_mask_with_both_sides(udacity_images, udacity_birdseye):
+    for path in udacity_images:
+        mask = lane_mask(udacity_birdseye.warp(cv2.imread(str(path))), ThresholdConfig(),
+                         scale=udacity_birdseye.work_scale)
+        histogram = mask.sum(axis=0) / 255
+        center = mask.shape[1] // 2
+        assert histogram[:center].max() > 40 and histogram[center:].max() > 40, path.name
+        assert mask.mean() / 255 < 0.15, path.name
