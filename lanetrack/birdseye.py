@@ -157,18 +157,25 @@ def vehicle_point(camera: CameraModel, canvas_from_undistorted: np.ndarray, xm_p
                   ym_per_px: float) -> tuple[float, float]:
     """Canvas point of the vehicle (camera), where offset, width and curvature are measured.
 
-    x: the canvas column straight ahead of the camera, i.e. the image of the principal point's
-    column at the bottom row (the image center when uncalibrated). y: the road point under a
-    calibrated camera, behind the canvas bottom; the canvas bottom when uncalibrated.
+    Calibrated: the road point under the camera (behind the canvas bottom), mapped through the
+    plane-induced homography H K. Uncalibrated: the image's bottom-center, the usual assumption
+    of a camera mounted on the car's center line.
     """
-    w, h = camera.size
-    ahead_x = camera.matrix[0, 2] if not camera.is_ideal else w / 2
-    bottom = cv2.perspectiveTransform(np.array([[[ahead_x, h]]], np.float64), canvas_from_undistorted)
-    x, y = float(bottom[0, 0, 0]), float(bottom[0, 0, 1])
-    if not camera.is_ideal:
-        pose = road_pose(camera, canvas_from_undistorted, xm_per_px, ym_per_px)
-        y = float(pose.rotation[:, 1] @ pose.origin / ym_per_px)
-    return x, y
+    if camera.is_ideal:
+        w, h = camera.size
+        point = cv2.perspectiveTransform(np.array([[[w / 2, h]]], np.float64), canvas_from_undistorted)
+        return float(point[0, 0, 0]), float(point[0, 0, 1])
+    pose = road_pose(camera, canvas_from_undistorted, xm_per_px, ym_per_px)
+    foot = -pose.height_m * pose.rotation[:, 2]
+    canvas = canvas_from_undistorted @ camera.matrix @ foot
+    return float(canvas[0] / canvas[2]), float(canvas[1] / canvas[2])
+
+
+def quad_rows(cfg: PerspectiveConfig, height: int, step: int = 1) -> np.ndarray:
+    """Input rows from the perspective quad's top to the image bottom, every `step` rows: where
+    telemetry (step 10) and ground truth (step 1) give the boundaries' x."""
+    top = min(y for _, y in cfg.src) * height / cfg.reference_size[1]
+    return np.arange(int(np.ceil(top)), height, step)
 
 
 def curve_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:

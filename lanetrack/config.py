@@ -119,9 +119,9 @@ class TrackingConfig(StageConfig):
     rate_noise: tuple[float, float, float] = Field(
         (5e-7, 5e-4, 0.2), description="std per frame of the coefficients' rates"
     )
-    rate_damping: float = Field(0.8, ge=0, le=1, description="rates decay by this per frame (coasting)")
+    rate_damping: float = Field(0.9, ge=0, le=1, description="rates decay by this per frame (coasting)")
     measurement_noise: tuple[float, float, float] = Field(
-        (3e-5, 0.03, 6.0), description="std of a well-supported fit's (a, b, c) about the vehicle row"
+        (2e-5, 0.02, 3.0), description="std of a well-supported fit's (a, b, c) about the vehicle row"
     )
     max_residual_px: float = Field(20.0, gt=0, description="fits whose pixels scatter more are refused")
     well_supported_pixels: int = Field(3000, ge=1, description="mask area (canvas px) of a confident fit")

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lanetrack.birdseye import Birdseye, build_birdseye, curve_in_input, x_at_rows
+from lanetrack.birdseye import Birdseye, build_birdseye, curve_in_input, quad_rows, x_at_rows
 from lanetrack.camera import CalibrationError, CameraModel
 from lanetrack.config import LanetrackConfig
 from lanetrack.line import LaneEstimate, LaneTracker
@@ -70,8 +70,7 @@ class LaneEngine:
         self.camera = camera_for(config, info.size)
         self.birdseye: Birdseye = build_birdseye(self.camera, config.perspective)
         self.tracker = LaneTracker(self.birdseye, config.search, config.tracking)
-        top = min(y for _, y in config.perspective.src) * info.height / config.perspective.reference_size[1]
-        self.rows = np.arange(int(np.ceil(top)), info.height, TELEMETRY_ROW_STEP)
+        self.rows = quad_rows(config.perspective, info.height, TELEMETRY_ROW_STEP)
         self._undistort_maps = self.camera.undistort_maps() if config.overlay.canvas == "undistorted" else None
         self._fps: float | None = None
 

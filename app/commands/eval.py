@@ -1,0 +1,51 @@
+"""`lanetrack eval`: score telemetry (or a fresh tracker run on a video) against ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from app.commands.common import add_config_options, config_from_args
+from app.errors import UserError
+from lanetrack.engine import run_video
+from lanetrack.evaluate import evaluate, format_report
+from lanetrack.telemetry import iter_records, read_records
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser("eval", help="score telemetry against ground truth")
+    parser.add_argument("video", nargs="?", type=Path, default=None,
+                        help="run the tracker on this video first (instead of --telemetry)")
+    parser.add_argument("--truth", type=Path, required=True, metavar="GT.jsonl", help="ground truth")
+    parser.add_argument("--telemetry", type=Path, default=None, metavar="T.jsonl", help="telemetry to score")
+    parser.add_argument("--json", type=Path, default=None, metavar="OUT.json", help="also write the report")
+    add_config_options(parser)
+    parser.set_defaults(run=run)
+
+
+def _records(path: Path) -> list[dict]:
+    if not path.is_file():
+        raise UserError(f"file not found: {path}")
+    try:
+        return read_records(path)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    if (args.video is None) == (args.telemetry is None):
+        raise UserError("give either a VIDEO to track or --telemetry FILE (not both)")
+    truth = _records(args.truth)
+    if not truth:
+        raise UserError(f"{args.truth}: no records")
+    if args.telemetry is not None:
+        telemetry = _records(args.telemetry)
+    else:
+        telemetry = list(iter_records(run_video(args.video, config_from_args(args))))
+    report = evaluate(truth, telemetry)
+    print(format_report(report))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report.to_dict(), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    return 0

@@ -1,0 +1,57 @@
+"""`lanetrack synth`: render a synthetic dashcam clip and its ground truth."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from app.commands.common import add_config_options, config_from_args
+from app.errors import UserError
+from lanetrack.synth import SCENARIOS, render_clip, scenario
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
+    return width, height
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser("synth", help="render a synthetic road clip with exact ground truth")
+    parser.add_argument("scenario", nargs="?", default="mixed", choices=sorted(SCENARIOS),
+                        help="named scene with a fixed seed (default: mixed, the embedded sample's)")
+    parser.add_argument("-o", "--output", type=Path, default=None,
+                        help="MP4 to write (default: out/<scenario>.mp4); truth goes to <name>.truth.jsonl")
+    parser.add_argument("--truth", type=Path, default=None, help="ground-truth JSONL (default: next to the MP4)")
+    parser.add_argument("--duration", type=float, default=None, help="seconds")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--size", type=_size, default=None, metavar="WxH", help="e.g. 640x360")
+    parser.add_argument("--fps", type=float, default=None)
+    parser.add_argument("--curvature-scale", type=float, default=None, help="multiplies every curvature")
+    parser.add_argument("--lane-width", type=float, default=None, help="meters between line centers")
+    add_config_options(parser)
+    parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    options = {"duration_s": args.duration, "seed": args.seed, "size": args.size, "fps": args.fps,
+               "curvature_scale": args.curvature_scale, "lane_width_m": args.lane_width}
+    try:
+        base = scenario(args.scenario)
+        scene = base.model_validate({**base.model_dump(), **{k: v for k, v in options.items() if v is not None}})
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise UserError(f"{'.'.join(map(str, first['loc']))}: {first['msg']}") from None
+    config = config_from_args(args)
+    video = args.output or config.output.directory / f"{args.scenario}.mp4"
+    truth = args.truth or video.with_name(f"{video.stem}.truth.jsonl")
+    summary = render_clip(scene, config, video, truth, overwrite=args.overwrite)
+    rate = summary.frames / scene.fps / summary.seconds
+    print(f"wrote {summary.video} and {summary.truth}: {summary.frames} frames in {summary.seconds:.1f} s"
+          f" ({rate:.2f}x real time)")
+    return 0

@@ -1,0 +1,243 @@
+"""Scoring telemetry against ground truth (both in the telemetry JSONL format).
+
+Frames are matched by `frame`, boundary points by row value (no interpolation: a row the
+telemetry does not list counts as missing). The near field is the bottom NEAR_FIELD_ROWS rows of
+the image, whose height is taken from the truth (it lists every row down to the bottom one).
+TuSimple-style accuracy uses the truth rows every `row_step` px from its first row, the rows the
+tracker reports.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from lanetrack.measure import MAX_RADIUS_M
+
+NEAR_FIELD_ROWS = 120
+TUSIMPLE_PIXEL_THRESHOLD = 20.0
+TUSIMPLE_MATCH_FRACTION = 0.85
+TUSIMPLE_MISSING = -2
+RADIUS_EVAL_MAX_M = 3000.0
+SIGN_EVAL_MAX_M = 1500.0
+DEFAULT_ROW_STEP = 10
+LANES = ("left", "right")
+
+# Acceptance targets of the tracker on synthetic clips (issue 4).
+TARGETS = {
+    "detection_rate": (">=", 0.99),
+    "near_x_error_median_px": ("<", 4.0),
+    "tusimple_accuracy": (">", 0.95),
+    "offset_error_median_m": ("<", 0.10),
+    "radius_rel_error_median": ("<", 0.25),
+}
+
+
+@dataclass(frozen=True)
+class Stat:
+    """Median and 95th percentile of an absolute error; None when there was nothing to compare."""
+
+    median: float | None
+    p95: float | None
+    count: int
+
+    @classmethod
+    def of(cls, errors: Iterable[float]) -> Stat:
+        values = np.abs(np.fromiter(errors, dtype=np.float64))
+        if len(values) == 0:
+            return cls(None, None, 0)
+        return cls(float(np.median(values)), float(np.percentile(values, 95)), len(values))
+
+
+@dataclass(frozen=True)
+class LaneScore:
+    """TuSimple-style per-lane outcome: false positive / negative rates over frames."""
+
+    false_positive_rate: float | None
+    false_negative_rate: float | None
+
+
+@dataclass(frozen=True)
+class EvalReport:
+    frames: int
+    detection_rate: float
+    x_error_px: dict[str, dict[str, Stat]]  # boundary -> field ("near", "far") -> Stat
+    tusimple_accuracy: float | None
+    tusimple_lanes: dict[str, LaneScore]
+    curvature_error_1pm: Stat
+    radius_rel_error: Stat
+    curvature_sign_agreement: float | None
+    offset_error_m: Stat
+    lane_width_error_m: Stat
+    offset_jitter_m: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def summary(self) -> dict[str, float | None]:
+        """The headline numbers the targets are stated in."""
+        near = [s.median for s in (self.x_error_px[b]["near"] for b in LANES) if s.median is not None]
+        return {
+            "detection_rate": self.detection_rate,
+            "near_x_error_median_px": max(near) if near else None,
+            "tusimple_accuracy": self.tusimple_accuracy,
+            "offset_error_median_m": self.offset_error_m.median,
+            "radius_rel_error_median": self.radius_rel_error.median,
+        }
+
+    def failures(self) -> list[str]:
+        """Targets not met (a metric without data, e.g. radius on a straight road, is skipped)."""
+        out = []
+        for key, value in self.summary().items():
+            op, limit = TARGETS[key]
+            if value is None:
+                continue
+            ok = {">=": value >= limit, ">": value > limit, "<": value < limit}[op]
+            if not ok:
+                out.append(f"{key} = {value:.4g} (target {op} {limit:g})")
+        return out
+
+
+def _by_frame(records: Iterable[dict[str, Any]]) -> dict[int, dict[str, Any]]:
+    return {int(r["frame"]): r for r in records}
+
+
+def _points(record: dict[str, Any], lane: str) -> dict[int, float]:
+    values = record.get(f"{lane}_x") or []
+    return {int(row): float(x) for row, x in zip(record.get("rows") or [], values) if x is not None}
+
+
+def _value(record: dict[str, Any] | None, key: str) -> float | None:
+    if record is None or not record.get("detected"):
+        return None
+    value = record.get(key)
+    return None if value is None else float(value)
+
+
+def _pairs(truth: dict[int, dict], estimate: dict[int, dict], key: str) -> list[tuple[float, float]]:
+    out = []
+    for frame, t in truth.items():
+        est, true = _value(estimate.get(frame), key), t.get(key)
+        if est is not None and true is not None:
+            out.append((est, float(true)))
+    return out
+
+
+def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterable[dict[str, Any]], *,
+             row_step: int = DEFAULT_ROW_STEP) -> EvalReport:
+    """Score telemetry against ground truth; see the module docstring for the matching rules."""
+    truth, estimate = _by_frame(truth_records), _by_frame(telemetry_records)
+    if not truth:
+        raise ValueError("the ground truth has no records")
+    detected = sum(1 for f in truth if estimate.get(f, {}).get("detected"))
+
+    errors = {lane: {"near": [], "far": []} for lane in LANES}
+    accuracy_hits = accuracy_total = 0
+    per_frame_accuracy = []
+    lane_counts = {lane: {"fp": 0, "pred": 0, "fn": 0, "gt": 0} for lane in LANES}
+    for frame, t in truth.items():
+        rows = t.get("rows") or []
+        height = max(rows) + 1 if rows else 0
+        e = estimate.get(frame)
+        samples = set(rows[::row_step])
+        frame_hits = frame_total = 0
+        for lane in LANES:
+            true_pts = _points(t, lane)
+            est_pts = _points(e, lane) if e is not None and e.get("detected") else {}
+            for row in true_pts.keys() & est_pts.keys():
+                field = "near" if row >= height - NEAR_FIELD_ROWS else "far"
+                errors[lane][field].append(est_pts[row] - true_pts[row])
+            sampled = [row for row in true_pts if row in samples]
+            hits = sum(1 for row in sampled if row in est_pts
+                       and abs(est_pts[row] - true_pts[row]) <= TUSIMPLE_PIXEL_THRESHOLD)
+            frame_hits, frame_total = frame_hits + hits, frame_total + len(sampled)
+            matched = bool(sampled) and hits >= TUSIMPLE_MATCH_FRACTION * len(sampled)
+            counts = lane_counts[lane]
+            if sampled:
+                counts["gt"] += 1
+                counts["fn"] += not matched
+            if est_pts:
+                counts["pred"] += 1
+                counts["fp"] += not matched
+        if frame_total:
+            per_frame_accuracy.append(frame_hits / frame_total)
+        accuracy_hits, accuracy_total = accuracy_hits + frame_hits, accuracy_total + frame_total
+
+    curvature = _pairs(truth, estimate, "curvature_1pm")
+    radius = [(est, true) for est, true in _pairs(truth, estimate, "radius_m") if true < RADIUS_EVAL_MAX_M]
+    signs = [np.sign(est) == np.sign(true) for est, true in curvature
+             if abs(true) > 1 / SIGN_EVAL_MAX_M]
+    offsets = _pairs(truth, estimate, "offset_m")
+    widths = _pairs(truth, estimate, "lane_width_m")
+    jitter = []
+    for frame in sorted(truth):
+        now, nxt = estimate.get(frame), estimate.get(frame + 1)
+        est_a, est_b = _value(now, "offset_m"), _value(nxt, "offset_m")
+        if est_a is not None and est_b is not None and frame + 1 in truth:
+            jitter.append((est_b - est_a) - (truth[frame + 1]["offset_m"] - truth[frame]["offset_m"]))
+
+    return EvalReport(
+        frames=len(truth),
+        detection_rate=detected / len(truth),
+        x_error_px={lane: {f: Stat.of(v) for f, v in fields.items()} for lane, fields in errors.items()},
+        tusimple_accuracy=float(np.mean(per_frame_accuracy)) if per_frame_accuracy else None,
+        tusimple_lanes={
+            lane: LaneScore(c["fp"] / c["pred"] if c["pred"] else None, c["fn"] / c["gt"] if c["gt"] else None)
+            for lane, c in lane_counts.items()
+        },
+        curvature_error_1pm=Stat.of(est - true for est, true in curvature),
+        radius_rel_error=Stat.of((min(est, MAX_RADIUS_M) - true) / true for est, true in radius),
+        curvature_sign_agreement=float(np.mean(signs)) if signs else None,
+        offset_error_m=Stat.of(est - true for est, true in offsets),
+        lane_width_error_m=Stat.of(est - true for est, true in widths),
+        offset_jitter_m=float(np.sqrt(np.mean(np.square(jitter)))) if jitter else None,
+    )
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return "n/a" if value is None else f"{value:.{digits}g}"
+
+
+def format_report(report: EvalReport) -> str:
+    """A readable table of the report."""
+    lines = [f"frames                      {report.frames}",
+             f"detection rate              {report.detection_rate:.2%}"]
+    for lane in LANES:
+        for field in ("near", "far"):
+            s = report.x_error_px[lane][field]
+            lines.append(f"{lane:>5} x error {field:<4} px      median {_fmt(s.median)}  p95 {_fmt(s.p95)}  (n={s.count})")
+    accuracy = report.tusimple_accuracy
+    lines.append(f"TuSimple accuracy           {'n/a' if accuracy is None else f'{accuracy:.2%}'}")
+    for lane in LANES:
+        score = report.tusimple_lanes[lane]
+        lines.append(f"{lane:>5} lane FP / FN           {_fmt(score.false_positive_rate)} / {_fmt(score.false_negative_rate)}")
+    rows = (("curvature error 1/m", report.curvature_error_1pm),
+            (f"radius rel. error (R<{RADIUS_EVAL_MAX_M:g})", report.radius_rel_error),
+            ("offset error m", report.offset_error_m),
+            ("lane width error m", report.lane_width_error_m))
+    for label, s in rows:
+        lines.append(f"{label:<28}median {_fmt(s.median)}  p95 {_fmt(s.p95)}  (n={s.count})")
+    sign = report.curvature_sign_agreement
+    lines.append(f"curvature sign (R<{SIGN_EVAL_MAX_M:g})      {'n/a' if sign is None else f'{sign:.2%}'}")
+    lines.append(f"offset jitter m (rms)       {_fmt(report.offset_jitter_m)}")
+    failures = report.failures()
+    lines.append("targets                     " + ("all met" if not failures else "MISSED: " + "; ".join(failures)))
+    return "\n".join(lines)
+
+
+def tusimple_record(record: dict[str, Any], raw_file: str, run_time_ms: float,
+                    h_samples: list[int]) -> dict[str, Any]:
+    """One TuSimple benchmark line: lanes' x at h_samples (-2 where missing); empty lanes dropped
+    (the official script counts every listed lane as a prediction)."""
+    lanes = []
+    if record.get("detected"):
+        for lane in LANES:
+            points = _points(record, lane)
+            xs = [round(points[row], 1) if row in points else TUSIMPLE_MISSING for row in h_samples]
+            if any(x != TUSIMPLE_MISSING for x in xs):
+                lanes.append(xs)
+    return {"lanes": lanes, "h_samples": [int(h) for h in h_samples], "raw_file": raw_file,
+            "run_time": round(float(run_time_ms), 3)}

@@ -1,0 +1,154 @@
+"""Renderer: the mount derived from the preset, and ground truth that matches the pixels."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lanetrack.birdseye import build_birdseye
+from lanetrack.config import load_config
+from lanetrack.engine import camera_for
+from lanetrack.birdseye import quad_rows
+from lanetrack.synth import SCENARIOS, Renderer, Scene, render_clip, renderer_for, scenario
+from lanetrack.telemetry import read_records
+from lanetrack.video import read_frames
+
+CONFIG = load_config()
+SMALL = (640, 360)
+# Flat, clean scenes: the line profile over the background is the line's coverage only.
+CLEAN = {"asphalt_texture": 0.0, "shadows": 0.0, "concrete": 0.0, "vehicles": 0, "paint_wear": 0.0,
+             "noise_sigma": 0.0, "brightness_variation": 0.0}
+CENTER_TOLERANCE_PX = 1.5
+WINDOW_PX = {360: 20, 720: 40}
+PAINT_THRESHOLD = 6.0  # summed |BGR difference| below this is background
+
+
+def line_center(image: np.ndarray, row: int, x: float) -> float | None:
+    """Centroid of the paint around x on one row, or None where there is no full paint there."""
+    half = WINDOW_PX[image.shape[0]]
+    lo, hi = max(0, int(x) - half), min(image.shape[1], int(x) + half + 1)
+    window = image[row - 3: row + 4, lo:hi].astype(np.float64)
+    background = np.median(window, axis=1, keepdims=True)
+    weight = np.clip(np.abs(window - background).sum(axis=2) - PAINT_THRESHOLD, 0, None)
+    mass = weight.sum(axis=1)
+    if mass[3] < 50 or mass[3] < 0.9 * mass.max():  # a dash end or a gap: not a full line
+        return None
+    return lo + float((weight[3] * np.arange(hi - lo)).sum() / mass[3])
+
+
+def check_truth_matches_pixels(renderer: Renderer, frames: list[int]) -> int:
+    checked = 0
+    for index in frames:
+        rendered = renderer.frame(index)
+        truth = rendered.truth
+        for key in ("left_x", "right_x"):
+            for row, x in list(zip(truth["rows"], truth[key]))[3:-3:4]:
+                if x is None:
+                    continue
+                measured = line_center(rendered.image, row, x)
+                if measured is None:
+                    continue
+                assert abs(measured - x) <= CENTER_TOLERANCE_PX, (index, key, row, measured, x)
+                checked += 1
+    return checked
+
+
+@pytest.mark.parametrize("name", ["easy_straight", "tight_curves", "gentle_curves"])
+def test_truth_matches_rendered_lines(name):
+    renderer = renderer_for(scenario(name, size=SMALL, duration_s=6.0, **CLEAN), CONFIG)
+    assert check_truth_matches_pixels(renderer, [0, 60, 120]) > 80
+
+
+def test_truth_matches_rendered_lines_at_720p():
+    renderer = renderer_for(scenario("tight_curves", duration_s=4.0, **CLEAN), CONFIG)
+    assert check_truth_matches_pixels(renderer, [50]) > 30
+
+
+def test_mount_is_derived_from_the_preset_and_maps_the_lane_to_the_dst_rectangle():
+    renderer = renderer_for(scenario("easy_straight", size=SMALL, drift_m=0.0, **CLEAN), CONFIG)
+    mount = renderer.mount
+    assert mount.height_m == pytest.approx(1.19, abs=0.01)
+    assert mount.pitch_deg == pytest.approx(-1.77, abs=0.01)
+    assert mount.yaw_deg == pytest.approx(1.72, abs=0.01)
+    birdseye = build_birdseye(camera_for(CONFIG, SMALL), CONFIG.perspective)
+    truth = renderer.frame(0).truth
+    for key, expected in (("left_x", 320), ("right_x", 960)):
+        points = np.array([(x, row) for row, x in zip(truth["rows"], truth[key]) if x is not None])
+        canvas_x = birdseye.input_to_canvas(points)[:, 0]
+        # Straight lane: vertical in the canvas at the dst lines (the 19 px is the preset's own asymmetry).
+        assert np.ptp(canvas_x) < 1.0
+        assert abs(np.mean(canvas_x) - expected) < 25
+
+
+def test_zero_yaw_option_makes_a_straight_lane_slant_in_the_canvas():
+    renderer = renderer_for(scenario("easy_straight", size=SMALL, drift_m=0.0, camera_yaw_deg=0.0, **CLEAN), CONFIG)
+    birdseye = build_birdseye(camera_for(CONFIG, SMALL), CONFIG.perspective)
+    truth = renderer.frame(0).truth
+    points = np.array([(x, row) for row, x in zip(truth["rows"], truth["left_x"]) if x is not None])
+    assert np.ptp(birdseye.input_to_canvas(points)[:, 0]) > 100
+
+
+def _lane_center(truth: dict, position: int) -> float:
+    return (truth["left_x"][position] + truth["right_x"][position]) / 2
+
+
+def test_signs_of_curvature_and_offset_follow_the_telemetry_conventions():
+    straight = renderer_for(scenario("easy_straight", size=SMALL, duration_s=8.0, **CLEAN), CONFIG)
+    truths = [straight.frame(i).truth for i in range(0, 200, 10)]
+    offsets = [t["offset_m"] for t in truths]
+    centers = [_lane_center(t, -1) for t in truths]
+    assert np.ptp(offsets) > 0.2
+    # Vehicle right of the lane center (offset > 0): the lane appears further left.
+    assert np.corrcoef(offsets, centers)[0, 1] < -0.99
+    reference = _lane_center(truths[0], 0) - _lane_center(truths[0], -1)
+    curved = renderer_for(scenario("tight_curves", size=SMALL, duration_s=8.0, **CLEAN), CONFIG)
+    bends = 0
+    for i in range(0, 200, 10):
+        truth = curved.frame(i).truth
+        if abs(truth["curvature_1pm"]) > 1 / 800 and None not in (truth["left_x"][0], truth["right_x"][0]):
+            bend = _lane_center(truth, 0) - _lane_center(truth, -1) - reference
+            assert math.copysign(1, bend) == math.copysign(1, truth["curvature_1pm"])  # + bends right
+            bends += 1
+    assert bends >= 3
+
+
+def test_scenarios_are_deterministic_and_seeds_matter():
+    scene = scenario("shadows_concrete", size=(320, 180), duration_s=1.0)
+    a, b = renderer_for(scene, CONFIG).frame(7), renderer_for(scene, CONFIG).frame(7)
+    assert np.array_equal(a.image, b.image) and a.truth == b.truth
+    other = renderer_for(scene.model_copy(update={"seed": 99}), CONFIG).frame(7)
+    assert not np.array_equal(a.image, other.image)
+    assert set(SCENARIOS) >= {"easy_straight", "gentle_curves", "shadows_concrete", "worn_paint", "tight_curves"}
+
+
+def test_truth_record_format():
+    renderer = renderer_for(scenario("tight_curves", size=SMALL, duration_s=6.0), CONFIG)
+    truth = renderer.frame(125).truth  # 85 m in: past the lead straight (at most 70 m)
+    assert truth["rows"] == list(range(230, 360))  # every row from the quad top (460 at 720p)
+    assert list(quad_rows(CONFIG.perspective, 720)[[0, -1]]) == [460, 719]
+    assert len(truth["left_x"]) == len(truth["right_x"]) == len(truth["rows"])
+    assert truth["frame"] == 125 and truth["time_s"] == pytest.approx(125 / 25)
+    assert 1 / 700 < abs(truth["curvature_1pm"]) < 1 / 240
+    assert truth["source"] == "truth" and truth["detected"] is True
+    assert truth["radius_m"] == pytest.approx(1 / abs(truth["curvature_1pm"]), rel=1e-3)
+    assert all(x is None or 0 <= x <= 639 for x in truth["left_x"] + truth["right_x"])
+
+
+def test_scene_rejects_unknown_and_out_of_range_parameters():
+    with pytest.raises(ValueError):
+        Scene(lane_width=3.5)
+    with pytest.raises(ValueError):
+        Scene(drift_m=0.8)
+    with pytest.raises(KeyError, match="easy_straight"):
+        scenario("nope")
+
+
+def test_render_clip_writes_h264_and_one_truth_record_per_frame(tmp_path):
+    scene = scenario("mixed", size=(320, 180), duration_s=0.4)
+    summary = render_clip(scene, CONFIG, tmp_path / "clip.mp4", tmp_path / "clip.truth.jsonl")
+    info, frames = read_frames(summary.video)
+    assert (info.width, info.height) == (320, 180) and sum(1 for _ in frames) == 10
+    records = read_records(summary.truth)
+    assert [r["frame"] for r in records] == list(range(10))

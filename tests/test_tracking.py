@@ -1,0 +1,142 @@
+"""The Kalman line tracker on generated bird's-eye sequences with known lane polynomials."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from lanetrack.birdseye import build_birdseye
+from lanetrack.camera import CameraModel
+from lanetrack.config import PerspectiveConfig, SearchConfig, TrackingConfig
+from lanetrack.line import LaneTracker, pivot_transform
+from lanetrack.measure import evaluate
+
+SCALE = 0.5
+WORK_SHAPE = (360, 640)
+ROWS = np.arange(0, 721, 20.0)
+DASH_PERIOD, DASH_ON = 150, 50  # canvas px: a 3 m dash in a 12 m period, roughly
+
+
+@pytest.fixture(scope="module")
+def birdseye():
+    return build_birdseye(CameraModel.ideal((1280, 720)), PerspectiveConfig(ym_per_px=0.0476))
+
+
+def truth_fits(frame: int) -> tuple[np.ndarray, np.ndarray]:
+    """A lane drifting slowly sideways on a gentle curve: (left, right) in canvas px."""
+    drift = 25 * math.sin(frame / 30)
+    bend = 6e-5 * math.sin(frame / 45)
+    left = np.array([bend, -2 * bend * 720, 320 + drift + bend * 720**2])
+    return left, left + [0, 0, 640]
+
+
+def render(fits, frame: int, rng: np.random.Generator, *, jitter_px: float = 0.0) -> np.ndarray:
+    """Work-resolution mask: solid left line, dashed right line moving down the canvas; each
+    painted segment is displaced by `jitter_px` (std), as a real detector's segments are."""
+    mask = np.zeros(WORK_SHAPE, np.uint8)
+    y = (np.arange(WORK_SHAPE[0]) + 0.5) / SCALE - 0.5
+    x = (np.arange(WORK_SHAPE[1]) + 0.5) / SCALE - 0.5
+    for index, coeffs in enumerate(fits):
+        segment = ((y + 12 * frame) // DASH_PERIOD).astype(int)
+        shift = rng.normal(0, jitter_px, segment.max() + 2)[segment - segment.min()] if jitter_px else 0
+        on = np.abs(x[None, :] - (evaluate(coeffs, y) + shift)[:, None]) <= 7
+        if index == 1:
+            on &= (((y + 12 * frame) % DASH_PERIOD) < DASH_ON)[:, None]
+        mask[on] = 255
+    return mask
+
+
+def max_error(coeffs: np.ndarray, truth: np.ndarray) -> float:
+    return float(np.max(np.abs(evaluate(coeffs, ROWS) - evaluate(truth, ROWS))))
+
+
+def run(tracker: LaneTracker, mask: np.ndarray):
+    return tracker.update(tracker.search(mask))
+
+
+def test_filter_halves_the_error_of_raw_fits(birdseye):
+    rng = np.random.default_rng(7)
+    tracked = LaneTracker(birdseye, SearchConfig(), TrackingConfig())
+    raw = LaneTracker(birdseye, SearchConfig(), TrackingConfig(enabled=False))
+    errors = {"tracked": [], "raw": []}
+    for frame in range(120):
+        truth = truth_fits(frame)
+        mask = render(truth, frame, rng, jitter_px=6.0)
+        for name, tracker in (("tracked", tracked), ("raw", raw)):
+            lane = run(tracker, mask)
+            assert lane.detected
+            if frame >= 20:  # after the filter has settled
+                errors[name].append(max(max_error(lane.left, truth[0]), max_error(lane.right, truth[1])))
+    assert np.mean(errors["tracked"]) * 2 <= np.mean(errors["raw"])
+
+
+def test_blank_noise_and_false_line_frames_are_bridged(birdseye):
+    rng = np.random.default_rng(11)
+    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig())
+    for frame in range(80):
+        truth = truth_fits(frame)
+        if 20 <= frame <= 24:
+            mask = np.zeros(WORK_SHAPE, np.uint8)
+        elif frame == 40:
+            mask = np.where(rng.random(WORK_SHAPE) < 0.08, 255, 0).astype(np.uint8)
+        elif frame == 60:  # paint washed out, a tar seam crossing the lane instead
+            mask = np.zeros(WORK_SHAPE, np.uint8)
+            cv2.line(mask, (int(evaluate(truth[0], 720) * SCALE), 359), (int(evaluate(truth[1], 0) * SCALE), 0), 255, 7)
+        else:
+            mask = render(truth, frame, rng, jitter_px=2.0)
+        lane = run(tracker, mask)
+        assert lane.detected, frame
+        assert max_error(lane.left, truth[0]) < 20 and max_error(lane.right, truth[1]) < 20, frame
+        if frame in (20, 21, 22, 23, 24, 40, 60):
+            assert lane.source == "predicted", frame
+            assert lane.confidence < 0.9
+        elif frame > 26:
+            assert lane.source == "look_ahead", frame
+        assert lane.measurement is not None and np.isfinite(lane.measurement.radius_m)
+
+
+def test_lost_lane_restarts_search_and_recovers(birdseye):
+    rng = np.random.default_rng(5)
+    cfg = TrackingConfig(max_lost_frames=3, hold_frames=3)
+    tracker = LaneTracker(birdseye, SearchConfig(), cfg)
+    events, sources = [], []
+    for frame in range(30):
+        blank = 8 <= frame < 16
+        mask = np.zeros(WORK_SHAPE, np.uint8) if blank else render(truth_fits(frame), frame, rng)
+        lane = run(tracker, mask)
+        events += lane.events
+        sources.append(lane.source)
+    assert "lane lost: search restarted" in events
+    assert sources[15] == "none"
+    assert sources[16] == "sliding_window" and sources[-1] == "look_ahead"
+
+
+def test_one_line_lost_is_held_at_the_lane_width(birdseye):
+    rng = np.random.default_rng(2)
+    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig())
+    for frame in range(40):
+        left, right = truth_fits(frame)
+        fits = [left, right] if frame < 20 else [left]
+        lane = run(tracker, render(fits, frame, rng))
+    assert lane.detected and lane.accepted == (True, False)
+    assert max_error(lane.right, right) < 20
+    assert lane.measurement.lane_width_m == pytest.approx(3.7, abs=0.2)
+
+
+def test_reset_forgets_the_lane(birdseye):
+    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig())
+    run(tracker, render(truth_fits(0), 0, np.random.default_rng(0)))
+    tracker.reset()
+    assert all(not line.initialized for line in tracker.lines.values())
+    assert tracker.search(np.zeros(WORK_SHAPE, np.uint8)).method == "sliding_window"
+
+
+def test_pivot_transform_rewrites_the_same_curve():
+    coeffs = np.array([1e-4, -0.1, 400.0])
+    pivot = 818.0
+    a, b, c = pivot_transform(pivot) @ coeffs
+    y = np.linspace(0, 900, 7)
+    assert np.allclose(a * (y - pivot) ** 2 + b * (y - pivot) + c, evaluate(coeffs, y))
