@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from app.commands import calibrate, config_cmd, eval, process, synth
+from app.commands import bench, calibrate, config_cmd, eval, live, process, synth
 from app.errors import USER_ERRORS
 
-COMMANDS = (process, synth, eval, calibrate, config_cmd)
+COMMANDS = (process, live, bench, synth, eval, calibrate, config_cmd)
 EXIT_ERROR = 1
 EXIT_INTERRUPTED = 130
 

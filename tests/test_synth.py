@@ -7,10 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from lanetrack.birdseye import build_birdseye
+from lanetrack.birdseye import build_birdseye, quad_rows
 from lanetrack.config import load_config
 from lanetrack.engine import camera_for
-from lanetrack.birdseye import quad_rows
 from lanetrack.synth import SCENARIOS, Renderer, Scene, render_clip, renderer_for, scenario
 from lanetrack.telemetry import read_records
 from lanetrack.video import read_frames

@@ -5,14 +5,16 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from contextlib import ExitStack
+from contextlib import ExitStack, nullcontext
 from pathlib import Path
 
 from tqdm import tqdm
 
 from app.commands.common import add_config_options, add_input_argument, config_from_args
+from app.commands.rerun_options import add_rerun_options, open_rerun_sink
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine import LaneEngine
+from lanetrack.evaluate import tusimple_record
 from lanetrack.telemetry import TelemetryWriter, frame_record
 from lanetrack.video import VideoSink, read_frames
 
@@ -27,6 +29,8 @@ def add_parser(subparsers) -> None:
     add_config_options(parser)
     parser.add_argument("--telemetry", type=Path, default=None, metavar="FILE.jsonl",
                         help="write one JSON object per frame")
+    parser.add_argument("--tusimple", type=Path, default=None, metavar="FILE.json",
+                        help="also write predictions in the TuSimple lane benchmark format (one line per frame)")
     parser.add_argument("--no-tracking", action="store_true",
                         help="raw per-frame detector: no Kalman filter, look-ahead or sanity checks")
     parser.add_argument("--preset", choices=PRESETS, default=None, help="x264 preset (default from config)")
@@ -34,6 +38,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--frames", type=int, default=None, help="process only the first N frames")
     parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_rerun_options(parser)
     parser.set_defaults(run=run)
 
 
@@ -55,34 +60,44 @@ def run(args: argparse.Namespace) -> int:
     processed = detected = 0
     processing_s = 0.0
     started = time.perf_counter()
-    with ExitStack() as stack:
-        stack.callback(frames.close)
-        sink = stack.enter_context(VideoSink(
-            output, info, codec=config.output.codec, preset=config.output.preset, crf=config.output.crf,
-            overwrite=args.overwrite,
-        ))
-        telemetry = (stack.enter_context(TelemetryWriter(args.telemetry, overwrite=args.overwrite))
-                     if args.telemetry else None)
-        progress = stack.enter_context(tqdm(
-            total=total, unit="frame", desc=args.input.name, disable=args.quiet or None, file=sys.stderr,
-        ))
-        try:
+    sink = None
+    try:
+        with ExitStack() as stack:
+            stack.callback(frames.close)
+            sink = stack.enter_context(VideoSink(
+                output, info, codec=config.output.codec, preset=config.output.preset, crf=config.output.crf,
+                overwrite=args.overwrite,
+            ))
+            telemetry = (stack.enter_context(TelemetryWriter(args.telemetry, overwrite=args.overwrite))
+                         if args.telemetry else None)
+            tusimple = (stack.enter_context(TelemetryWriter(args.tusimple, overwrite=args.overwrite))
+                        if args.tusimple else None)
+            rerun = stack.enter_context(open_rerun_sink(args, engine) or nullcontext())
+            progress = stack.enter_context(tqdm(
+                total=total, unit="frame", desc=args.input.name, disable=args.quiet or None, file=sys.stderr,
+            ))
             for result in engine.run(frames):
                 sink.write(result.annotated)
+                record = frame_record(result)
                 if telemetry is not None:
-                    telemetry.write(frame_record(result))
+                    telemetry.write(record)
+                if tusimple is not None:
+                    tusimple.write(tusimple_record(record, f"{args.input.name}#{result.index}",
+                                                   sum(result.timings_ms.values()), record["rows"]))
+                if rerun is not None:
+                    rerun.log(result, record)
                 processed += 1
                 detected += result.lane.detected
                 processing_s += sum(result.timings_ms.values()) / 1e3
                 progress.update()
-        except KeyboardInterrupt:
-            progress.close()
-            stack.close()
-            where = sink.final_path or "nothing"
-            print(f"interrupted: {sink.frames_written} frames written to {where}", file=sys.stderr)
-            return 130
+    except KeyboardInterrupt:
+        # the sinks have seen the interrupt: each kept what it had under a .partial name
+        where = (sink.final_path if sink is not None else None) or "nothing"
+        print(f"interrupted: {sink.frames_written if sink else 0} frames written to {where}", file=sys.stderr)
+        return 130
     wall = time.perf_counter() - started
     print(f"{processed} frames, lanes found on {detected} ({100 * detected / max(processed, 1):.1f}%),"
           f" {processed / wall:.1f} FPS end-to-end, {processed / max(processing_s, 1e-9):.0f} FPS processing")
-    print(f"wrote {sink.final_path}" + (f" and {telemetry.final_path}" if telemetry else ""))
+    written = [sink.final_path] + [w.final_path for w in (telemetry, tusimple, rerun) if w is not None]
+    print("wrote " + ", ".join(str(path) for path in written))
     return 0

@@ -1,0 +1,64 @@
+"""`lanetrack bench`: processing-only FPS per stage, memory, and (optionally) end-to-end ratios."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import sys
+from pathlib import Path
+
+from app.commands import process
+from app.commands.common import add_config_options, add_input_argument, config_from_args
+from app.errors import UserError
+from lanetrack.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser("bench", help="headless benchmark: per-stage ms, FPS, memory, machine")
+    add_input_argument(parser)
+    parser.add_argument("--frames", type=int, default=DEFAULT_FRAMES,
+                        help=f"decode the first N frames into memory (default {DEFAULT_FRAMES})")
+    parser.add_argument("--repeat", type=int, default=DEFAULT_REPEAT,
+                        help=f"run the pipeline over them K times (default {DEFAULT_REPEAT})")
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results as JSON")
+    add_config_options(parser)
+    parser.add_argument("--end-to-end", action="store_true",
+                        help="also time decode only, a no-processing decode-to-encode copy and `process`")
+    parser.set_defaults(run=run)
+
+
+def process_runner(args: argparse.Namespace) -> ProcessRunner:
+    """`lanetrack process` on the bench's input, frames and config, run in this process through its
+    own parser and `run()`: the real code path, without interpreter start-up in the timing."""
+    parser = argparse.ArgumentParser(prog="lanetrack")
+    process.add_parser(parser.add_subparsers())
+    config_argv = [*(["--config", str(args.config)] if args.config else []),
+                   *(arg for override in args.overrides for arg in ("--set", override))]
+    argv = ["process", str(args.input), "--frames", str(args.frames), "--quiet", "--overwrite", *config_argv]
+
+    def run_process(output: Path) -> None:
+        command = parser.parse_args([*argv, "--output", str(output)])
+        with contextlib.redirect_stdout(io.StringIO()):
+            status = command.run(command)
+        if status != 0:
+            raise UserError(f"lanetrack process stopped with exit status {status}")
+
+    return run_process
+
+
+def run(args: argparse.Namespace) -> int:
+    for option, value in (("--frames", args.frames), ("--repeat", args.repeat)):
+        if value < 1:
+            raise UserError(f"{option} must be at least 1, got {value}")
+    config = config_from_args(args)
+    print(f"benchmarking {args.input}: up to {args.frames} frames x {args.repeat} repeats"
+          + (", then end to end" if args.end_to_end else ""), file=sys.stderr)
+    result = run_bench(args.input, config, frames=args.frames, repeat=args.repeat,
+                       process=process_runner(args) if args.end_to_end else None)
+    print(format_table(result))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(result.to_json() + "\n", encoding="utf-8")
+        print(f"wrote {args.json}")
+    return 0

@@ -1,0 +1,96 @@
+"""Rerun flags shared by `lanetrack live` and `lanetrack process`, and the sink they ask for."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+
+from app.errors import UserError
+from lanetrack.engine import LaneEngine
+from lanetrack.rerun_sink import (
+    DEFAULT_GRPC_PORT,
+    DEFAULT_WEB_PORT,
+    JPEG_QUALITY,
+    LOOPBACK,
+    VIEWER_MEMORY_LIMIT,
+    RerunSink,
+    grpc_url,
+)
+
+SERVE_POLL_S = 0.5
+
+
+def add_rerun_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("Rerun viewer")
+    target = group.add_mutually_exclusive_group()
+    target.add_argument("--serve", action="store_true",
+                        help="serve the stream (gRPC) and a web viewer, print the URL to open (headless/remote)")
+    target.add_argument("--connect", metavar="URL", default=None,
+                        help="send to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    group.add_argument("--save", type=Path, default=None, metavar="FILE.rrd",
+                       help="record to a file (open it later with: rerun FILE.rrd)")
+    group.add_argument("--port", type=int, default=DEFAULT_GRPC_PORT,
+                       help=f"gRPC port of --serve or of the spawned viewer (default {DEFAULT_GRPC_PORT})")
+    group.add_argument("--web-port", type=int, default=DEFAULT_WEB_PORT,
+                       help=f"HTTP port of the --serve web viewer (default {DEFAULT_WEB_PORT})")
+    group.add_argument("--memory-limit", default=VIEWER_MEMORY_LIMIT, metavar="LIMIT",
+                       help="memory the viewer (or the --serve buffer) may use before dropping the oldest"
+                            " data, e.g. 25%% or 4GB (default %(default)s)")
+    group.add_argument("--jpeg-quality", type=int, default=JPEG_QUALITY, choices=range(1, 101), metavar="1-100",
+                       help=f"quality of the streamed images (default {JPEG_QUALITY})")
+    group.add_argument("--raw-images", action="store_true",
+                       help="stream exact, uncompressed, full-size images (about 2.3 MB a 1280x720 frame on disk)")
+
+
+def has_display() -> bool:
+    """Whether a desktop viewer can open: always on macOS/Windows, with X11 or Wayland on Linux."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def open_rerun_sink(args: argparse.Namespace, engine: LaneEngine, *,
+                    spawn_by_default: bool = False) -> RerunSink | None:
+    """The sink the Rerun flags ask for, to enter as a context manager (None without any flag).
+
+    With --serve the URL to open is printed here, so every command shows it the same way.
+
+    With `spawn_by_default` (`lanetrack live`) a desktop viewer is spawned unless --serve or
+    --connect is given; without a display that is an error, unless --save alone was asked for.
+    """
+    live_target = args.serve or args.connect is not None
+    spawn = spawn_by_default and not live_target
+    if spawn and not has_display():
+        if args.save is None:
+            raise UserError("no display to open a viewer on: use --serve (then open the printed URL)"
+                            " or --save FILE.rrd")
+        spawn = False  # headless with --save: record only
+    if not (spawn or live_target or args.save):
+        return None
+    sink = RerunSink(
+        engine, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
+        web_port=args.web_port, memory_limit=args.memory_limit, jpeg_quality=args.jpeg_quality,
+        raw_images=args.raw_images, recording_name=args.input.name, overwrite=args.overwrite,
+    )
+    if sink.url:
+        print(f"Rerun web viewer: {sink.url}", flush=True)
+        print(f"  native viewer: rerun --connect {grpc_url(sink.port)}", flush=True)
+        print(f"  from another machine: {socket.gethostname()} instead of {LOOPBACK}, or an SSH tunnel"
+              f" to ports {sink.port} and {sink.web_port}", flush=True)
+    return sink
+
+
+def keep_serving(sink: RerunSink) -> None:
+    """With --serve, keep the stream up after the video so viewers can still open it, until Ctrl+C."""
+    if not sink.serve:
+        return
+    print("video done; still serving, press Ctrl+C to stop", flush=True)
+    try:
+        while True:
+            time.sleep(SERVE_POLL_S)
+    except KeyboardInterrupt:
+        print("stopped serving", flush=True)

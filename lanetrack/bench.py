@@ -1,0 +1,337 @@
+"""Benchmark harness behind `lanetrack bench`: how fast the pipeline runs here, and what the codec allows.
+
+Frames are decoded into memory first, so the processing figures hold nothing but the pipeline;
+each repeat runs a fresh engine (tracking and overlay included) over all of them. The optional
+end-to-end figures time, in the same run, decoding alone, a decode-to-encode copy with no
+processing and `lanetrack process` itself: ratios taken in one run survive the drift of absolute
+times on a shared machine, absolute numbers do not.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import platform
+import resource
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import cv2
+import imageio_ffmpeg
+import numpy as np
+
+from lanetrack.config import LanetrackConfig
+from lanetrack.engine import STAGES, FrameResult, LaneEngine
+from lanetrack.video import VideoError, VideoInfo, VideoSink, read_frames
+
+DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
+DEFAULT_REPEAT = 5
+END_TO_END_ROUNDS = 3  # decode / copy / process interleaved, so drift hits all three alike
+TAIL_PERCENTILE = 95
+LIBRARIES = ("numpy", "filterpy", "rerun-sdk", "imageio-ffmpeg")
+MIB_PER_KIB = 1 / 1024
+MIB_PER_BYTE = 1 / (1024 * 1024)
+# ru_maxrss counts bytes on macOS and kibibytes on Linux.
+MAXRSS_TO_MIB = MIB_PER_BYTE if sys.platform == "darwin" else MIB_PER_KIB
+
+# Runs `lanetrack process` on the bench input (same frames, config and encoder), writing the MP4 given.
+ProcessRunner = Callable[[Path], None]
+
+
+@dataclass(frozen=True)
+class StageStats:
+    """Per-frame milliseconds of one stage (or of the whole frame) over all frames of all repeats."""
+
+    median_ms: float
+    p95_ms: float
+    share: float  # of the summed processing time: where the time goes
+
+
+@dataclass(frozen=True)
+class Memory:
+    """Resident memory (MiB). The decoded frames are most of it; flat `after_repeat` means no leak."""
+
+    after_decode_mb: float | None
+    peak_mb: float
+    after_repeat_mb: tuple[float | None, ...]
+    growth_mb: float | None  # last repeat minus first
+
+
+@dataclass(frozen=True)
+class Machine:
+    """What the figures were measured on; they mean little without it."""
+
+    cpu: str
+    cores: int | None
+    usable_cores: int | None
+    opencv_threads: int  # read after the engines ran, so any setNumThreads they did shows
+    python: str
+    platform: str
+    opencv: str
+    ffmpeg: str
+    libraries: dict[str, str | None]
+
+
+@dataclass(frozen=True)
+class EndToEnd:
+    """Frames per second from opening the input to a finished MP4 (median over rounds)."""
+
+    frames: int
+    rounds: int
+    codec: str
+    preset: str
+    crf: int
+    decode_fps: float  # the reader alone: the ceiling of anything that reads the file
+    copy_fps: float  # reader into encoder, no processing: the ceiling of `process`
+    process_fps: float
+    process_vs_copy: float  # median of per-round process_fps / copy_fps
+
+
+@dataclass(frozen=True)
+class BenchResult:
+    """One `lanetrack bench` run. `to_dict()` is its JSON form, `format_table()` the readable one."""
+
+    input: str
+    config: str
+    width: int
+    height: int
+    frames: int
+    repeat: int
+    setup_ms: float  # median time to build an engine (camera maps, tracker); not in the FPS
+    stages: dict[str, StageStats]
+    frame: StageStats  # the sum of the stages, per frame
+    processing_s: tuple[float, ...]  # summed stage time of each repeat
+    fps_per_repeat: tuple[float, ...]  # frames / processing_s
+    fps: float  # median of fps_per_repeat: the processing-only figure
+    loop_fps: float  # median over repeats of frames / wall time of the engine.process loop
+    memory: Memory
+    machine: Machine
+    end_to_end: EndToEnd | None = None
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), allow_nan=False, indent=2)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-native form (lists where the dataclass has tuples), equal to its own round trip."""
+        return json.loads(self.to_json())
+
+
+def rss_mb() -> float | None:
+    """Current resident set size, from /proc (Linux); None where there is no /proc."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) * MIB_PER_KIB
+    except OSError:
+        pass
+    return None
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * MAXRSS_TO_MIB
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _version(distribution: str) -> str | None:
+    try:
+        return metadata.version(distribution)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def machine_info() -> Machine:
+    affinity = getattr(os, "sched_getaffinity", None)
+    return Machine(
+        cpu=_cpu_model(),
+        cores=os.cpu_count(),
+        usable_cores=len(affinity(0)) if affinity else os.cpu_count(),
+        opencv_threads=cv2.getNumThreads(),
+        python=platform.python_version(),
+        platform=platform.platform(),
+        opencv=cv2.__version__,
+        ffmpeg=imageio_ffmpeg.get_ffmpeg_version(),
+        libraries={name: _version(name) for name in LIBRARIES},
+    )
+
+
+def decode_frames(path: Path | str, *, limit: int | None) -> tuple[VideoInfo, list[np.ndarray]]:
+    """The first `limit` frames of a video, in memory (so processing is timed without the decoder)."""
+    info, frames = read_frames(path, limit=limit)
+    try:
+        decoded = list(frames)
+    finally:
+        frames.close()
+    if not decoded:
+        raise VideoError(f"no frames decoded from {path}")
+    return info, decoded
+
+
+def _stage_ms(result: FrameResult) -> list[float]:
+    return [result.timings_ms[stage] for stage in STAGES]
+
+
+def _stats(values: np.ndarray, total: float) -> StageStats:
+    return StageStats(median_ms=float(np.median(values)),
+                      p95_ms=float(np.percentile(values, TAIL_PERCENTILE)),
+                      share=float(values.sum() / total))
+
+
+def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
+                       repeat: int = DEFAULT_REPEAT) -> BenchResult:
+    """Run the whole per-frame pipeline `repeat` times over the first `frames` frames of `path`."""
+    clock = time.perf_counter
+    info, decoded = decode_frames(path, limit=frames)
+    gc.collect()
+    after_decode = rss_mb()
+    setup_s, processing_s, wall_s, after_repeat, timings = [], [], [], [], []
+    for _ in range(repeat):
+        started = clock()
+        engine = LaneEngine(config, info)
+        looping = clock()
+        rows = [_stage_ms(engine.process(frame, index)) for index, frame in enumerate(decoded)]
+        done = clock()
+        setup_s.append(looping - started)
+        wall_s.append(done - looping)
+        processing_s.append(sum(map(sum, rows)) / 1e3)
+        timings += rows
+        del engine
+        gc.collect()
+        after_repeat.append(rss_mb())
+    per_stage = np.asarray(timings, dtype=np.float64)
+    per_frame = per_stage.sum(axis=1)
+    total = float(per_frame.sum())
+    count = len(decoded)
+    fps_per_repeat = tuple(count / seconds for seconds in processing_s)
+    known = [mb for mb in after_repeat if mb is not None]
+    return BenchResult(
+        input=str(path), config=config.name, width=info.width, height=info.height,
+        frames=count, repeat=repeat,
+        setup_ms=statistics.median(setup_s) * 1e3,
+        stages={stage: _stats(per_stage[:, column], total) for column, stage in enumerate(STAGES)},
+        frame=_stats(per_frame, total),
+        processing_s=tuple(processing_s),
+        fps_per_repeat=fps_per_repeat,
+        fps=statistics.median(fps_per_repeat),
+        loop_fps=statistics.median(count / seconds for seconds in wall_s),
+        memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
+                      growth_mb=known[-1] - known[0] if known else None),
+        machine=machine_info(),
+    )
+
+
+def _decode_only(path: Path | str, limit: int | None) -> None:
+    _, frames = read_frames(path, limit=limit)
+    try:
+        for _ in frames:
+            pass
+    finally:
+        frames.close()
+
+
+def _copy(path: Path | str, target: Path, config: LanetrackConfig, limit: int | None) -> None:
+    """Decode and re-encode with the encoder settings of `process`, touching no pixel."""
+    out = config.output
+    info, frames = read_frames(path, limit=limit)
+    try:
+        with VideoSink(target, info, codec=out.codec, preset=out.preset, crf=out.crf, overwrite=True) as sink:
+            for frame in frames:
+                sink.write(frame)
+    finally:
+        frames.close()
+
+
+def _seconds(action: Callable[[], None]) -> float:
+    started = time.perf_counter()
+    action()
+    return time.perf_counter() - started
+
+
+def measure_end_to_end(path: Path | str, config: LanetrackConfig, *, frames: int, process: ProcessRunner,
+                       rounds: int = END_TO_END_ROUNDS) -> EndToEnd:
+    """Time decode only, a no-processing copy and `process` on the same `frames` frames, interleaved."""
+    decode_fps, copy_fps, process_fps = [], [], []
+    with tempfile.TemporaryDirectory(prefix="lanetrack-bench-") as scratch:
+        copy_target, process_target = Path(scratch, "copy.mp4"), Path(scratch, "process.mp4")
+        for _ in range(rounds):
+            decode_fps.append(frames / _seconds(lambda: _decode_only(path, frames)))
+            copy_fps.append(frames / _seconds(lambda: _copy(path, copy_target, config, frames)))
+            process_fps.append(frames / _seconds(lambda: process(process_target)))
+    out = config.output
+    return EndToEnd(
+        frames=frames, rounds=rounds, codec=out.codec, preset=out.preset, crf=out.crf,
+        decode_fps=statistics.median(decode_fps), copy_fps=statistics.median(copy_fps),
+        process_fps=statistics.median(process_fps),
+        process_vs_copy=statistics.median(p / c for p, c in zip(process_fps, copy_fps)),
+    )
+
+
+def run_bench(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
+              repeat: int = DEFAULT_REPEAT, process: ProcessRunner | None = None,
+              rounds: int = END_TO_END_ROUNDS) -> BenchResult:
+    """Processing figures, plus the end-to-end ones when given a way to run `process`.
+
+    The decoded frames are released before the end-to-end part, so it runs in normal memory.
+    """
+    result = measure_processing(path, config, frames=frames, repeat=repeat)
+    if process is None:
+        return result
+    return replace(result, end_to_end=measure_end_to_end(path, config, frames=result.frames, process=process,
+                                                         rounds=rounds))
+
+
+def _mb(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.0f}"
+
+
+def format_table(result: BenchResult) -> str:
+    """The human-readable report (the README's "how to read `lanetrack bench`" explains it)."""
+    m, mem = result.machine, result.memory
+    libraries = ", ".join(f"{name} {version or 'missing'}" for name, version in m.libraries.items())
+    lines = [
+        f"lanetrack bench: {result.input} ({result.width}x{result.height}, config {result.config})",
+        (f"  {result.frames} frames in memory x {result.repeat} repeats, fresh engine each"
+         f" (setup {result.setup_ms:.0f} ms, not timed)"),
+        f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {m.opencv_threads} threads",
+        f"  python {m.python}, opencv {m.opencv}, ffmpeg {m.ffmpeg}, {libraries}",
+        "",
+        f"{'stage':<12}{'median ms':>11}{'p95 ms':>10}{'share':>8}",
+    ]
+    rows = [*result.stages.items(), ("frame (sum)", result.frame)]
+    lines += [f"{name:<12}{s.median_ms:>11.2f}{s.p95_ms:>10.2f}{s.share:>8.0%}" for name, s in rows]
+    per_repeat = " ".join(f"{fps:.1f}" for fps in result.fps_per_repeat)
+    growth = "n/a" if mem.growth_mb is None else f"{mem.growth_mb:+.1f}"
+    lines += [
+        "",
+        f"processing FPS {result.fps:.1f} (median of {per_repeat}); engine loop {result.loop_fps:.1f}",
+        (f"memory MiB: {_mb(mem.after_decode_mb)} after decode, peak {mem.peak_mb:.0f},"
+         f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (growth {growth})"),
+    ]
+    if (e2e := result.end_to_end) is not None:
+        lines += [
+            "",
+            (f"end to end, {e2e.frames} frames, {e2e.codec} {e2e.preset} crf {e2e.crf},"
+             f" median of {e2e.rounds} rounds:"),
+            f"  decode only       {e2e.decode_fps:8.1f} FPS",
+            f"  copy (no work)    {e2e.copy_fps:8.1f} FPS",
+            f"  process           {e2e.process_fps:8.1f} FPS = {e2e.process_vs_copy:.2f}x copy",
+        ]
+    return "\n".join(lines)

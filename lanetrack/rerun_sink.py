@@ -1,0 +1,264 @@
+"""Stream each `FrameResult` to the Rerun viewer: the images of every stage, the lane as geometry,
+the telemetry as time series and the tracker's events as a text log. The only module that
+imports `rerun`.
+
+Entity paths (stable, so a saved .rrd and a live session look the same):
+- `input/image` the input frame (half size unless raw; a static scale maps it back to input
+  pixels), `input/lane` the boundaries and `input/quad` the perspective quad, in input pixels;
+- `overlay` the annotated frame; `mask` the threshold mask; `minimap` the bird's-eye search view;
+- `metrics/*` and `timings_ms` time series with the telemetry's (rounded) values; `events` text.
+
+Frames go on a `frame` sequence timeline and a `video_time` duration timeline. Encoding and
+logging run on a write-behind thread (cv2 releases the GIL while encoding), so the frame loop
+only pays for a queue put; the queue is bounded so a slow viewer slows the loop, not memory.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import urllib.parse
+from pathlib import Path
+from typing import Any, Self
+
+import cv2
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from lanetrack.engine import STAGES, FrameResult, LaneEngine
+from lanetrack.outputs import check_target, finish, temporary_path
+from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, minimap
+
+APPLICATION_ID = "lanetrack"
+DEFAULT_GRPC_PORT = 9876  # Rerun's default, so `rerun` with no argument finds a spawned viewer
+DEFAULT_WEB_PORT = 9090
+LOOPBACK = "127.0.0.1"  # the served ports listen on all interfaces; URLs name this machine
+VIEWER_MEMORY_LIMIT = "25%"  # of system RAM; past it the viewer (or the serve buffer) drops the oldest data
+JPEG_QUALITY = 75
+INPUT_IMAGE_SCALE = 0.5  # the input frame is the secondary view: half size keeps a frame under 150 KiB
+QUAD_EDGE_SAMPLES = 16  # points per quad edge, so the edges bend with the lens
+WRITE_BEHIND_FRAMES = 4
+RADIUS_PLOT_MAX_M = 5000  # the HUD calls anything above this straight
+LINE_RADIUS_PX = 2.0
+QUAD_COLOR = (255, 200, 0)
+WARN_WORDS = ("lost", "restarted")
+_END = object()
+
+INPUT, LANE, QUAD = "input/image", "input/lane", "input/quad"
+OVERLAY, MASK, MINIMAP, EVENTS = "overlay", "mask", "minimap", "events"
+RADIUS, TIMINGS, FPS = "metrics/radius_m", "timings_ms", "metrics/fps"
+RADIUS_SERIES = ("lane", "left", "right")
+SCALAR_FIELDS = ("curvature_1pm", "offset_m", "lane_width_m", "confidence")
+METRIC_PATHS = {name: f"metrics/{name}" for name in SCALAR_FIELDS}  # one entity per telemetry field
+
+
+def _rgb(bgr: tuple[int, int, int]) -> tuple[int, int, int]:
+    return bgr[2], bgr[1], bgr[0]
+
+
+def blueprint() -> rrb.Blueprint:
+    """Overlay large (input with geometry in a tab), mini-map and mask beside it, series below."""
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.Tabs(rrb.Spatial2DView(origin=OVERLAY, name="Overlay"),
+                         rrb.Spatial2DView(origin="input", name="Input + lane geometry")),
+                rrb.Vertical(rrb.Spatial2DView(origin=MINIMAP, name="Mini-map"),
+                             rrb.Spatial2DView(origin=MASK, name="Threshold mask")),
+                column_shares=[3, 1],
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin=RADIUS, name="Radius (m)",
+                                   axis_y=rrb.ScalarAxis(range=(0, RADIUS_PLOT_MAX_M))),
+                rrb.TimeSeriesView(origin=METRIC_PATHS["curvature_1pm"], name="Curvature (1/m)"),
+                rrb.TimeSeriesView(contents=[METRIC_PATHS["offset_m"], METRIC_PATHS["lane_width_m"]],
+                                   name="Offset, lane width (m)"),
+                rrb.TimeSeriesView(origin=METRIC_PATHS["confidence"], name="Confidence",
+                                   axis_y=rrb.ScalarAxis(range=(0, 1))),
+                rrb.Tabs(rrb.TimeSeriesView(origin=TIMINGS, name="Stage ms"),
+                         rrb.TimeSeriesView(origin=FPS, name="FPS")),
+                rrb.TextLogView(origin=EVENTS, name="Events"),
+            ),
+            row_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def perspective_quad(engine: LaneEngine) -> np.ndarray:
+    """The perspective quad as a closed polyline in input pixels (through the lens)."""
+    corners = np.float64(engine.config.perspective.dst)
+    edges = [np.linspace(a, b, QUAD_EDGE_SAMPLES, endpoint=False)
+             for a, b in zip(corners, np.roll(corners, -1, axis=0))]
+    canvas = np.vstack([*edges, corners[:1]])
+    return engine.birdseye.canvas_to_input(canvas)
+
+
+def grpc_url(port: int) -> str:
+    """Where a viewer on this machine reaches the stream (or the spawned viewer) on `port`."""
+    return f"rerun+http://{LOOPBACK}:{port}/proxy"
+
+
+def web_viewer_url(grpc_port: int, web_port: int) -> str:
+    """The web viewer page, told where the stream is."""
+    return f"http://{LOOPBACK}:{web_port}/?url={urllib.parse.quote(grpc_url(grpc_port), safe='')}"
+
+
+def _scalars(values: list[float | None]) -> rr.Scalars | rr.Clear:
+    """Known values as scalars (NaN where one is unknown); all unknown clears, which gaps the plot."""
+    if all(v is None for v in values):
+        return rr.Clear(recursive=False)
+    return rr.Scalars([np.nan if v is None else v for v in values])
+
+
+def _strip(rows: np.ndarray, xs: list[float | None]) -> np.ndarray:
+    return np.array([(x, y) for x, y in zip(xs, rows) if x is not None], np.float32).reshape(-1, 2)
+
+
+class RerunSink:
+    """Send a video's frame results to Rerun, as a context manager.
+
+    Outputs can be combined: `save` an .rrd (written like the other outputs: a temporary file
+    renamed when complete, `.partial.rrd` after Ctrl+C) and at most one live target, `spawn` a desktop
+    viewer (its memory capped by `memory_limit`), `serve` a gRPC stream plus the web viewer
+    (`url` is then the page to open; the stream's buffer is capped by `memory_limit` too), or
+    `connect` to a running viewer. Leaving the context flushes everything and disconnects.
+    """
+
+    def __init__(self, engine: LaneEngine, *, save: Path | str | None = None, spawn: bool = False,
+                 serve: bool = False, connect: str | None = None, port: int = DEFAULT_GRPC_PORT,
+                 web_port: int = DEFAULT_WEB_PORT, memory_limit: str = VIEWER_MEMORY_LIMIT,
+                 jpeg_quality: int = JPEG_QUALITY, raw_images: bool = False,
+                 recording_name: str | None = None, overwrite: bool = False) -> None:
+        if spawn + serve + (connect is not None) > 1:
+            raise ValueError("choose one of spawn, serve and connect")
+        if not (save or spawn or serve or connect):
+            raise ValueError("no Rerun output: give save, spawn, serve or connect")
+        self.engine = engine
+        self.save_path = Path(save) if save else None
+        if self.save_path:
+            check_target(self.save_path, overwrite)
+        self.final_path: Path | None = None
+        self.spawn, self.serve, self.connect = spawn, serve, connect
+        self.port, self.web_port, self.memory_limit = port, web_port, memory_limit
+        self.jpeg_quality, self.raw_images = jpeg_quality, raw_images
+        self.recording_name = recording_name
+        self.url = web_viewer_url(port, web_port) if serve else None
+        self.frames_logged = 0
+        self.recording: rr.RecordingStream | None = None
+        self._queue: queue.Queue = queue.Queue(maxsize=WRITE_BEHIND_FRAMES)
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    def _sinks(self) -> list[Any]:
+        sinks: list[Any] = [rr.FileSink(temporary_path(self.save_path))] if self.save_path else []
+        if self.spawn:
+            rr.spawn(port=self.port, connect=False, memory_limit=self.memory_limit, hide_welcome_screen=True)
+            sinks.append(rr.GrpcSink(grpc_url(self.port)))
+        if self.connect:
+            sinks.append(rr.GrpcSink(self.connect))
+        if self.serve:
+            sinks.append(rr.GrpcServerSink(port=self.port, server_memory_limit=self.memory_limit))
+        return sinks
+
+    def __enter__(self) -> Self:
+        if self.save_path:
+            self.save_path.parent.mkdir(parents=True, exist_ok=True)
+        rec = rr.RecordingStream(APPLICATION_ID)
+        rec.set_sinks(*self._sinks())
+        if self.serve:
+            rr.serve_web_viewer(web_port=self.web_port, open_browser=False, connect_to=grpc_url(self.port))
+        if self.recording_name:
+            rec.send_recording_name(self.recording_name)
+        rec.send_blueprint(blueprint())
+        self.recording = rec
+        self._log_static()
+        self._thread = threading.Thread(target=self._drain, name="lanetrack-rerun", daemon=True)
+        self._thread.start()
+        return self
+
+    def _log_static(self) -> None:
+        rec = self.recording
+        scale = 1.0 if self.raw_images else INPUT_IMAGE_SCALE
+        rec.log(INPUT, rr.Transform3D(scale=[1 / scale, 1 / scale, 1]), static=True)
+        rec.log(QUAD, rr.LineStrips2D([perspective_quad(self.engine)], colors=[QUAD_COLOR],
+                                      labels=["perspective quad"], radii=LINE_RADIUS_PX / 2), static=True)
+        rec.log(RADIUS, rr.SeriesLines(names=list(RADIUS_SERIES)), static=True)
+        rec.log(TIMINGS, rr.SeriesLines(names=list(STAGES)), static=True)
+        for name, path in METRIC_PATHS.items():
+            rec.log(path, rr.SeriesLines(names=name), static=True)
+
+    def log(self, result: FrameResult, record: dict[str, Any]) -> None:
+        """Queue one frame (`record` is its telemetry, so the series equal the telemetry)."""
+        if self._error is not None:
+            raise RuntimeError(f"Rerun logging failed: {self._error}") from self._error
+        self._queue.put((result, record))
+
+    def _drain(self) -> None:
+        while (item := self._queue.get()) is not _END:
+            if self._error is None:
+                try:
+                    self._log_now(*item)
+                except Exception as exc:  # noqa: BLE001 - reported by log() and __exit__
+                    self._error = exc
+
+    def _log_now(self, result: FrameResult, record: dict[str, Any]) -> None:
+        rec = self.recording
+        rec.set_time("frame", sequence=result.index)
+        rec.set_time("video_time", duration=result.time_s)
+        if self.raw_images:
+            rec.log(INPUT, rr.Image(result.frame, color_model="BGR"))
+        else:
+            half = cv2.resize(result.frame, None, fx=INPUT_IMAGE_SCALE, fy=INPUT_IMAGE_SCALE,
+                              interpolation=cv2.INTER_AREA)
+            rec.log(INPUT, self._jpeg(half))
+        rec.log(OVERLAY, self._color(result.annotated))
+        rec.log(MASK, self._mask(result.mask))
+        view = result.minimap
+        if view is None:  # the overlay has it switched off; the viewer still shows it
+            view = minimap(result.mask, self.engine.birdseye, result.search, result.lane)
+        rec.log(MINIMAP, self._color(view))
+        strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
+        present = [i for i, strip in enumerate(strips) if len(strip) > 1]
+        rec.log(LANE, rr.LineStrips2D([strips[i] for i in present], radii=LINE_RADIUS_PX,
+                                      colors=[_rgb((LEFT_COLOR, RIGHT_COLOR)[i]) for i in present],
+                                      labels=[("left", "right")[i] for i in present]))
+        rec.log(RADIUS, _scalars([record["radius_m"], record["left_radius_m"], record["right_radius_m"]]))
+        for name, path in METRIC_PATHS.items():
+            rec.log(path, _scalars([record[name]]))
+        rec.log(TIMINGS, _scalars([record["timings_ms"].get(stage) for stage in STAGES]))
+        rec.log(FPS, _scalars([result.fps]))
+        for event in record["events"]:
+            level = rr.TextLogLevel.WARN if any(w in event for w in WARN_WORDS) else rr.TextLogLevel.INFO
+            rec.log(EVENTS, rr.TextLog(event, level=level))
+        self.frames_logged += 1
+
+    def _jpeg(self, image: np.ndarray) -> rr.EncodedImage:
+        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        if not ok:
+            raise RuntimeError("JPEG encoding failed")
+        return rr.EncodedImage(contents=data, media_type="image/jpeg")
+
+    def _color(self, image: np.ndarray) -> rr.Image | rr.EncodedImage:
+        return rr.Image(image, color_model="BGR") if self.raw_images else self._jpeg(image)
+
+    def _mask(self, mask: np.ndarray) -> rr.Image | rr.EncodedImage:
+        """A 0/255 mask as a 1-bit PNG (about 2 KB, exact), or raw 8-bit on request."""
+        if self.raw_images:
+            return rr.Image(mask, color_model="L")
+        ok, data = cv2.imencode(".png", mask, [cv2.IMWRITE_PNG_BILEVEL, 1])
+        if not ok:
+            raise RuntimeError("PNG encoding failed")
+        return rr.EncodedImage(contents=data, media_type="image/png")
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self._queue.put(_END)
+        self._thread.join()
+        self.recording.flush()
+        self.recording.disconnect()
+        failure = exc_type or (type(self._error) if self._error is not None else None)
+        if self.save_path:
+            self.final_path = finish(temporary_path(self.save_path), self.save_path, failure, self.frames_logged)
+        if self._error is not None and exc_type is None:
+            raise RuntimeError(f"Rerun logging failed: {self._error}") from self._error

@@ -1,0 +1,147 @@
+"""`lanetrack bench`: the structure and internal consistency of its figures (never their speed,
+which the command measures and the machine decides)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+from pathlib import Path
+
+import pytest
+from make_reference import SYNTHETIC_CONFIG, synthetic_frames
+
+from app.commands import bench as bench_command
+from app.errors import USER_ERRORS, UserError
+from lanetrack.bench import BenchResult, format_table, measure_processing
+from lanetrack.engine import STAGES, LaneEngine
+from lanetrack.video import VideoSink
+
+CLIP_FRAMES = 6
+BENCH_FRAMES = 4
+BENCH_REPEAT = 2
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory) -> Path:
+    """A short clip of the synthetic road, encoded like any input."""
+    info, frames = synthetic_frames(CLIP_FRAMES)
+    path = tmp_path_factory.mktemp("bench") / "synthetic.mp4"
+    with VideoSink(path, info, preset="ultrafast") as sink:
+        for frame in frames:
+            sink.write(frame)
+    return path
+
+
+@pytest.fixture(scope="module")
+def result(clip) -> BenchResult:
+    return measure_processing(clip, SYNTHETIC_CONFIG, frames=BENCH_FRAMES, repeat=BENCH_REPEAT)
+
+
+def _positive(value: float) -> bool:
+    return math.isfinite(value) and value > 0
+
+
+def check_processing(result: BenchResult, *, frames: int, repeat: int) -> None:
+    assert (result.frames, result.repeat) == (frames, repeat)
+    assert list(result.stages) == list(STAGES)
+    for stats in (*result.stages.values(), result.frame):
+        assert _positive(stats.median_ms) and _positive(stats.p95_ms)
+        assert stats.p95_ms >= stats.median_ms
+    assert math.isclose(sum(s.share for s in result.stages.values()), 1.0)
+    assert result.frame.share == pytest.approx(1.0)
+    assert len(result.processing_s) == len(result.fps_per_repeat) == repeat
+    for seconds, fps in zip(result.processing_s, result.fps_per_repeat, strict=True):
+        assert fps == pytest.approx(frames / seconds)
+    assert result.fps == statistics.median(result.fps_per_repeat)
+    assert _positive(result.loop_fps) and _positive(result.setup_ms)
+    memory = result.memory
+    assert len(memory.after_repeat_mb) == repeat
+    assert _positive(memory.peak_mb) and all(_positive(mb) for mb in memory.after_repeat_mb)
+    assert memory.growth_mb == pytest.approx(memory.after_repeat_mb[-1] - memory.after_repeat_mb[0])
+    machine = result.machine
+    assert machine.cores >= 1 and machine.usable_cores >= 1 and machine.opencv_threads >= 1
+    assert machine.opencv and machine.python and machine.libraries["numpy"]
+
+
+def test_processing_figures_are_consistent(result) -> None:
+    check_processing(result, frames=BENCH_FRAMES, repeat=BENCH_REPEAT)
+    assert result.end_to_end is None
+    assert (result.width, result.height) == SYNTHETIC_CONFIG.perspective.reference_size
+
+
+def test_each_repeat_runs_every_frame_once_through_a_fresh_engine(clip, monkeypatch) -> None:
+    engines, calls = set(), []
+    original = LaneEngine.process
+
+    def counting(engine, frame, index, time_s=None):
+        engines.add(id(engine))
+        calls.append(index)
+        return original(engine, frame, index, time_s)
+
+    monkeypatch.setattr(LaneEngine, "process", counting)
+    measure_processing(clip, SYNTHETIC_CONFIG, frames=BENCH_FRAMES, repeat=BENCH_REPEAT)
+    assert calls == list(range(BENCH_FRAMES)) * BENCH_REPEAT
+    assert len(engines) == BENCH_REPEAT
+
+
+def test_json_round_trip_and_table(result) -> None:
+    data = result.to_dict()
+    assert json.loads(json.dumps(data, allow_nan=False)) == data
+    assert json.loads(result.to_json()) == data
+    assert data["stages"]["threshold"]["median_ms"] == result.stages["threshold"].median_ms
+    table = format_table(result)
+    for label in (*STAGES, "frame", "processing FPS", "memory", "machine"):
+        assert label in table
+    assert "end to end" not in table
+
+
+def test_real_clip(udacity_clip, udacity_config) -> None:
+    check_processing(measure_processing(udacity_clip, udacity_config, frames=BENCH_FRAMES, repeat=1),
+                     frames=BENCH_FRAMES, repeat=1)
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="lanetrack")
+    bench_command.add_parser(parser.add_subparsers())
+    return parser.parse_args(["bench", *argv])
+
+
+def test_command_end_to_end_writes_json(clip, tmp_path, capsys) -> None:
+    target = tmp_path / "out" / "bench.json"
+    args = _args(str(clip), "--frames", "3", "--repeat", "1", "--end-to-end", "--json", str(target))
+    assert args.run(args) == 0
+    data = json.loads(target.read_text(encoding="utf-8"))
+    e2e = data["end_to_end"]
+    assert e2e["frames"] == data["frames"] == 3
+    for key in ("decode_fps", "copy_fps", "process_fps", "process_vs_copy"):
+        assert _positive(e2e[key])
+    assert (e2e["preset"], e2e["crf"]) == ("veryfast", 23)  # the Udacity preset's encoder settings
+    out = capsys.readouterr().out
+    assert "x copy" in out and f"wrote {target}" in out
+    assert "lanes found" not in out  # `process`'s own summary is not mixed into the table
+
+
+def test_process_runs_with_the_bench_config(clip, tmp_path) -> None:
+    output = tmp_path / "process.mp4"
+    bench_command.process_runner(_args(str(clip), "--frames", "2"))(output)
+    assert output.stat().st_size > 0
+    absent = tmp_path / "absent.toml"
+    for extra, message in ((("--set", "search.margin=-1"), "search.margin"),
+                           (("--config", str(absent)), "config file not found")):
+        with pytest.raises(USER_ERRORS, match=message):
+            bench_command.process_runner(_args(str(clip), "--frames", "2", *extra))(output)
+
+
+@pytest.mark.parametrize("option", ["--frames", "--repeat"])
+def test_counts_below_one_are_user_errors(clip, option) -> None:
+    args = _args(str(clip), option, "0")
+    with pytest.raises(UserError, match=f"{option} must be at least 1"):
+        args.run(args)
+
+
+def test_missing_input_is_a_user_error(tmp_path) -> None:
+    args = _args(str(tmp_path / "absent.mp4"), "--repeat", "1")
+    with pytest.raises(USER_ERRORS, match="not found"):
+        args.run(args)

@@ -1,0 +1,258 @@
+"""Rerun sink and `lanetrack live`: a saved recording read back with Rerun's own reader, the
+--serve stream answering on loopback and stopping cleanly, and the no-display message."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from app.commands.common import add_input_argument
+from app.commands.live import paced
+from app.commands.rerun_options import add_rerun_options, open_rerun_sink
+from app.errors import UserError
+from lanetrack.config import DEFAULT_CONFIG, PROJECT_ROOT, load_config
+from lanetrack.engine import LaneEngine
+from lanetrack.rerun_sink import (
+    EVENTS,
+    FPS,
+    INPUT,
+    INPUT_IMAGE_SCALE,
+    LANE,
+    MASK,
+    METRIC_PATHS,
+    MINIMAP,
+    OVERLAY,
+    QUAD,
+    RADIUS,
+    TIMINGS,
+    RerunSink,
+    web_viewer_url,
+)
+from lanetrack.telemetry import frame_record
+from lanetrack.video import VideoInfo, VideoSink, read_frames
+
+SIZE = (1280, 720)
+VIDEO_FPS = 25.0
+BLANK = {0, 1, 2, *range(12, 20)}  # no lines: lane unknown at the start, lost and recovered later
+N_FRAMES = 26
+REAL_CLIP = PROJECT_ROOT.parent / "shared" / "data" / "udacity" / "clips" / "project_video_first7s.mp4"
+REAL_FRAMES = 40
+MAX_KIB_PER_FRAME = 150
+STARTUP_TIMEOUT_S = 60
+STOP_TIMEOUT_S = 20
+PER_FRAME = [INPUT, LANE, OVERLAY, MASK, MINIMAP, RADIUS, TIMINGS, FPS, *METRIC_PATHS.values()]
+
+
+def road(engine: LaneEngine, index: int) -> np.ndarray:
+    """A synthetic dashcam frame: two white lines on the road plane, seen through the camera."""
+    image = np.full((SIZE[1], SIZE[0], 3), 80, np.uint8)
+    if index in BLANK:
+        return image
+    y = np.linspace(0, SIZE[1], 40)
+    for center in (320, 960):
+        x = center + 4 * np.sin(index / 5) + 1e-4 * (y - SIZE[1]) ** 2
+        outline = np.vstack([np.column_stack([x - 12, y]), np.column_stack([x + 12, y])[::-1]])
+        points = engine.birdseye.canvas_to_input(outline)
+        cv2.fillPoly(image, [np.round(points).astype(np.int32)], (255, 255, 255))
+    return image
+
+
+@pytest.fixture(scope="module")
+def engine() -> LaneEngine:
+    return LaneEngine(load_config(DEFAULT_CONFIG), VideoInfo(*SIZE, VIDEO_FPS, N_FRAMES))
+
+
+@pytest.fixture(scope="module")
+def recording(engine, tmp_path_factory):
+    """A saved recording of the synthetic clip, with the results and telemetry that went in."""
+    path = tmp_path_factory.mktemp("rrd") / "clip.rrd"
+    results = [engine.process(road(engine, i), i) for i in range(N_FRAMES)]
+    records = [frame_record(r) for r in results]
+    with RerunSink(engine, save=path, recording_name="synthetic") as sink:
+        for result, record in zip(results, records):
+            sink.log(result, record)
+    assert sink.final_path == path and sink.frames_logged == N_FRAMES
+    return path, results, records
+
+
+def read_entity(path: Path, entity: str) -> dict[str, list]:
+    """All temporal rows of one entity, sorted by frame, as {column: values} (None where a row
+    has no value for a column)."""
+    rows: list[dict] = []
+    for chunk in RrdReader(path).stream().filter(content=entity, is_static=False).to_chunks():
+        if chunk.entity_path == entity:
+            batch = chunk.to_record_batch()
+            names = [name for name in batch.schema.names if name == "frame" or ":" in name]
+            columns = {name: batch.column(name).to_pylist() for name in names}
+            rows.extend({name: values[i] for name, values in columns.items()} for i in range(batch.num_rows))
+    rows.sort(key=lambda row: row["frame"])
+    names = {name for row in rows for name in row}
+    return {name: [row.get(name) for row in rows] for name in names}
+
+
+def static_entities(path: Path) -> set[str]:
+    return {chunk.entity_path for chunk in RrdReader(path).stream().filter(is_static=True).to_chunks()}
+
+
+def test_every_entity_has_one_row_per_frame(recording):
+    path, _, _ = recording
+    for entity in PER_FRAME:
+        assert read_entity(path, f"/{entity}")["frame"] == list(range(N_FRAMES)), entity
+    assert {f"/{QUAD}", f"/{INPUT}"} <= static_entities(path)  # the quad, and the input's scale
+
+
+def test_series_equal_the_telemetry(recording):
+    path, _, records = recording
+    offset = read_entity(path, f"/{METRIC_PATHS['offset_m']}")
+    for frame, values, cleared in zip(offset["frame"], offset["Scalars:scalars"], offset["Clear:is_recursive"]):
+        expected = records[frame]["offset_m"]
+        assert (values, cleared) == (([expected], None) if expected is not None else (None, [False])), frame
+    assert any(r["offset_m"] is None for r in records) and any(r["offset_m"] is not None for r in records)
+    radius = read_entity(path, f"/{RADIUS}")["Scalars:scalars"]
+    known = [i for i, r in enumerate(records) if r["radius_m"] is not None]
+    assert [radius[i] for i in known] == [
+        [records[i]["radius_m"], records[i]["left_radius_m"], records[i]["right_radius_m"]] for i in known]
+    timings = read_entity(path, f"/{TIMINGS}")["Scalars:scalars"]
+    assert timings[5] == list(records[5]["timings_ms"].values())
+
+
+def test_events_are_logged_as_text(recording):
+    path, _, records = recording
+    events = read_entity(path, f"/{EVENTS}")
+    expected = [(r["frame"], e) for r in records for e in r["events"]]
+    assert [(frame, text) for frame, [text] in zip(events["frame"], events["TextLog:text"])] == expected
+    assert {"left line lost", "left line recovered"} <= {text for _, text in expected}
+    assert {level for [level] in events["TextLog:level"]} == {"WARN", "INFO"}
+
+
+def test_images_decode_to_what_the_pipeline_produced(recording):
+    path, results, _ = recording
+    frame = 5
+    [mask_png] = read_entity(path, f"/{MASK}")["EncodedImage:blob"][frame]
+    mask = cv2.imdecode(np.array(mask_png, np.uint8), cv2.IMREAD_GRAYSCALE)
+    np.testing.assert_array_equal(mask, results[frame].mask)  # 1-bit PNG: exact
+    [jpeg] = read_entity(path, f"/{INPUT}")["EncodedImage:blob"][frame]
+    image = cv2.imdecode(np.array(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape == (round(SIZE[1] * INPUT_IMAGE_SCALE), round(SIZE[0] * INPUT_IMAGE_SCALE), 3)
+    lane = read_entity(path, f"/{LANE}")["LineStrips2D:strips"]
+    left = np.array(lane[frame][0])
+    known = [(x, y) for x, y in zip(results[frame].left_x, results[frame].rows) if x is not None]
+    np.testing.assert_allclose(left, known, atol=1e-3)  # the telemetry's boundary, in input pixels
+    assert lane[0] == []  # no lane, no stale lines
+
+
+def test_rerun_verifies_the_file(recording):
+    path, _, _ = recording
+    check = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)],
+                           check=False, capture_output=True, text=True, timeout=STOP_TIMEOUT_S)
+    assert check.returncode == 0, check.stderr
+
+
+@pytest.mark.parametrize("error, left", [(ValueError, None), (KeyboardInterrupt, "clip.partial.rrd")])
+def test_a_failed_run_leaves_no_file_under_the_final_name(engine, tmp_path, error, left):
+    result = engine.process(road(engine, 4), 4)
+    with pytest.raises(error), RerunSink(engine, save=tmp_path / "clip.rrd") as sink:
+        sink.log(result, frame_record(result))
+        raise error
+    assert [p.name for p in tmp_path.iterdir()] == ([left] if left else [])
+
+
+@pytest.mark.skipif(not REAL_CLIP.is_file(), reason=f"real clip not present: {REAL_CLIP}")
+def test_real_clip_stays_under_the_size_budget(tmp_path):
+    path = tmp_path / "real.rrd"
+    info, frames = read_frames(REAL_CLIP, limit=REAL_FRAMES)
+    engine = LaneEngine(load_config(DEFAULT_CONFIG), info)
+    with RerunSink(engine, save=path) as sink:
+        for result in engine.run(frames):
+            sink.log(result, frame_record(result))
+    assert path.stat().st_size / REAL_FRAMES / 1024 < MAX_KIB_PER_FRAME
+
+
+def rerun_args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    add_input_argument(parser)
+    add_rerun_options(parser)
+    parser.add_argument("--overwrite", action="store_true")
+    return parser.parse_args(["clip.mp4", *argv])
+
+
+@pytest.fixture
+def headless(monkeypatch):
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+
+
+def test_live_without_display_says_what_to_do(engine, headless):
+    with pytest.raises(UserError, match="--serve.*--save"):
+        open_rerun_sink(rerun_args(), engine, spawn_by_default=True)
+
+
+def test_headless_save_records_only_and_process_needs_a_flag(engine, headless, tmp_path):
+    sink = open_rerun_sink(rerun_args("--save", str(tmp_path / "a.rrd")), engine, spawn_by_default=True)
+    assert sink.save_path == tmp_path / "a.rrd" and not (sink.spawn or sink.serve or sink.connect)
+    assert open_rerun_sink(rerun_args(), engine) is None
+
+
+def test_paced_keeps_the_frame_rate_without_bursts():
+    fps, count = 50.0, 6
+    started = time.perf_counter()
+    assert list(paced(range(count), fps)) == list(range(count))
+    assert time.perf_counter() - started >= (count - 1) / fps * 0.95
+    stamps = []
+    for _ in paced(range(3), fps):
+        time.sleep(3 / fps)  # a slow consumer: no catching up afterwards
+        stamps.append(time.perf_counter())
+    assert np.diff(stamps).min() >= 3 / fps * 0.95
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def answers(port: int) -> bool:
+    with socket.socket() as client:
+        client.settimeout(1)
+        return client.connect_ex(("127.0.0.1", port)) == 0
+
+
+def test_live_serve_answers_on_loopback_and_stops_cleanly(engine, tmp_path):
+    clip = tmp_path / "clip.mp4"
+    with VideoSink(clip, engine.info) as sink:
+        for i in range(3, 9):
+            sink.write(road(engine, i))
+    grpc_port, web_port = free_port(), free_port()
+    live = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "live", str(clip), "--fast", "--serve",
+         "--port", str(grpc_port), "--web-port", str(web_port)],
+        cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        lines = []
+        deadline = time.monotonic() + STARTUP_TIMEOUT_S
+        while not any("still serving" in line for line in lines) and time.monotonic() < deadline:
+            lines.append(live.stdout.readline())
+        assert any(web_viewer_url(grpc_port, web_port) in line for line in lines), lines
+        assert answers(grpc_port)
+        with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=5) as page:
+            assert page.status == 200
+        live.send_signal(signal.SIGINT)
+        output, _ = live.communicate(timeout=STOP_TIMEOUT_S)
+    finally:
+        live.kill()
+    assert live.returncode == 0, output
+    assert "stopped serving" in output and "6 frames streamed" in output
+    assert not answers(grpc_port)
