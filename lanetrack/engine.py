@@ -14,11 +14,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lanetrack.birdseye import Birdseye, build_birdseye, curve_in_input, quad_rows, x_at_rows
+from lanetrack.birdseye import Birdseye, build_birdseye, quad_rows, x_at_rows
 from lanetrack.camera import CalibrationError, CameraModel
 from lanetrack.config import LanetrackConfig
 from lanetrack.line import LaneEstimate, LaneTracker
-from lanetrack.overlay import draw_hud, draw_lane, minimap, place_minimap
+from lanetrack.overlay import boundary_curves, draw_hud, draw_lane, minimap, place_minimap
 from lanetrack.search import SearchResult
 from lanetrack.threshold import lane_mask
 from lanetrack.video import VideoInfo, read_frames
@@ -90,9 +90,10 @@ class LaneEngine:
         search = self.tracker.search(mask)
         marks.append(clock())
         lane = self.tracker.update(search)
-        left_x, right_x = self._boundaries(lane)
+        curves = boundary_curves(self.birdseye, lane.left, lane.right, "input") if lane.detected else None
+        left_x, right_x = self._boundaries(curves)
         marks.append(clock())
-        annotated, view = self._annotate(frame, mask, search, lane)
+        annotated, view = self._annotate(frame, mask, search, lane, curves)
         marks.append(clock())
         timings = {stage: (b - a) * 1e3 for stage, a, b in zip(STAGES, marks, marks[1:])}
         elapsed = marks[-1] - marks[0]
@@ -106,27 +107,29 @@ class LaneEngine:
             timings_ms=timings, fps=self._fps,
         )
 
-    def _boundaries(self, lane: LaneEstimate) -> tuple[list[float | None], list[float | None]]:
-        """Boundary x at the telemetry rows, in input-image pixels."""
-        if not lane.detected:
+    def _boundaries(self, curves: tuple[np.ndarray, np.ndarray] | None) -> tuple[list, list]:
+        """Boundary x at the telemetry rows, in input-image pixels (None where unknown)."""
+        if curves is None:
             unknown = [None] * len(self.rows)
             return unknown, list(unknown)
-        return (x_at_rows(curve_in_input(self.birdseye, lane.left), self.rows),
-                x_at_rows(curve_in_input(self.birdseye, lane.right), self.rows))
+        return x_at_rows(curves[0], self.rows), x_at_rows(curves[1], self.rows)
 
-    def _annotate(self, frame: np.ndarray, mask: np.ndarray, search: SearchResult,
-                  lane: LaneEstimate) -> tuple[np.ndarray, np.ndarray | None]:
+    def _annotate(self, frame: np.ndarray, mask: np.ndarray, search: SearchResult, lane: LaneEstimate,
+                  curves: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray | None]:
         cfg = self.config.overlay
         if self._undistort_maps is not None:
             image = cv2.remap(frame, *self._undistort_maps, cv2.INTER_LINEAR)
+            if curves is not None:
+                curves = boundary_curves(self.birdseye, lane.left, lane.right, "undistorted")
         else:
             image = frame.copy()
-        draw_lane(image, self.birdseye, lane, cfg)
-        view = minimap(mask, self.birdseye, search, lane) if cfg.minimap else None
+        if curves is not None:
+            draw_lane(image, *curves, cfg)
+        view = minimap(mask, self.birdseye, search, lane, cfg.minimap_width) if cfg.minimap else None
         if cfg.hud:
             draw_hud(image, lane, self._fps)
         if view is not None:
-            place_minimap(image, view, cfg.minimap_width)
+            place_minimap(image, view)
         return image, view
 
     def run(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:

@@ -27,16 +27,13 @@ WINDOW_COLOR, BAND_COLOR, FIT_COLOR = (0, 255, 0), (0, 120, 0), (0, 255, 255)
 STATUS_COLORS = {"predicted": (0, 200, 255), "none": (0, 0, 255)}
 
 
-def lane_polygons(birdseye: Birdseye, left: np.ndarray, right: np.ndarray,
-                  canvas: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Left boundary, right boundary and lane polygon in `canvas` ("input" or "undistorted") pixels."""
+def boundary_curves(birdseye: Birdseye, left: np.ndarray, right: np.ndarray,
+                    canvas: str) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right boundary polylines in `canvas` ("input" or "undistorted") pixels."""
     if canvas == "input":
-        left_pts, right_pts = curve_in_input(birdseye, left), curve_in_input(birdseye, right)
-    else:
-        left_pts = birdseye.canvas_to_undistorted(curve_in_canvas(birdseye, left))
-        right_pts = birdseye.canvas_to_undistorted(curve_in_canvas(birdseye, right))
-    polygon = np.vstack([left_pts, right_pts[::-1]])
-    return left_pts, right_pts, polygon
+        return curve_in_input(birdseye, left), curve_in_input(birdseye, right)
+    return (birdseye.canvas_to_undistorted(curve_in_canvas(birdseye, left)),
+            birdseye.canvas_to_undistorted(curve_in_canvas(birdseye, right)))
 
 
 @lru_cache(maxsize=4)
@@ -64,12 +61,9 @@ def fill_lane(image: np.ndarray, polygon: np.ndarray, color: tuple[int, int, int
     cv2.copyTo(tinted, stencil, roi)
 
 
-def draw_lane(image: np.ndarray, birdseye: Birdseye, estimate: LaneEstimate, cfg: OverlayConfig) -> None:
-    """Lane area and boundaries onto `image` (in place), in the config's canvas."""
-    if not estimate.detected:
-        return
-    left_pts, right_pts, polygon = lane_polygons(birdseye, estimate.left, estimate.right, cfg.canvas)
-    fill_lane(image, polygon, cfg.lane_color, cfg.alpha)
+def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, cfg: OverlayConfig) -> None:
+    """Lane area and boundaries (polylines in the image's own pixels) onto `image`, in place."""
+    fill_lane(image, np.vstack([left_pts, right_pts[::-1]]), cfg.lane_color, cfg.alpha)
     for points, color in ((left_pts, LEFT_COLOR), (right_pts, RIGHT_COLOR)):
         cv2.polylines(image, [np.round(points).astype(np.int32)], False, color, cfg.line_thickness, cv2.LINE_AA)
 
@@ -110,14 +104,16 @@ def draw_hud(image: np.ndarray, estimate: LaneEstimate, fps: float | None) -> No
         cv2.putText(image, text, origin, FONT, HUD_SCALE, color, 2, cv2.LINE_AA)
 
 
-def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate: LaneEstimate) -> np.ndarray:
-    """The bird's-eye mask at work size with the search (windows or band), pixels and fits."""
-    view = cv2.cvtColor(mask // 3, cv2.COLOR_GRAY2BGR)
-    scale = birdseye.work_scale
+def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate: LaneEstimate,
+            width: int) -> np.ndarray:
+    """The bird's-eye mask, `width` px wide, with the search (windows or band), its pixels and fits."""
+    scale = width / birdseye.canvas_size[0]
+    height = round(birdseye.canvas_size[1] * scale)
+    view = cv2.cvtColor(cv2.resize(mask, (width, height), interpolation=cv2.INTER_AREA) // 3, cv2.COLOR_GRAY2BGR)
     for pixels, color in ((search.left_pixels, LEFT_COLOR), (search.right_pixels, RIGHT_COLOR)):
         if len(pixels):
-            cols = np.clip(((pixels.x + 0.5) * scale).astype(np.intp), 0, view.shape[1] - 1)
-            rows = np.clip(((pixels.y + 0.5) * scale).astype(np.intp), 0, view.shape[0] - 1)
+            cols = np.clip(((pixels.x + 0.5) * scale).astype(np.intp), 0, width - 1)
+            rows = np.clip(((pixels.y + 0.5) * scale).astype(np.intp), 0, height - 1)
             view[rows, cols] = color
     for window in search.windows:
         p0 = (round(window.x_low * scale), round(window.y_low * scale))
@@ -140,12 +136,11 @@ def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate
     return view
 
 
-def place_minimap(image: np.ndarray, view: np.ndarray, width: int) -> None:
-    """Paste the mini-map, resized to `width`, in the top-right corner (in place)."""
-    height = round(view.shape[0] * width / view.shape[1])
-    if height + HUD_MARGIN > image.shape[0] or width + HUD_MARGIN > image.shape[1]:
+def place_minimap(image: np.ndarray, view: np.ndarray) -> None:
+    """Paste the mini-map in the top-right corner (in place), if the frame is large enough."""
+    height, width = view.shape[:2]
+    if height + 2 * HUD_MARGIN > image.shape[0] or width + 2 * HUD_MARGIN > image.shape[1]:
         return
-    small = cv2.resize(view, (width, height), interpolation=cv2.INTER_AREA)
     x0 = image.shape[1] - width - HUD_MARGIN
-    image[HUD_MARGIN : HUD_MARGIN + height, x0 : x0 + width] = small
+    image[HUD_MARGIN : HUD_MARGIN + height, x0 : x0 + width] = view
     cv2.rectangle(image, (x0 - 1, HUD_MARGIN - 1), (x0 + width, HUD_MARGIN + height), WHITE, 1)

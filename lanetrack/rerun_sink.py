@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import queue
 import threading
-import urllib.parse
 from pathlib import Path
 from typing import Any, Self
 
@@ -29,13 +28,16 @@ import rerun.blueprint as rrb
 from lanetrack.engine import STAGES, FrameResult, LaneEngine
 from lanetrack.outputs import check_target, finish, temporary_path
 from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, minimap
+from lanetrack.rerun_settings import (
+    DEFAULT_GRPC_PORT,
+    DEFAULT_WEB_PORT,
+    JPEG_QUALITY,
+    VIEWER_MEMORY_LIMIT,
+    grpc_url,
+    web_viewer_url,
+)
 
 APPLICATION_ID = "lanetrack"
-DEFAULT_GRPC_PORT = 9876  # Rerun's default, so `rerun` with no argument finds a spawned viewer
-DEFAULT_WEB_PORT = 9090
-LOOPBACK = "127.0.0.1"  # the served ports listen on all interfaces; URLs name this machine
-VIEWER_MEMORY_LIMIT = "25%"  # of system RAM; past it the viewer (or the serve buffer) drops the oldest data
-JPEG_QUALITY = 75
 INPUT_IMAGE_SCALE = 0.5  # the input frame is the secondary view: half size keeps a frame under 150 KiB
 QUAD_EDGE_SAMPLES = 16  # points per quad edge, so the edges bend with the lens
 WRITE_BEHIND_FRAMES = 4
@@ -93,16 +95,6 @@ def perspective_quad(engine: LaneEngine) -> np.ndarray:
              for a, b in zip(corners, np.roll(corners, -1, axis=0))]
     canvas = np.vstack([*edges, corners[:1]])
     return engine.birdseye.canvas_to_input(canvas)
-
-
-def grpc_url(port: int) -> str:
-    """Where a viewer on this machine reaches the stream (or the spawned viewer) on `port`."""
-    return f"rerun+http://{LOOPBACK}:{port}/proxy"
-
-
-def web_viewer_url(grpc_port: int, web_port: int) -> str:
-    """The web viewer page, told where the stream is."""
-    return f"http://{LOOPBACK}:{web_port}/?url={urllib.parse.quote(grpc_url(grpc_port), safe='')}"
 
 
 def _scalars(values: list[float | None]) -> rr.Scalars | rr.Clear:
@@ -217,7 +209,8 @@ class RerunSink:
         rec.log(MASK, self._mask(result.mask))
         view = result.minimap
         if view is None:  # the overlay has it switched off; the viewer still shows it
-            view = minimap(result.mask, self.engine.birdseye, result.search, result.lane)
+            view = minimap(result.mask, self.engine.birdseye, result.search, result.lane,
+                           self.engine.config.overlay.minimap_width)
         rec.log(MINIMAP, self._color(view))
         strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
         present = [i for i, strip in enumerate(strips) if len(strip) > 1]

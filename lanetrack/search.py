@@ -97,9 +97,25 @@ def fit_line(pixels: LinePixels, scale: float, min_support_px: float) -> LineFit
     y_span = float(y[-1] - y[0])
     if y_span < 1.0:
         return None
-    coeffs, residuals, *_ = np.polyfit(y, pixels.x.astype(np.float64), 2, full=True)
-    rms = float(np.sqrt(residuals[0] / len(y))) if len(residuals) else 0.0
+    coeffs = _least_squares_quadratic(y, pixels.x.astype(np.float64))
+    rms = float(np.sqrt(np.mean(np.square(evaluate(coeffs, y) - pixels.x))))
     return LineFit(coeffs, support, rms, y_span)
+
+
+FIT_Y_UNIT = 720.0  # rows are divided by this before forming the normal equations (conditioning)
+
+
+def _least_squares_quadratic(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(A, B, C) minimizing sum (A y^2 + B y + C - x)^2: the 3x3 normal equations, which cost a
+    few dot products instead of an SVD (np.polyfit), on rows scaled to about 0..1."""
+    t = y / FIT_Y_UNIT
+    t2 = t * t
+    n, s1, s2 = float(len(t)), t.sum(), t2.sum()
+    s3, s4 = t2 @ t, t2 @ t2
+    normal = np.array([[s4, s3, s2], [s3, s2, s1], [s2, s1, n]])
+    rhs = np.array([t2 @ x, t @ x, x.sum()])
+    a, b, c = np.linalg.solve(normal, rhs)
+    return np.array([a / FIT_Y_UNIT**2, b / FIT_Y_UNIT, c])
 
 
 def line_bases(mask: np.ndarray, scale: float, cfg: SearchConfig, lane_center_x: float) -> tuple[float, float]:

@@ -18,15 +18,53 @@ import numpy as np
 from lanetrack.config import ThresholdConfig
 
 MASK_ON = 255
+FULL_LAB_FRACTION = 0.3  # above this share of candidates, converting the whole image is cheaper
+# Generated exhaustively over all 2^24 colors with OpenCV's 8-bit BGR->LAB (the test
+# tests/test_threshold.py::test_yellow_chroma_floor_is_exact regenerates and checks it): a color
+# whose LAB b is at least 128 + i has max(R, G) - B of at least YELLOW_CHROMA_FLOOR[i], so
+# pixels below the floor cannot pass the yellow test and are never converted to LAB.
+YELLOW_CHROMA_FLOOR = (  # LAB b lower bound 128 + i -> least max(R, G) - B of any such color
+    0, 1, 1, 4, 5, 7, 8, 9, 11, 12, 13, 15, 17, 19, 20, 22,
+    23, 26, 27, 28, 31, 33, 34, 36, 38, 40, 42, 44, 46, 48, 51, 53,
+    55, 57, 60, 62, 64, 66, 69, 71, 73, 76, 78, 80, 83, 85, 88, 90,
+    93, 95, 98, 100, 102, 105, 107, 110, 112, 115, 118, 120, 123, 125, 128, 131,
+    133, 136, 138, 141, 144, 146, 149, 152, 154, 157, 160, 163, 165, 168, 171, 174,
+    177, 180, 183, 186, 189, 193, 196, 201, 205, 209, 214, 219, 225, 232, 241, 255,
+    255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255,
+    255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255,
+)
 
 
 def _in_range(channel: np.ndarray, bounds: tuple[int, int]) -> np.ndarray:
     return cv2.inRange(channel, int(bounds[0]), int(bounds[1]))
 
 
+def yellow_floor(lab_b_low: int) -> int:
+    """Least max(R, G) - B of any color whose LAB b is at least `lab_b_low` (0: no bound)."""
+    return YELLOW_CHROMA_FLOOR[lab_b_low - 128] if lab_b_low >= 128 else 0
+
+
 def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
-    """Yellow paint by LAB b; it stays yellow on pale concrete, where its lightness does not stand out."""
-    return _in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b)
+    """Yellow paint by LAB b; it stays yellow on pale concrete, where its lightness does not stand out.
+
+    LAB is computed only for pixels that can be yellow enough (max(R, G) - B at the exact floor
+    of YELLOW_CHROMA_FLOOR), which on a road is a few percent of the image; the result is the
+    same as converting every pixel.
+    """
+    floor = yellow_floor(cfg.lab_b[0])
+    blue, green, red = cv2.split(bgr)
+    candidates = cv2.compare(cv2.subtract(cv2.max(green, red), blue), floor, cv2.CMP_GE)
+    if floor == 0 or cv2.countNonZero(candidates) > FULL_LAB_FRACTION * candidates.size:
+        return _in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b)
+    mask = np.zeros(bgr.shape[:2], np.uint8)
+    points = cv2.findNonZero(candidates)
+    if points is None:
+        return mask
+    cols, rows = points.reshape(-1, 2).T
+    lab = cv2.cvtColor(bgr[rows, cols].reshape(-1, 1, 3), cv2.COLOR_BGR2LAB)
+    inside = _in_range(lab[:, 0, 2], cfg.lab_b).ravel() > 0
+    mask[rows[inside], cols[inside]] = MASK_ON
+    return mask
 
 
 def bright_mask(hls: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
@@ -46,22 +84,24 @@ def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.
 def gradient_mask(lightness: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     """Pixels with a strong, near-vertical edge (uint8 0/255) on the lightness channel.
 
-    Gradients are scaled so that 255 is the largest possible response of the kernel, which
-    keeps thresholds independent of the kernel size and of the frame's contrast.
+    Thresholds are given with 255 as the largest possible response of the kernel (so they do
+    not depend on the kernel size); they are converted to raw int16 Sobel units once, and every
+    test runs as an OpenCV compare on int16/float32 arrays.
     """
     k = cfg.sobel_kernel
     kx, ky = cv2.getDerivKernels(1, 0, k)
-    full_scale = 255.0 * float(np.abs(kx).sum() / 2 * np.abs(ky).sum())
-    gx = cv2.Sobel(lightness, cv2.CV_32F, 1, 0, ksize=k, scale=255.0 / full_scale)
-    gy = cv2.Sobel(lightness, cv2.CV_32F, 0, 1, ksize=k, scale=255.0 / full_scale)
-    ax, ay = np.abs(gx), np.abs(gy)
-    sobel_x = (ax >= cfg.sobel_x[0]) & (ax <= cfg.sobel_x[1])
-    magnitude = cv2.magnitude(gx, gy)
-    strong = (magnitude >= cfg.magnitude[0]) & (magnitude <= cfg.magnitude[1])
+    per_level = float(np.abs(kx).sum() / 2 * np.abs(ky).sum())  # raw units per threshold level
+    gx = cv2.Sobel(lightness, cv2.CV_16S, 1, 0, ksize=k)
+    gy = cv2.Sobel(lightness, cv2.CV_16S, 0, 1, ksize=k)
+    abs_x, abs_y = cv2.absdiff(gx, 0).astype(np.float32), cv2.absdiff(gy, 0).astype(np.float32)
+    sobel_x = cv2.inRange(abs_x, cfg.sobel_x[0] * per_level, cfg.sobel_x[1] * per_level)
+    magnitude = cv2.magnitude(abs_x, abs_y)
+    strong = cv2.inRange(magnitude, cfg.magnitude[0] * per_level, cfg.magnitude[1] * per_level)
     low, high = np.tan(cfg.direction[0]), np.tan(min(cfg.direction[1], np.pi / 2 - 1e-6))
-    direction = (ay >= low * ax) & (ay <= high * ax)
-    lit = lightness >= cfg.gradient_min_lightness
-    return ((sobel_x | strong) & direction & lit).view(np.uint8) * np.uint8(MASK_ON)
+    direction = cv2.compare(abs_y, abs_x * np.float32(low), cv2.CMP_GE) & cv2.compare(
+        abs_y, abs_x * np.float32(high), cv2.CMP_LE)
+    lit = cv2.compare(lightness, cfg.gradient_min_lightness, cv2.CMP_GE)
+    return (sobel_x | strong) & direction & lit
 
 
 def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> np.ndarray:

@@ -101,7 +101,11 @@ def test_ctrl_c_leaves_a_playable_partial_video(tmp_path):
     out = tmp_path / "long.mp4"
     process = subprocess.Popen([sys.executable, "-m", "lanetrack", "process", str(SAMPLE), "-o", str(out), "--quiet"],
                                cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6)
+    deadline = time.monotonic() + 120
+    while not any(p.stat().st_size > 0 for p in tmp_path.glob(".long.*.tmp.mp4")):  # encoding has begun
+        assert process.poll() is None and time.monotonic() < deadline, "process never started writing"
+        time.sleep(0.2)
+    time.sleep(1.0)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 130, stderr

@@ -8,18 +8,21 @@ import socket
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from app.errors import UserError
 from lanetrack.engine import LaneEngine
-from lanetrack.rerun_sink import (
+from lanetrack.rerun_settings import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
     JPEG_QUALITY,
     LOOPBACK,
     VIEWER_MEMORY_LIMIT,
-    RerunSink,
     grpc_url,
 )
+
+if TYPE_CHECKING:
+    from lanetrack.rerun_sink import RerunSink
 
 SERVE_POLL_S = 0.5
 
@@ -71,6 +74,8 @@ def open_rerun_sink(args: argparse.Namespace, engine: LaneEngine, *,
         spawn = False  # headless with --save: record only
     if not (spawn or live_target or args.save):
         return None
+    from lanetrack.rerun_sink import RerunSink  # rerun-sdk takes seconds to import: only when asked
+
     sink = RerunSink(
         engine, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
         web_port=args.web_port, memory_limit=args.memory_limit, jpeg_quality=args.jpeg_quality,
