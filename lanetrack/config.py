@@ -62,6 +62,10 @@ class ThresholdConfig(StageConfig):
     gradient_min_lightness: int = Field(60, ge=0, le=255)
     ridge_width: int = Field(80, ge=3, description="canvas px of road a line must be lighter than")
     ridge_contrast: int = Field(15, ge=0, le=255, description="how much lighter (HLS L levels)")
+    ridge_alone_contrast: int | None = Field(
+        20, ge=0, le=255, description="a ridge this strong (along the line) counts alone, for worn paint; null: off"
+    )
+    max_line_width: int = Field(60, ge=3, description="canvas px; wider yellow regions are blobs, not paint")
 
     @field_validator("hls_s", "hls_l", "lab_b", "sobel_x", "magnitude")
     @classmethod
@@ -106,6 +110,7 @@ class SearchConfig(StageConfig):
     minpix: int = Field(50, ge=1, description="pixels that recenter a window")
     look_ahead_margin: int = Field(80, ge=5)
     min_fit_pixels: int = Field(200, ge=3, description="fewer pixels than this is no fit")
+    min_fit_span: int = Field(120, ge=1, description="rows a line must span to fit its own curvature")
 
 
 class TrackingConfig(StageConfig):

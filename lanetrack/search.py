@@ -89,17 +89,51 @@ def mask_pixels(mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]
 
 def fit_line(pixels: LinePixels, scale: float, min_support_px: float) -> LineFit | None:
     """Least-squares x = A y^2 + B y + C, or None with less support than `min_support_px`
-    (canvas pixels) or no vertical extent."""
-    support = len(pixels) / scale**2
-    if len(pixels) < 3 or support < min_support_px:
-        return None
-    y = pixels.y.astype(np.float64)
-    y_span = float(y[-1] - y[0])
-    if y_span < 1.0:
-        return None
-    coeffs = _least_squares_quadratic(y, pixels.x.astype(np.float64))
-    rms = float(np.sqrt(np.mean(np.square(evaluate(coeffs, y) - pixels.x))))
-    return LineFit(coeffs, support, rms, y_span)
+    (canvas pixels) or no vertical extent.
+
+    When the pixels scatter (rms above OUTLIER_TRIGGER_PX, e.g. a shadow fragment inside a
+    window), those farther than OUTLIER_SIGMAS rms from the curve are dropped and the curve is
+    fitted again once: a trimmed least squares that keeps one blob from bending the line.
+    """
+    y, x = pixels.y.astype(np.float64), pixels.x.astype(np.float64)
+    for attempt in range(2):
+        support = len(y) / scale**2
+        if len(y) < 3 or support < min_support_px or y[-1] - y[0] < 1.0:
+            return None
+        coeffs = _least_squares_quadratic(y, x)
+        residual = x - evaluate(coeffs, y)
+        rms = float(np.sqrt(np.mean(np.square(residual))))
+        if rms <= OUTLIER_TRIGGER_PX or attempt == 1:
+            return LineFit(coeffs, support, rms, float(y[-1] - y[0]))
+        inliers = np.abs(residual) <= OUTLIER_SIGMAS * rms
+        y, x = y[inliers], x[inliers]
+    raise AssertionError("unreachable")
+
+
+OUTLIER_TRIGGER_PX = 12.0  # fits scattering more than this (canvas px rms) are refitted on inliers
+OUTLIER_SIGMAS = 1.5
+def fit_pair(left: LinePixels, right: LinePixels, scale: float,
+             cfg: SearchConfig) -> tuple[LineFit | None, LineFit | None]:
+    """Fit both lines; a line whose pixels span fewer than `min_fit_span` rows (one dash, say)
+    cannot fix its own curvature and heading, so it takes them from the other line (lane lines
+    are parallel) and fits only its position."""
+    fits = [fit_line(left, scale, cfg.min_fit_pixels), fit_line(right, scale, cfg.min_fit_pixels)]
+    for index, pixels in enumerate((left, right)):
+        fit, partner = fits[index], fits[1 - index]
+        if fit is not None and fit.y_span < cfg.min_fit_span:
+            fits[index] = None
+            if partner is not None and partner.y_span >= cfg.min_fit_span:
+                fits[index] = fit_offset(pixels, partner.coeffs, fit.support_px)
+    return fits[0], fits[1]
+
+
+def fit_offset(pixels: LinePixels, shape: np.ndarray, support_px: float) -> LineFit:
+    """The curve `shape` shifted sideways to fit `pixels` best (least squares in C only)."""
+    y, x = pixels.y.astype(np.float64), pixels.x.astype(np.float64)
+    bend = evaluate(np.array([shape[0], shape[1], 0.0]), y)
+    coeffs = np.array([shape[0], shape[1], float(np.mean(x - bend))])
+    rms = float(np.sqrt(np.mean(np.square(x - evaluate(coeffs, y)))))
+    return LineFit(coeffs, support_px, rms, float(y[-1] - y[0]))
 
 
 FIT_Y_UNIT = 720.0  # rows are divided by this before forming the normal equations (conditioning)
@@ -157,8 +191,7 @@ def sliding_window_search(mask: np.ndarray, scale: float, cfg: SearchConfig, can
     pixels = {side: _gather(xs, ys, chosen[side]) for side in chosen}
     return SearchResult(
         "sliding_window",
-        fit_line(pixels["left"], scale, cfg.min_fit_pixels),
-        fit_line(pixels["right"], scale, cfg.min_fit_pixels),
+        *fit_pair(pixels["left"], pixels["right"], scale, cfg),
         pixels["left"], pixels["right"], tuple(windows),
     )
 
@@ -176,8 +209,7 @@ def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
         pixels[side] = LinePixels(xs[near], ys[near])
     return SearchResult(
         "look_ahead",
-        fit_line(pixels["left"], scale, cfg.min_fit_pixels),
-        fit_line(pixels["right"], scale, cfg.min_fit_pixels),
+        *fit_pair(pixels["left"], pixels["right"], scale, cfg),
         pixels["left"], pixels["right"],
         band_fits=(left, right), band_margin=float(cfg.look_ahead_margin),
     )

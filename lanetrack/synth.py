@@ -79,6 +79,7 @@ TREE_ELEVATION_RAD = (0.01, 0.06)
 VIGNETTE = 0.25  # brightness lost in the image corners
 OPTICS_BLUR_SIGMA_PX = 0.6  # at 1280x720, scaled with the width
 GLASS = np.array([0.55, 0.9])  # window band, fractions of the body height
+NEAR_PLANE_M = 1.0  # vehicle faces closer than this to the camera plane are not drawn
 EDGE_SUBDIVISIONS = 6  # straight box edges bend through the lens
 REFERENCE_WIDTH_PX = 1280
 NOISE_BANK_HEIGHTS = 3  # noise buffer height in frames
@@ -489,7 +490,10 @@ class Renderer:
             for axis, quad in faces:
                 edges = [quad[i] + (quad[(i + 1) % 4] - quad[i]) * f
                          for i in range(4) for f in np.linspace(0, 1, EDGE_SUBDIVISIONS, endpoint=False)]
-                poly = np.round(self._project(np.array(edges)) * (1 << shift)).astype(np.int32)
+                edges = np.array(edges)
+                if edges[:, 2].min() < NEAR_PLANE_M:  # a face reaching beside/behind the camera
+                    continue
+                poly = np.round(self._project(edges) * (1 << shift)).astype(np.int32)
                 shade = {0: 0.55, 1: 0.8, 2: 1.0}[axis]  # ends, sides, roof
                 color = tuple(int(255 * c * shade) for c in vehicle.color)
                 cv2.fillPoly(image, [poly], color, cv2.LINE_AA, shift)

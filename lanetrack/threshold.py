@@ -18,6 +18,7 @@ import numpy as np
 from lanetrack.config import ThresholdConfig
 
 MASK_ON = 255
+RIDGE_ALONE_SMOOTHING_PX = 24  # canvas rows: worn paint persists along the line, speckle does not
 FULL_LAB_FRACTION = 0.3  # above this share of candidates, converting the whole image is cheaper
 # Generated exhaustively over all 2^24 colors with OpenCV's 8-bit BGR->LAB (the test
 # tests/test_threshold.py::test_yellow_chroma_floor_is_exact regenerates and checks it): a color
@@ -74,11 +75,25 @@ def bright_mask(hls: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     return _in_range(lightness, cfg.hls_l) | saturated
 
 
-def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
-    """Pixels lighter than the horizontal mean around them by `ridge_contrast`."""
-    width = max(3, round(cfg.ridge_width * scale) | 1)
-    surround = cv2.blur(lightness, (width, 1))
-    return cv2.compare(cv2.subtract(lightness, surround), cfg.ridge_contrast, cv2.CMP_GE)
+def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float, *,
+               contrast: int | None = None) -> np.ndarray:
+    """Pixels lighter by `contrast` (default `ridge_contrast`) than the road on BOTH sides.
+
+    The road beside a pixel is the mean lightness of a strip `ridge_width / 2` wide starting
+    `max_line_width` away on each side (so a pixel anywhere inside a line compares with road,
+    not paint); taking the lighter side makes a one-sided step, such as a shadow edge or the
+    border of a concrete patch, fail, while a painted stripe passes.
+    """
+    side = max(1, round(cfg.ridge_width * scale / 2))
+    gap = max(1, round(cfg.max_line_width * scale))
+    strip = cv2.blur(lightness, (side, 1), borderType=cv2.BORDER_REPLICATE)
+    reach = gap + side // 2
+    padded = cv2.copyMakeBorder(strip, 0, 0, reach, reach, cv2.BORDER_REPLICATE)
+    width = lightness.shape[1]
+    left, right = padded[:, : width], padded[:, 2 * reach :]
+    road = cv2.max(left, right)
+    level = cfg.ridge_contrast if contrast is None else contrast
+    return cv2.compare(cv2.subtract(lightness, road), level, cv2.CMP_GE)
 
 
 def gradient_mask(lightness: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
@@ -114,5 +129,18 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
         raise ValueError(f"expected a BGR uint8 image, got shape {bgr.shape} dtype {bgr.dtype}")
     hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
     lightness = hls[..., 1]
+    ridge = ridge_mask(lightness, cfg, scale)
     candidates = bright_mask(hls, cfg) | gradient_mask(lightness, cfg)
-    return yellow_mask(bgr, cfg) | (candidates & ridge_mask(lightness, cfg, scale))
+    if cfg.ridge_alone_contrast is not None:
+        along = max(1, round(RIDGE_ALONE_SMOOTHING_PX * scale))
+        smoothed = cv2.blur(lightness, (1, along), borderType=cv2.BORDER_REPLICATE)
+        candidates |= ridge_mask(smoothed, cfg, scale, contrast=cfg.ridge_alone_contrast)
+    return line_width_only(yellow_mask(bgr, cfg), cfg, scale) | (candidates & ridge)
+
+
+def line_width_only(mask: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
+    """Drop the parts of a mask wider than `max_line_width` (canvas px): a yellow car or a sign
+    is a blob, paint is a stripe. A horizontal opening keeps exactly the wide parts."""
+    width = max(3, round(cfg.max_line_width * scale) | 1)
+    wide = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (width, 1)))
+    return cv2.subtract(mask, wide)

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from lanetrack.config import SearchConfig, ThresholdConfig
+from lanetrack.config import SearchConfig, ThresholdConfig, TrackingConfig
 from lanetrack.measure import measure_lane, radius_from_curvature, signed_curvature
 from lanetrack.search import look_ahead_search, sliding_window_search
 from lanetrack.threshold import lane_mask
@@ -85,4 +85,4 @@ def test_real_frames_show_both_lines(udacity_images, udacity_birdseye):
         m = measure_lane(result.left.coeffs, result.right.coeffs, udacity_birdseye.vehicle_point, CANVAS_H,
                          udacity_birdseye.xm_per_px, udacity_birdseye.ym_per_px)
         assert 3.0 < m.lane_width_m < 4.4, path.name
-        assert m.width_spread_m < 0.8, path.name
+        assert m.width_spread_m < TrackingConfig().max_width_change_m, path.name  # passes the parallel check

@@ -1,0 +1,69 @@
+"""Issue 4 acceptance: the tracker meets the targets on every named scenario and on the sample.
+
+- Each named scenario (fixed seed, the road exactly as defined) is rendered fresh for its first
+  REDUCED_S seconds at SIZE, tracked from a cold start and scored; `easy_straight` goes through
+  the real path (render -> H.264 MP4 -> decode), the others feed the rendered frames to the
+  engine in-process. Targets without data in that window (radius on a straight) are skipped.
+- The embedded sample (the curved `mixed` scenario, 10 s at 1280x720, H.264) is tracked whole
+  against its shipped ground truth, which does exercise the radius and curvature targets.
+
+LANETRACK_SCENARIOS_FULL=1 runs every scenario at its default size and full duration instead
+(minutes per scenario); the closing notes report that table.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from lanetrack.config import CONFIG_DIR, PROJECT_ROOT, load_config
+from lanetrack.engine import LaneEngine, run_video
+from lanetrack.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
+from lanetrack.synth import SCENARIOS, render_clip, renderer_for, scenario
+from lanetrack.telemetry import frame_record, read_records
+from lanetrack.video import VideoInfo
+
+CONFIG = load_config(CONFIG_DIR / "udacity.toml")
+SAMPLE_VIDEO = PROJECT_ROOT / "sample_videos" / "sample.mp4"
+SAMPLE_TRUTH = PROJECT_ROOT / "sample_videos" / "sample.truth.jsonl"
+FULL = os.environ.get("LANETRACK_SCENARIOS_FULL", "") not in ("", "0")
+SIZE = (640, 360)  # the preset's work resolution; intrinsics and the src quad scale with it
+REDUCED_S = 2.0
+MP4_SCENARIO = "easy_straight"
+MIN_RADIUS_FRAMES = 100  # the sample must really test the radius target
+
+
+def check_targets(label: str, report: EvalReport) -> None:
+    failures = report.failures()
+    assert not failures, (f"{label}: tracker misses the issue-4 targets {TARGETS}:\n  "
+                          + "\n  ".join(failures) + "\n" + format_report(report))
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_tracker_meets_targets_on_scenario(name, tmp_path):
+    scene = scenario(name) if FULL else scenario(name, size=SIZE, duration_s=REDUCED_S)
+    if name == MP4_SCENARIO or FULL:
+        summary = render_clip(scene, CONFIG, tmp_path / f"{name}.mp4", tmp_path / f"{name}.truth.jsonl")
+        truth = read_records(summary.truth)
+        telemetry = [frame_record(result) for result in run_video(summary.video, CONFIG)]
+    else:
+        renderer = renderer_for(scene, CONFIG)
+        engine = LaneEngine(CONFIG, VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count))
+        truth, telemetry = [], []
+        for index in range(scene.frame_count):
+            rendered = renderer.frame(index)
+            truth.append(rendered.truth)
+            telemetry.append(frame_record(engine.process(rendered.image, index)))
+    assert len(telemetry) == len(truth) == scene.frame_count
+    check_targets(f"{name} ({scene.frame_count} frames at {scene.size[0]}x{scene.size[1]})", evaluate(truth, telemetry))
+
+
+def test_tracker_meets_targets_on_embedded_sample():
+    truth = read_records(SAMPLE_TRUTH)
+    telemetry = [frame_record(result) for result in run_video(SAMPLE_VIDEO, CONFIG)]
+    assert len(telemetry) == len(truth) == 250
+    report = evaluate(truth, telemetry)
+    check_targets("embedded sample", report)
+    assert report.radius_rel_error.count >= MIN_RADIUS_FRAMES, (
+        f"only {report.radius_rel_error.count} frames with |R| < {RADIUS_EVAL_MAX_M:g} m")
