@@ -21,7 +21,10 @@ FONT = cv2.FONT_HERSHEY_SIMPLEX
 HUD_SCALE = 0.8
 HUD_LINE_PX = 34
 HUD_MARGIN = 16
-WHITE, BLACK = (255, 255, 255), (0, 0, 0)
+HUD_PANEL_WIDTH = 520
+HUD_PANEL_DIM = 0.45  # the panel behind the HUD keeps this much of the frame's brightness
+MINIMAP_CURVE_SAMPLES = 16  # a 180-px-high mini-map needs no more points per curve
+WHITE = (255, 255, 255)
 LEFT_COLOR, RIGHT_COLOR = (255, 80, 0), (0, 80, 255)  # BGR: blue left, red right
 WINDOW_COLOR, BAND_COLOR, FIT_COLOR = (0, 255, 0), (0, 120, 0), (0, 255, 255)
 STATUS_COLORS = {"predicted": (0, 200, 255), "none": (0, 0, 255)}
@@ -97,10 +100,13 @@ def hud_lines(estimate: LaneEstimate, fps: float | None) -> list[tuple[str, tupl
 
 
 def draw_hud(image: np.ndarray, estimate: LaneEstimate, fps: float | None) -> None:
-    """Radius, offset, confidence/source and FPS at the top left (in place)."""
-    for index, (text, color) in enumerate(hud_lines(estimate, fps)):
+    """Radius, offset, confidence/source and FPS at the top left (in place), on a darkened panel
+    so the text reads on any background (cheaper than outlining every glyph)."""
+    lines = hud_lines(estimate, fps)
+    panel = image[HUD_MARGIN // 2 : HUD_MARGIN + HUD_LINE_PX * len(lines), HUD_MARGIN // 2 : HUD_PANEL_WIDTH]
+    cv2.convertScaleAbs(panel, panel, HUD_PANEL_DIM)
+    for index, (text, color) in enumerate(lines):
         origin = (HUD_MARGIN, HUD_MARGIN + HUD_LINE_PX * (index + 1) - 8)
-        cv2.putText(image, text, origin, FONT, HUD_SCALE, BLACK, 4, cv2.LINE_AA)
         cv2.putText(image, text, origin, FONT, HUD_SCALE, color, 2, cv2.LINE_AA)
 
 
@@ -121,18 +127,18 @@ def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate
         cv2.rectangle(view, p0, p1, WINDOW_COLOR, 1)
     for coeffs in search.band_fits:
         if coeffs is not None:
-            center = curve_in_canvas(birdseye, coeffs)
+            center = curve_in_canvas(birdseye, coeffs, MINIMAP_CURVE_SAMPLES)
             for shift in (-search.band_margin, search.band_margin):
                 band = (center + (shift, 0)) * scale
                 cv2.polylines(view, [np.round(band).astype(np.int32)], False, BAND_COLOR, 1)
     for fit in (search.left, search.right):
         if fit is not None:
-            cv2.polylines(view, [np.round(curve_in_canvas(birdseye, fit.coeffs) * scale).astype(np.int32)],
-                          False, WHITE, 1)
+            points = np.round(curve_in_canvas(birdseye, fit.coeffs, MINIMAP_CURVE_SAMPLES) * scale)
+            cv2.polylines(view, [points.astype(np.int32)], False, WHITE, 1)
     for coeffs in (estimate.left, estimate.right):
         if coeffs is not None:
-            points = np.round(curve_in_canvas(birdseye, coeffs) * scale).astype(np.int32)
-            cv2.polylines(view, [points], False, FIT_COLOR, 2, cv2.LINE_AA)
+            points = np.round(curve_in_canvas(birdseye, coeffs, MINIMAP_CURVE_SAMPLES) * scale).astype(np.int32)
+            cv2.polylines(view, [points], False, FIT_COLOR, 2)
     return view
 
 
