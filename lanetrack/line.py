@@ -52,19 +52,34 @@ class Line:
     fit in canvas form (A, B, C); `last_fit` is the last accepted measurement; `history` the
     recent filtered fits (for display); `frames_since_update` counts frames without an accepted
     measurement (0 on a frame that had one). `update(None)` on a miss keeps the prediction.
+    `curvature_1pm` and `base_m` give the filtered line in meters at the vehicle (`vehicle`,
+    canvas px; `scale_m`, meters per canvas px in x and y).
     """
 
     side: Side
     cfg: TrackingConfig
-    pivot_y: float
+    vehicle: tuple[float, float]
+    scale_m: tuple[float, float]
     kf: KalmanFilter | None = None
     last_fit: LineFit | None = None
     frames_since_update: int = 0
     history: deque = field(default_factory=deque)
 
     def __post_init__(self) -> None:
-        self._to_pivot = pivot_transform(self.pivot_y)
+        self._to_pivot = pivot_transform(self.vehicle[1])
         self._from_pivot = np.linalg.inv(self._to_pivot)
+
+    @property
+    def curvature_1pm(self) -> float | None:
+        """Signed curvature of the filtered line at the vehicle (positive bends right)."""
+        coeffs = self.coeffs
+        return None if coeffs is None else signed_curvature(coeffs, self.vehicle[1], *self.scale_m)
+
+    @property
+    def base_m(self) -> float | None:
+        """Lateral position of the filtered line relative to the vehicle (left negative)."""
+        coeffs = self.coeffs
+        return None if coeffs is None else float((evaluate(coeffs, self.vehicle[1]) - self.vehicle[0]) * self.scale_m[0])
 
     @property
     def initialized(self) -> bool:
@@ -177,8 +192,8 @@ class LaneTracker:
 
     def __init__(self, birdseye: Birdseye, search: SearchConfig, tracking: TrackingConfig) -> None:
         self.birdseye, self.search_cfg, self.cfg = birdseye, search, tracking
-        pivot = birdseye.vehicle_point[1]
-        self.lines = {side: Line(side, tracking, pivot) for side in ("left", "right")}
+        scale_m = (birdseye.xm_per_px, birdseye.ym_per_px)
+        self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m) for side in ("left", "right")}
         self.lane_width_px: float | None = None
 
     def reset(self) -> None:
