@@ -3,9 +3,9 @@ the telemetry as time series and the tracker's events as a text log. The only mo
 imports `rerun`.
 
 Entity paths (stable, so a saved .rrd and a live session look the same):
-- `input/image` the input frame (half size unless raw; a static scale maps it back to input
+- `input/image` the input frame (quarter size unless raw; a static scale maps it back to input
   pixels), `input/lane` the boundaries and `input/quad` the perspective quad, in input pixels;
-- `overlay` the annotated frame; `mask` the threshold mask; `minimap` the bird's-eye search view;
+- `overlay` the annotated frame (half size unless raw, scaled back the same way); `mask` the threshold mask; `minimap` the bird's-eye search view;
 - `metrics/*` and `timings_ms` time series with the telemetry's (rounded) values; `events` text.
 
 Frames go on a `frame` sequence timeline and a `video_time` duration timeline. Encoding and
@@ -38,7 +38,9 @@ from lanetrack.rerun_settings import (
 )
 
 APPLICATION_ID = "lanetrack"
-INPUT_IMAGE_SCALE = 0.5  # the input frame is the secondary view: half size keeps a frame under 150 KiB
+# Compressed images are sent smaller than the frame: JPEG encoding is most of the logging cost.
+INPUT_IMAGE_SCALE = 0.25  # the input frame is the backdrop of the lane geometry (secondary view)
+OVERLAY_IMAGE_SCALE = 0.5
 QUAD_EDGE_SAMPLES = 16  # points per quad edge, so the edges bend with the lens
 WRITE_BEHIND_FRAMES = 4
 RADIUS_PLOT_MAX_M = 5000  # the HUD calls anything above this straight
@@ -102,6 +104,15 @@ def _scalars(values: list[float | None]) -> rr.Scalars | rr.Clear:
     if all(v is None for v in values):
         return rr.Clear(recursive=False)
     return rr.Scalars([np.nan if v is None else v for v in values])
+
+
+def _shrink(image: np.ndarray, scale: float) -> np.ndarray:
+    """Downsize by a power of two in halving steps: OpenCV's 2x area resize is a fast special
+    case (0.25 ms at 720p), a direct 4x area resize is ten times slower."""
+    while scale < 1.0:
+        image = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        scale *= 2
+    return image
 
 
 def _strip(rows: np.ndarray, xs: list[float | None]) -> np.ndarray:
@@ -172,8 +183,9 @@ class RerunSink:
 
     def _log_static(self) -> None:
         rec = self.recording
-        scale = 1.0 if self.raw_images else INPUT_IMAGE_SCALE
-        rec.log(INPUT, rr.Transform3D(scale=[1 / scale, 1 / scale, 1]), static=True)
+        for path, scale in ((INPUT, INPUT_IMAGE_SCALE), (OVERLAY, OVERLAY_IMAGE_SCALE)):
+            shown = 1.0 if self.raw_images else scale
+            rec.log(path, rr.Transform3D(scale=[1 / shown, 1 / shown, 1]), static=True)
         rec.log(QUAD, rr.LineStrips2D([perspective_quad(self.engine)], colors=[QUAD_COLOR],
                                       labels=["perspective quad"], radii=LINE_RADIUS_PX / 2), static=True)
         rec.log(RADIUS, rr.SeriesLines(names=list(RADIUS_SERIES)), static=True)
@@ -199,13 +211,8 @@ class RerunSink:
         rec = self.recording
         rec.set_time("frame", sequence=result.index)
         rec.set_time("video_time", duration=result.time_s)
-        if self.raw_images:
-            rec.log(INPUT, rr.Image(result.frame, color_model="BGR"))
-        else:
-            half = cv2.resize(result.frame, None, fx=INPUT_IMAGE_SCALE, fy=INPUT_IMAGE_SCALE,
-                              interpolation=cv2.INTER_AREA)
-            rec.log(INPUT, self._jpeg(half))
-        rec.log(OVERLAY, self._color(result.annotated))
+        rec.log(INPUT, self._color(result.frame, INPUT_IMAGE_SCALE))
+        rec.log(OVERLAY, self._color(result.annotated, OVERLAY_IMAGE_SCALE))
         rec.log(MASK, self._mask(result.mask))
         view = result.minimap
         if view is None:  # the overlay has it switched off; the viewer still shows it
@@ -233,8 +240,11 @@ class RerunSink:
             raise RuntimeError("JPEG encoding failed")
         return rr.EncodedImage(contents=data, media_type="image/jpeg")
 
-    def _color(self, image: np.ndarray) -> rr.Image | rr.EncodedImage:
-        return rr.Image(image, color_model="BGR") if self.raw_images else self._jpeg(image)
+    def _color(self, image: np.ndarray, scale: float = 1.0) -> rr.Image | rr.EncodedImage:
+        """Raw at full size on request, else a JPEG at `scale` (a static transform scales it back)."""
+        if self.raw_images:
+            return rr.Image(image, color_model="BGR")
+        return self._jpeg(_shrink(image, scale))
 
     def _mask(self, mask: np.ndarray) -> rr.Image | rr.EncodedImage:
         """A 0/255 mask as a 1-bit PNG (about 2 KB, exact), or raw 8-bit on request."""
