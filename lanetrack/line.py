@@ -63,9 +63,10 @@ class Line:
     kf: KalmanFilter | None = None
     last_fit: LineFit | None = None
     frames_since_update: int = 0
-    history: deque = field(default_factory=deque)
+    history: deque = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        self.history = deque(maxlen=self.cfg.history)
         self._to_pivot = pivot_transform(self.vehicle[1])
         self._from_pivot = np.linalg.inv(self._to_pivot)
 
@@ -140,8 +141,6 @@ class Line:
     def remember(self) -> None:
         if self.kf is not None:
             self.history.append(self.coeffs)
-            while len(self.history) > self.cfg.history:
-                self.history.popleft()
 
     def reset(self) -> None:
         self.kf, self.last_fit, self.frames_since_update = None, None, 0
@@ -159,6 +158,7 @@ class LaneEstimate:
     confidence: float
     accepted: tuple[bool, bool]
     events: tuple[str, ...] = ()
+    history: tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] = ((), ())  # recent filtered fits
 
     @property
     def detected(self) -> bool:
@@ -307,7 +307,8 @@ class LaneTracker:
         if check_pair(left.coeffs, right.coeffs, self.birdseye, self.cfg) is not None:
             confidence *= 0.5
         return LaneEstimate(source, left.coeffs, right.coeffs, measurement, confidence,
-                            (accepted["left"], accepted["right"]), tuple(events))
+                            (accepted["left"], accepted["right"]), tuple(events),
+                            (tuple(left.history), tuple(right.history)))
 
     def _line_confidence(self, line: Line) -> float:
         fit = line.last_fit

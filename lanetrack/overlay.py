@@ -27,6 +27,7 @@ MINIMAP_CURVE_SAMPLES = 16  # a 180-px-high mini-map needs no more points per cu
 WHITE = (255, 255, 255)
 LEFT_COLOR, RIGHT_COLOR = (255, 80, 0), (0, 80, 255)  # BGR: blue left, red right
 WINDOW_COLOR, BAND_COLOR, FIT_COLOR = (0, 255, 0), (0, 120, 0), (0, 255, 255)
+HISTORY_COLOR = (0, 110, 110)  # recent filtered fits, dim, under the current one
 STATUS_COLORS = {"predicted": (0, 200, 255), "none": (0, 0, 255)}
 
 
@@ -112,7 +113,8 @@ def draw_hud(image: np.ndarray, estimate: LaneEstimate, fps: float | None) -> No
 
 def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate: LaneEstimate,
             width: int) -> np.ndarray:
-    """The bird's-eye mask, `width` px wide, with the search (windows or band), its pixels and fits."""
+    """The bird's-eye mask, `width` px wide, with the search (windows or band), its pixels, the
+    measured fits (white), the recent filtered fits (dim) and the current filtered fits (yellow)."""
     scale = width / birdseye.canvas_size[0]
     height = round(birdseye.canvas_size[1] * scale)
     view = cv2.cvtColor(cv2.resize(mask, (width, height), interpolation=cv2.INTER_AREA) // 3, cv2.COLOR_GRAY2BGR)
@@ -135,6 +137,9 @@ def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate
         if fit is not None:
             points = np.round(curve_in_canvas(birdseye, fit.coeffs, MINIMAP_CURVE_SAMPLES) * scale)
             cv2.polylines(view, [points.astype(np.int32)], False, WHITE, 1)
+    for coeffs in (*estimate.history[0], *estimate.history[1]):
+        points = np.round(curve_in_canvas(birdseye, coeffs, MINIMAP_CURVE_SAMPLES) * scale).astype(np.int32)
+        cv2.polylines(view, [points], False, HISTORY_COLOR, 1)
     for coeffs in (estimate.left, estimate.right):
         if coeffs is not None:
             points = np.round(curve_in_canvas(birdseye, coeffs, MINIMAP_CURVE_SAMPLES) * scale).astype(np.int32)

@@ -124,6 +124,7 @@ def test_one_line_lost_is_held_at_the_lane_width(birdseye):
     assert lane.detected and lane.accepted == (True, False)
     assert max_error(lane.right, right) < 20
     assert lane.measurement.lane_width_m == pytest.approx(3.7, abs=0.2)
+    assert [len(h) for h in lane.history] == [TrackingConfig().history] * 2  # kept for the mini-map
     held = tracker.lines["right"]
     assert held.frames_since_update == 20 and held.base_m == pytest.approx(lane.measurement.right_base_m)
     assert tracker.lines["left"].curvature_1pm == pytest.approx(lane.measurement.curvature_1pm, abs=2e-4)
