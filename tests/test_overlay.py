@@ -1,0 +1,95 @@
+"""Overlay drawing: the lane area lands where the lane is, text says what it should, the
+mini-map shows the search."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from lanetrack.birdseye import build_birdseye
+from lanetrack.camera import CameraModel
+from lanetrack.config import OverlayConfig, PerspectiveConfig, SearchConfig
+from lanetrack.engine import LaneEngine
+from lanetrack.line import LaneEstimate
+from lanetrack.overlay import (
+    boundary_curves,
+    describe_offset,
+    describe_radius,
+    draw_lane,
+    fill_lane,
+    minimap,
+    place_minimap,
+)
+from lanetrack.search import sliding_window_search
+from lanetrack.video import VideoInfo
+from tests.conftest import draw_lane_mask
+
+LEFT, RIGHT = np.array([0.0, 0.0, 320.0]), np.array([0.0, 0.0, 960.0])
+
+
+def estimate(left=LEFT, right=RIGHT) -> LaneEstimate:
+    return LaneEstimate("look_ahead", left, right, None, 1.0, (True, True))
+
+
+def test_fill_blends_only_inside_the_polygon():
+    image = np.full((100, 200, 3), 100, np.uint8)
+    polygon = np.array([[50, 20], [150, 20], [150, 80], [50, 80]], np.float64)
+    fill_lane(image, polygon, (0, 200, 0), 0.5)
+    assert tuple(image[50, 100]) == (50, 150, 50)
+    assert tuple(image[5, 5]) == (100, 100, 100) and tuple(image[50, 170]) == (100, 100, 100)
+
+
+def test_lane_area_is_drawn_between_the_projected_boundaries(udacity_birdseye):
+    frame = np.full((720, 1280, 3), 90, np.uint8)
+    left, right = boundary_curves(udacity_birdseye, LEFT, RIGHT, "input")
+    draw_lane(frame, left, right, OverlayConfig())
+    center_bottom = udacity_birdseye.canvas_to_input(np.array([[640.0, 700.0]]))[0].astype(int)
+    outside = udacity_birdseye.canvas_to_input(np.array([[100.0, 700.0]]))[0].astype(int)
+    b, g, r = frame[center_bottom[1], center_bottom[0]]
+    assert g > b + 40 and g > r + 40  # green inside the lane
+    assert tuple(frame[outside[1], max(outside[0], 0)]) == (90, 90, 90)
+    assert tuple(frame[300, 640]) == (90, 90, 90)  # above the quad: untouched
+
+
+def test_boundaries_follow_the_lens(udacity_birdseye):
+    """A straight road line (the next lane's, toward the image corner) stays straight in the
+    undistorted image and bends in the input image, as the barrel distortion bends it."""
+    far_left = np.array([0.0, 0.0, 0.0])
+
+    def bend(points: np.ndarray) -> float:
+        inside = points[(points[:, 1] > 470) & (points[:, 1] < 715)]
+        fit = np.polyfit(inside[:, 1], inside[:, 0], 1)
+        return float(np.abs(np.polyval(fit, inside[:, 1]) - inside[:, 0]).max())
+
+    assert bend(boundary_curves(udacity_birdseye, far_left, RIGHT, "undistorted")[0]) < 0.01
+    assert bend(boundary_curves(udacity_birdseye, far_left, RIGHT, "input")[0]) > 3.0
+
+
+def test_text():
+    assert describe_offset(-0.21) == "0.21 m left of center"
+    assert describe_offset(0.4) == "0.40 m right of center"
+    assert describe_radius(950, -0.001) == "950 m left" and describe_radius(50_000, 0.0) == "straight"
+
+
+def test_minimap_shows_windows_and_fits():
+    birdseye = build_birdseye(CameraModel.ideal((1280, 720)), PerspectiveConfig(ym_per_px=0.0476))
+    mask = draw_lane_mask((360, 640), 0.5, [LEFT, RIGHT])
+    search = sliding_window_search(mask, 0.5, SearchConfig(), 720, 640)
+    view = minimap(mask, birdseye, search, estimate(), 320)
+    assert view.shape == (180, 320, 3)
+    assert (np.all(view == (0, 255, 0), axis=2)).sum() > 100  # window outlines
+    assert (np.all(view == (0, 255, 255), axis=2)).sum() > 100  # filtered fits
+    frame = np.zeros((720, 1280, 3), np.uint8)
+    place_minimap(frame, view)
+    assert frame[16:196, 1280 - 16 - 320 : 1280 - 16].any() and not frame[400:].any()
+
+
+def test_engine_annotates_a_real_frame_without_touching_it(udacity_images, udacity_config):
+    frame = cv2.imread(str(udacity_images[0]))
+    frame.flags.writeable = False  # decoded frames are read-only
+    engine = LaneEngine(udacity_config, VideoInfo(1280, 720, 25.0))
+    result = engine.process(frame, 0)
+    assert result.lane.detected
+    changed = np.any(result.annotated != frame, axis=2)
+    assert 0.05 < changed.mean() < 0.6
+    assert not changed[300, 640]  # the sky above the lane
