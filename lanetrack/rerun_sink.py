@@ -41,6 +41,7 @@ APPLICATION_ID = "lanetrack"
 # Compressed images are sent smaller than the frame: JPEG encoding is most of the logging cost.
 INPUT_IMAGE_SCALE = 0.25  # the input frame is the backdrop of the lane geometry (secondary view)
 OVERLAY_IMAGE_SCALE = 0.5
+SERIES_BATCH_FRAMES = 10  # time series go out as columns every this many frames (0.4 s at 25 fps)
 QUAD_EDGE_SAMPLES = 16  # points per quad edge, so the edges bend with the lens
 WRITE_BEHIND_FRAMES = 4
 RADIUS_PLOT_MAX_M = 5000  # the HUD calls anything above this straight
@@ -99,13 +100,6 @@ def perspective_quad(engine: LaneEngine) -> np.ndarray:
     return engine.birdseye.canvas_to_input(canvas)
 
 
-def _scalars(values: list[float | None]) -> rr.Scalars | rr.Clear:
-    """Known values as scalars (NaN where one is unknown); all unknown clears, which gaps the plot."""
-    if all(v is None for v in values):
-        return rr.Clear(recursive=False)
-    return rr.Scalars([np.nan if v is None else v for v in values])
-
-
 def _shrink(image: np.ndarray, scale: float) -> np.ndarray:
     """Downsize by a power of two in halving steps: OpenCV's 2x area resize is a fast special
     case (0.25 ms at 720p), a direct 4x area resize is ten times slower."""
@@ -149,6 +143,8 @@ class RerunSink:
         self.recording_name = recording_name
         self.url = web_viewer_url(port, web_port) if serve else None
         self.frames_logged = 0
+        self._series_frames: dict[str, list] = {}  # entity -> buffered (frame, time, values)
+        self._buffered_frames = 0
         self.recording: rr.RecordingStream | None = None
         self._queue: queue.Queue = queue.Queue(maxsize=WRITE_BEHIND_FRAMES)
         self._thread: threading.Thread | None = None
@@ -224,15 +220,42 @@ class RerunSink:
         rec.log(LANE, rr.LineStrips2D([strips[i] for i in present], radii=LINE_RADIUS_PX,
                                       colors=[_rgb((LEFT_COLOR, RIGHT_COLOR)[i]) for i in present],
                                       labels=[("left", "right")[i] for i in present]))
-        rec.log(RADIUS, _scalars([record["radius_m"], record["left_radius_m"], record["right_radius_m"]]))
-        for name, path in METRIC_PATHS.items():
-            rec.log(path, _scalars([record[name]]))
-        rec.log(TIMINGS, _scalars([record["timings_ms"].get(stage) for stage in STAGES]))
-        rec.log(FPS, _scalars([result.fps]))
+        series = {
+            RADIUS: [record["radius_m"], record["left_radius_m"], record["right_radius_m"]],
+            TIMINGS: [record["timings_ms"].get(stage) for stage in STAGES],
+            FPS: [result.fps],
+            **{path: [record[name]] for name, path in METRIC_PATHS.items()},
+        }
+        for path, values in series.items():
+            self._add_scalars(path, result.index, result.time_s, values)
+        self._buffered_frames += 1
+        if self._buffered_frames >= SERIES_BATCH_FRAMES:
+            self._flush_series()
         for event in record["events"]:
             level = rr.TextLogLevel.WARN if any(w in event for w in WARN_WORDS) else rr.TextLogLevel.INFO
             rec.log(EVENTS, rr.TextLog(event, level=level))
         self.frames_logged += 1
+
+    def _add_scalars(self, path: str, index: int, time_s: float, values: list[float | None]) -> None:
+        """Buffer one frame of a series (NaN where one value is unknown); a frame where all are
+        unknown is logged at once as a Clear, which gaps the plot."""
+        if all(v is None for v in values):
+            self.recording.log(path, rr.Clear(recursive=False))
+            return
+        frames = self._series_frames.setdefault(path, [])
+        frames.append((index, time_s, [np.nan if v is None else v for v in values]))
+
+    def _flush_series(self) -> None:
+        """Send the buffered series as columns: one call per entity instead of one per frame."""
+        for path, rows in self._series_frames.items():
+            if rows:
+                indexes, times, values = zip(*rows)
+                self.recording.send_columns(
+                    path,
+                    indexes=[rr.TimeColumn("frame", sequence=indexes), rr.TimeColumn("video_time", duration=times)],
+                    columns=rr.Scalars.columns(scalars=np.array(values, np.float64)),
+                )
+        self._series_frames, self._buffered_frames = {}, 0
 
     def _jpeg(self, image: np.ndarray) -> rr.EncodedImage:
         ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
@@ -258,6 +281,8 @@ class RerunSink:
     def __exit__(self, exc_type, exc, tb) -> None:
         self._queue.put(_END)
         self._thread.join()
+        if self._error is None:
+            self._flush_series()
         self.recording.flush()
         self.recording.disconnect()
         failure = exc_type or (type(self._error) if self._error is not None else None)
