@@ -273,8 +273,9 @@ class LaneTracker:
         return gated
 
     def _hold_or_miss(self, accepted: dict[str, bool], events: list[str]) -> None:
-        if accepted["left"] and accepted["right"]:
-            self.lane_width_px = float(self.lines["right"].coeffs[2] - self.lines["left"].coeffs[2])
+        if accepted["left"] and accepted["right"]:  # the width at the vehicle, where it is measured
+            row = self.birdseye.vehicle_point[1]
+            self.lane_width_px = float(evaluate(self.lines["right"].coeffs, row) - evaluate(self.lines["left"].coeffs, row))
         for side, other in (("left", "right"), ("right", "left")):
             line = self.lines[side]
             if accepted[side]:
