@@ -19,7 +19,7 @@ from filterpy.kalman import KalmanFilter
 
 from lanetrack.birdseye import Birdseye
 from lanetrack.config import SearchConfig, TrackingConfig
-from lanetrack.measure import LaneMeasurement, evaluate, measure_lane, signed_curvature
+from lanetrack.measure import LaneMeasurement, evaluate, lane_widths_m, measure_lane, signed_curvature
 from lanetrack.search import LineFit, SearchResult, Side, look_ahead_search, sliding_window_search
 
 Source = Literal["sliding_window", "look_ahead", "predicted", "none"]
@@ -30,7 +30,6 @@ MAX_NOISE_INFLATION = 100.0
 INITIAL_RATE_VARIANCE = 100.0  # a new line's rates are unknown: 10x their process noise (std)
 HOLD_NOISE_INFLATION = 4.0  # a held line's pseudo-measurement counts this much less
 CONFIDENCE_DECAY = 0.8  # per frame without an accepted measurement
-SANITY_ROWS = 9  # canvas rows (top to bottom) at which lane width is checked
 
 
 def pivot_transform(pivot_y: float) -> np.ndarray:
@@ -167,8 +166,7 @@ class LaneEstimate:
 
 def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, cfg: TrackingConfig) -> str | None:
     """Lane-level sanity of two fits; the name of the failed check, or None when plausible."""
-    rows = np.linspace(0, birdseye.canvas_size[1], SANITY_ROWS)
-    widths = (evaluate(right, rows) - evaluate(left, rows)) * birdseye.xm_per_px
+    widths = lane_widths_m(left, right, birdseye.canvas_size[1], birdseye.xm_per_px)
     low, high = cfg.lane_width_m
     if widths[-1] < low or widths[-1] > high:
         return f"lane width {widths[-1]:.2f} m outside {low}-{high} m"

@@ -40,6 +40,15 @@ def evaluate(coeffs: np.ndarray, y: np.ndarray | float) -> np.ndarray:
     return (a * y + b) * y + c
 
 
+WIDTH_SAMPLE_ROWS = 9  # canvas rows, top to bottom, at which the lane width is sampled
+
+
+def lane_widths_m(left: np.ndarray, right: np.ndarray, canvas_height: int, xm_per_px: float) -> np.ndarray:
+    """Lane width (m) at WIDTH_SAMPLE_ROWS rows from the canvas top to its bottom row."""
+    rows = np.linspace(0, canvas_height, WIDTH_SAMPLE_ROWS)
+    return (evaluate(right, rows) - evaluate(left, rows)) * xm_per_px
+
+
 @dataclass(frozen=True)
 class LaneMeasurement:
     """Metric description of the lane at the vehicle; line bases are lateral positions of the
@@ -66,8 +75,7 @@ def measure_lane(left: np.ndarray, right: np.ndarray, vehicle: tuple[float, floa
     vx, vy = vehicle
     center = (np.asarray(left) + np.asarray(right)) / 2
     curvature = signed_curvature(center, vy, xm_per_px, ym_per_px)
-    rows = np.linspace(0, canvas_height, 9)
-    widths = (evaluate(right, rows) - evaluate(left, rows)) * xm_per_px
+    widths = lane_widths_m(left, right, canvas_height, xm_per_px)
     width_at_vehicle = float((evaluate(right, vy) - evaluate(left, vy)) * xm_per_px)
     return LaneMeasurement(
         curvature_1pm=curvature,
