@@ -68,74 +68,105 @@ def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     return mask
 
 
+def bright_test(lightness: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+    """Bright (HLS L) or saturated-and-not-dark (HLS S), elementwise on arrays of any shape."""
+    saturated = (saturation >= cfg.hls_s[0]) & (saturation <= cfg.hls_s[1]) & (lightness >= cfg.hls_s_min_lightness)
+    return ((lightness >= cfg.hls_l[0]) & (lightness <= cfg.hls_l[1])) | saturated
+
+
 def bright_mask(hls: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
-    """Bright (HLS L) or saturated-and-not-dark (HLS S) pixels."""
-    lightness, saturation = hls[..., 1], hls[..., 2]
-    saturated = _in_range(saturation, cfg.hls_s) & _in_range(lightness, (cfg.hls_s_min_lightness, 255))
-    return _in_range(lightness, cfg.hls_l) | saturated
+    """`bright_test` over an HLS image, as a 0/255 mask."""
+    return bright_test(hls[..., 1], hls[..., 2], cfg).astype(np.uint8) * MASK_ON
 
 
-def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float, *,
-               contrast: int | None = None) -> np.ndarray:
-    """Pixels lighter by `contrast` (default `ridge_contrast`) than the road on BOTH sides.
+def _road_reach(cfg: ThresholdConfig, scale: float) -> tuple[int, int]:
+    """(strip width, distance from a pixel to the middle of the road strip beside it) in work px."""
+    side = max(1, round(cfg.ridge_width * scale / 2))
+    return side, max(1, round(cfg.max_line_width * scale)) + side // 2
+
+
+def _road_strips(lightness: np.ndarray, side: int) -> np.ndarray:
+    return cv2.blur(lightness, (side, 1), borderType=cv2.BORDER_REPLICATE)
+
+
+def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
+    """Pixels lighter by `ridge_contrast` than the road on BOTH sides.
 
     The road beside a pixel is the mean lightness of a strip `ridge_width / 2` wide starting
     `max_line_width` away on each side (so a pixel anywhere inside a line compares with road,
     not paint); taking the lighter side makes a one-sided step, such as a shadow edge or the
     border of a concrete patch, fail, while a painted stripe passes.
     """
-    side = max(1, round(cfg.ridge_width * scale / 2))
-    gap = max(1, round(cfg.max_line_width * scale))
-    strip = cv2.blur(lightness, (side, 1), borderType=cv2.BORDER_REPLICATE)
-    reach = gap + side // 2
-    padded = cv2.copyMakeBorder(strip, 0, 0, reach, reach, cv2.BORDER_REPLICATE)
+    side, reach = _road_reach(cfg, scale)
+    padded = cv2.copyMakeBorder(_road_strips(lightness, side), 0, 0, reach, reach, cv2.BORDER_REPLICATE)
     width = lightness.shape[1]
-    left, right = padded[:, : width], padded[:, 2 * reach :]
-    road = cv2.max(left, right)
-    level = cfg.ridge_contrast if contrast is None else contrast
-    return cv2.compare(cv2.subtract(lightness, road), level, cv2.CMP_GE)
+    road = cv2.max(padded[:, :width], padded[:, 2 * reach:])
+    return cv2.compare(cv2.subtract(lightness, road), cfg.ridge_contrast, cv2.CMP_GE)
+
+
+def ridge_at(lightness: np.ndarray, rows: np.ndarray, cols: np.ndarray, cfg: ThresholdConfig, scale: float,
+             contrast: int) -> np.ndarray:
+    """`ridge_mask`'s test (with another contrast) at the given pixels only: the same strips, read
+    at the clipped columns a replicated border gives."""
+    side, reach = _road_reach(cfg, scale)
+    strips = _road_strips(lightness, side)
+    last = lightness.shape[1] - 1
+    road = np.maximum(strips[rows, np.maximum(cols - reach, 0)], strips[rows, np.minimum(cols + reach, last)])
+    return lightness[rows, cols].astype(np.int16) - road >= contrast
+
+
+def _sobel(lightness: np.ndarray, cfg: ThresholdConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """int16 Sobel x and y, plus the raw units of one threshold level (255 = strongest response,
+    so thresholds do not depend on the kernel size)."""
+    k = cfg.sobel_kernel
+    kx, ky = cv2.getDerivKernels(1, 0, k)
+    per_level = float(np.abs(kx).sum() / 2 * np.abs(ky).sum())
+    return cv2.Sobel(lightness, cv2.CV_16S, 1, 0, ksize=k), cv2.Sobel(lightness, cv2.CV_16S, 0, 1, ksize=k), per_level
+
+
+def edge_test(gx: np.ndarray, gy: np.ndarray, lightness: np.ndarray, cfg: ThresholdConfig,
+              per_level: float) -> np.ndarray:
+    """A strong (x or magnitude), near-vertical edge on lit road, elementwise on Sobel responses."""
+    abs_x, abs_y = np.abs(gx.astype(np.int32)), np.abs(gy.astype(np.int32))
+    sobel_x = (abs_x >= cfg.sobel_x[0] * per_level) & (abs_x <= cfg.sobel_x[1] * per_level)
+    squared = abs_x * abs_x + abs_y * abs_y
+    strong = (squared >= (cfg.magnitude[0] * per_level) ** 2) & (squared <= (cfg.magnitude[1] * per_level) ** 2)
+    low, high = np.tan(cfg.direction[0]), np.tan(min(cfg.direction[1], np.pi / 2 - 1e-6))
+    steep = (abs_y >= abs_x * low) & (abs_y <= abs_x * high)
+    return (sobel_x | strong) & steep & (lightness >= cfg.gradient_min_lightness)
 
 
 def gradient_mask(lightness: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
-    """Pixels with a strong, near-vertical edge (uint8 0/255) on the lightness channel.
-
-    Thresholds are given with 255 as the largest possible response of the kernel (so they do
-    not depend on the kernel size); they are converted to raw int16 Sobel units once, and every
-    test runs as an OpenCV compare on int16/float32 arrays.
-    """
-    k = cfg.sobel_kernel
-    kx, ky = cv2.getDerivKernels(1, 0, k)
-    per_level = float(np.abs(kx).sum() / 2 * np.abs(ky).sum())  # raw units per threshold level
-    gx = cv2.Sobel(lightness, cv2.CV_16S, 1, 0, ksize=k)
-    gy = cv2.Sobel(lightness, cv2.CV_16S, 0, 1, ksize=k)
-    abs_x, abs_y = cv2.absdiff(gx, 0).astype(np.float32), cv2.absdiff(gy, 0).astype(np.float32)
-    sobel_x = cv2.inRange(abs_x, cfg.sobel_x[0] * per_level, cfg.sobel_x[1] * per_level)
-    magnitude = cv2.magnitude(abs_x, abs_y)
-    strong = cv2.inRange(magnitude, cfg.magnitude[0] * per_level, cfg.magnitude[1] * per_level)
-    low, high = np.tan(cfg.direction[0]), np.tan(min(cfg.direction[1], np.pi / 2 - 1e-6))
-    direction = cv2.compare(abs_y, abs_x * np.float32(low), cv2.CMP_GE) & cv2.compare(
-        abs_y, abs_x * np.float32(high), cv2.CMP_LE)
-    lit = cv2.compare(lightness, cfg.gradient_min_lightness, cv2.CMP_GE)
-    return (sobel_x | strong) & direction & lit
+    """`edge_test` over a lightness image, as a 0/255 mask."""
+    gx, gy, per_level = _sobel(lightness, cfg)
+    return edge_test(gx, gy, lightness, cfg, per_level).astype(np.uint8) * MASK_ON
 
 
 def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> np.ndarray:
-    """The combined mask (uint8, 0 or 255): yellow OR ((bright OR gradient) AND ridge).
+    """The combined mask (uint8, 0 or 255): yellow OR (ridge AND (bright OR gradient OR ridge alone)).
 
     `scale` is the image's size relative to the bird's-eye canvas, in which `ridge_width` is
-    given. `bgr` is not modified.
+    given. The ridge test is dense and selective (a few percent of a road), so the other tests
+    run only at its pixels. `bgr` is not modified.
     """
     if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
         raise ValueError(f"expected a BGR uint8 image, got shape {bgr.shape} dtype {bgr.dtype}")
     hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
-    lightness = hls[..., 1]
-    ridge = ridge_mask(lightness, cfg, scale)
-    candidates = bright_mask(hls, cfg) | gradient_mask(lightness, cfg)
+    lightness = cv2.extractChannel(hls, 1)
+    mask = line_width_only(yellow_mask(bgr, cfg), cfg, scale)
+    points = cv2.findNonZero(ridge_mask(lightness, cfg, scale))
+    if points is None:
+        return mask
+    cols, rows = points.reshape(-1, 2).T
+    lit = lightness[rows, cols]
+    gx, gy, per_level = _sobel(lightness, cfg)
+    keep = bright_test(lit, hls[rows, cols, 2], cfg) | edge_test(gx[rows, cols], gy[rows, cols], lit, cfg, per_level)
     if cfg.ridge_alone_contrast is not None:
         along = max(1, round(RIDGE_ALONE_SMOOTHING_PX * scale))
         smoothed = cv2.blur(lightness, (1, along), borderType=cv2.BORDER_REPLICATE)
-        candidates |= ridge_mask(smoothed, cfg, scale, contrast=cfg.ridge_alone_contrast)
-    return line_width_only(yellow_mask(bgr, cfg), cfg, scale) | (candidates & ridge)
+        keep |= ridge_at(smoothed, rows, cols, cfg, scale, cfg.ridge_alone_contrast)
+    mask[rows[keep], cols[keep]] = MASK_ON
+    return mask
 
 
 def line_width_only(mask: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
