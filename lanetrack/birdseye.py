@@ -178,11 +178,18 @@ def quad_rows(cfg: PerspectiveConfig, height: int, step: int = 1) -> np.ndarray:
     return np.arange(int(np.ceil(top)), height, step)
 
 
-def curve_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
-    """Points (N, 2) of x = f(y) over the birdseye's curve rows, in canvas pixels."""
+def curves_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
+    """Points (K, N, 2) of x = f(y) for K fits (K, 3) over the birdseye's curve rows, in canvas
+    pixels: one array evaluation, so drawing a fit history costs one call, not K."""
     y = np.linspace(*birdseye.curve_rows, samples)
-    a, b, c = coeffs
-    return np.column_stack([(a * y + b) * y + c, y])
+    a, b, c = np.asarray(coeffs, np.float64).reshape(-1, 3).T[..., None]
+    x = (a * y + b) * y + c
+    return np.stack([x, np.broadcast_to(y, x.shape)], axis=-1)
+
+
+def curve_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
+    """Points (N, 2) of one fit x = f(y) over the birdseye's curve rows, in canvas pixels."""
+    return curves_in_canvas(birdseye, coeffs, samples)[0]
 
 
 def curve_in_input(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:

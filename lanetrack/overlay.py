@@ -12,7 +12,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from lanetrack.birdseye import Birdseye, curve_in_canvas, curve_in_input
+from lanetrack.birdseye import Birdseye, curve_in_canvas, curve_in_input, curves_in_canvas
 from lanetrack.config import OverlayConfig
 from lanetrack.line import LaneEstimate
 from lanetrack.search import SearchResult
@@ -127,24 +127,29 @@ def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate
         p0 = (round(window.x_low * scale), round(window.y_low * scale))
         p1 = (round(window.x_high * scale), round(window.y_high * scale))
         cv2.rectangle(view, p0, p1, WINDOW_COLOR, 1)
-    for coeffs in search.band_fits:
-        if coeffs is not None:
-            center = curve_in_canvas(birdseye, coeffs, MINIMAP_CURVE_SAMPLES)
-            for shift in (-search.band_margin, search.band_margin):
-                band = (center + (shift, 0)) * scale
-                cv2.polylines(view, [np.round(band).astype(np.int32)], False, BAND_COLOR, 1)
-    for fit in (search.left, search.right):
-        if fit is not None:
-            points = np.round(curve_in_canvas(birdseye, fit.coeffs, MINIMAP_CURVE_SAMPLES) * scale)
-            cv2.polylines(view, [points.astype(np.int32)], False, WHITE, 1)
-    for coeffs in (*estimate.history[0], *estimate.history[1]):
-        points = np.round(curve_in_canvas(birdseye, coeffs, MINIMAP_CURVE_SAMPLES) * scale).astype(np.int32)
-        cv2.polylines(view, [points], False, HISTORY_COLOR, 1)
-    for coeffs in (estimate.left, estimate.right):
-        if coeffs is not None:
-            points = np.round(curve_in_canvas(birdseye, coeffs, MINIMAP_CURVE_SAMPLES) * scale).astype(np.int32)
-            cv2.polylines(view, [points], False, FIT_COLOR, 2)
+    bands = _fit_curves(birdseye, search.band_fits)
+    _draw_curves(view, np.concatenate([bands - (search.band_margin, 0), bands + (search.band_margin, 0)]),
+                 scale, BAND_COLOR, 1)
+    _draw_curves(view, _fit_curves(birdseye, [fit and fit.coeffs for fit in (search.left, search.right)]),
+                 scale, WHITE, 1)
+    _draw_curves(view, _fit_curves(birdseye, [*estimate.history[0], *estimate.history[1]]), scale, HISTORY_COLOR, 1)
+    _draw_curves(view, _fit_curves(birdseye, [estimate.left, estimate.right]), scale, FIT_COLOR, 2)
     return view
+
+
+def _fit_curves(birdseye: Birdseye, fits: list) -> np.ndarray:
+    """Canvas curves (K, N, 2) of the fits that are not None, evaluated together."""
+    known = [coeffs for coeffs in fits if coeffs is not None]
+    if not known:
+        return np.empty((0, MINIMAP_CURVE_SAMPLES, 2))
+    return curves_in_canvas(birdseye, np.array(known), MINIMAP_CURVE_SAMPLES)
+
+
+def _draw_curves(view: np.ndarray, curves: np.ndarray, scale: float, color: tuple[int, int, int],
+                 thickness: int) -> None:
+    """Canvas curves (K, N, 2) scaled onto the mini-map, all in one polylines call."""
+    if len(curves):
+        cv2.polylines(view, list(np.round(curves * scale).astype(np.int32)), False, color, thickness)
 
 
 def place_minimap(image: np.ndarray, view: np.ndarray) -> None:
