@@ -16,7 +16,9 @@ only pays for a queue put; the queue is bounded so a slow viewer slows the loop,
 from __future__ import annotations
 
 import queue
+import struct
 import threading
+import zlib
 from pathlib import Path
 from typing import Any, Self
 
@@ -47,6 +49,10 @@ WRITE_BEHIND_FRAMES = 4
 RADIUS_PLOT_MAX_M = 5000  # the HUD calls anything above this straight
 LINE_RADIUS_PX = 2.0
 QUAD_COLOR = (255, 200, 0)
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_BILEVEL_HEADER = (1, 0, 0, 0, 0)  # bit depth 1, grayscale, deflate, filter method 0, no interlace
+PNG_ROW_UNFILTERED = 0  # each row's filter-type byte: the bits are sent as they are
+MASK_ZLIB_LEVEL = 1  # the packed mask is mostly zero bytes: level 1 is 3x faster than 6 for 1.4x the size
 WARN_WORDS = ("lost", "restarted")
 _END = object()
 
@@ -107,6 +113,21 @@ def _shrink(image: np.ndarray, scale: float) -> np.ndarray:
         image = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
         scale *= 2
     return image
+
+
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
+def bilevel_png(mask: np.ndarray) -> bytes:
+    """A mask as a 1-bit grayscale PNG (nonzero pixels white). Written here, not by OpenCV, whose
+    bilevel PNG costs 0.6 ms at 640x360: numpy packs the bits, zlib deflates them (0.15 ms)."""
+    height, width = mask.shape
+    rows = np.full((height, 1 + (width + 7) // 8), PNG_ROW_UNFILTERED, np.uint8)
+    rows[:, 1:] = np.packbits(mask, axis=1)
+    header = struct.pack(">II5B", width, height, *PNG_BILEVEL_HEADER)
+    return b"".join((PNG_SIGNATURE, _png_chunk(b"IHDR", header),
+                     _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), MASK_ZLIB_LEVEL)), _png_chunk(b"IEND", b"")))
 
 
 def _strip(rows: np.ndarray, xs: list[float | None]) -> np.ndarray:
@@ -273,10 +294,7 @@ class RerunSink:
         """A 0/255 mask as a 1-bit PNG (about 2 KB, exact), or raw 8-bit on request."""
         if self.raw_images:
             return rr.Image(mask, color_model="L")
-        ok, data = cv2.imencode(".png", mask, [cv2.IMWRITE_PNG_BILEVEL, 1])
-        if not ok:
-            raise RuntimeError("PNG encoding failed")
-        return rr.EncodedImage(contents=data, media_type="image/png")
+        return rr.EncodedImage(contents=bilevel_png(mask), media_type="image/png")
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self._queue.put(_END)

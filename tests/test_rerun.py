@@ -37,6 +37,7 @@ from lanetrack.rerun_sink import (
     RADIUS,
     TIMINGS,
     RerunSink,
+    bilevel_png,
     web_viewer_url,
 )
 from lanetrack.telemetry import frame_record
@@ -150,6 +151,13 @@ def test_images_decode_to_what_the_pipeline_produced(recording):
     known = [(x, y) for x, y in zip(results[frame].left_x, results[frame].rows) if x is not None]
     np.testing.assert_allclose(left, known, atol=1e-3)  # the telemetry's boundary, in input pixels
     assert lane[0] == []  # no lane, no stale lines
+
+
+@pytest.mark.parametrize("width", [640, 13])  # a row of 13 pixels ends in a partial byte
+def test_bilevel_png_decodes_to_the_mask(width):
+    mask = np.where(np.random.default_rng(width).random((7, width)) < 0.3, 255, 0).astype(np.uint8)
+    decoded = cv2.imdecode(np.frombuffer(bilevel_png(mask), np.uint8), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(decoded, mask)
 
 
 def test_rerun_verifies_the_file(recording):
