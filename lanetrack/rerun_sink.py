@@ -24,6 +24,7 @@ from typing import Any, Self
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -55,6 +56,12 @@ PNG_ROW_UNFILTERED = 0  # each row's filter-type byte: the bits are sent as they
 MASK_ZLIB_LEVEL = 1  # the packed mask is mostly zero bytes: level 1 is 3x faster than 6 for 1.4x the size
 WARN_WORDS = ("lost", "restarted")
 _END = object()
+# An encoded image goes as its two components built here: EncodedImage's own conversion copies the
+# bytes twice and made each image's log call cost 0.18 ms instead of 0.06.
+BLOB_TYPE = rr.components.BlobBatch(b"").as_arrow_array().type
+BLOB = rr.EncodedImage.descriptor_blob()
+JPEG, PNG = (rr.components.MediaTypeBatch(media).described(rr.EncodedImage.descriptor_media_type())
+             for media in ("image/jpeg", "image/png"))
 
 INPUT, LANE, QUAD = "input/image", "input/lane", "input/quad"
 OVERLAY, MASK, MINIMAP, EVENTS = "overlay", "mask", "minimap", "events"
@@ -128,6 +135,13 @@ def bilevel_png(mask: np.ndarray) -> bytes:
     header = struct.pack(">II5B", width, height, *PNG_BILEVEL_HEADER)
     return b"".join((PNG_SIGNATURE, _png_chunk(b"IHDR", header),
                      _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), MASK_ZLIB_LEVEL)), _png_chunk(b"IEND", b"")))
+
+
+def encoded_image(data: bytes | np.ndarray, media_type: rr.DescribedComponentBatch) -> list[rr.DescribedComponentBatch]:
+    """The components of an `rr.EncodedImage` of `data` (bytes, as Arrow without a copy)."""
+    values = pa.array(np.frombuffer(data, np.uint8))
+    blob = pa.ListArray.from_arrays(pa.array([0, len(values)], pa.int32()), values, type=BLOB_TYPE)
+    return [rr.components.BlobBatch(blob).described(BLOB), media_type]
 
 
 def _strip(rows: np.ndarray, xs: list[float | None]) -> np.ndarray:
@@ -278,23 +292,23 @@ class RerunSink:
                 )
         self._series_frames, self._buffered_frames = {}, 0
 
-    def _jpeg(self, image: np.ndarray) -> rr.EncodedImage:
+    def _jpeg(self, image: np.ndarray) -> list[rr.DescribedComponentBatch]:
         ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if not ok:
             raise RuntimeError("JPEG encoding failed")
-        return rr.EncodedImage(contents=data, media_type="image/jpeg")
+        return encoded_image(data, JPEG)
 
-    def _color(self, image: np.ndarray, scale: float = 1.0) -> rr.Image | rr.EncodedImage:
+    def _color(self, image: np.ndarray, scale: float = 1.0) -> rr.Image | list[rr.DescribedComponentBatch]:
         """Raw at full size on request, else a JPEG at `scale` (a static transform scales it back)."""
         if self.raw_images:
             return rr.Image(image, color_model="BGR")
         return self._jpeg(_shrink(image, scale))
 
-    def _mask(self, mask: np.ndarray) -> rr.Image | rr.EncodedImage:
+    def _mask(self, mask: np.ndarray) -> rr.Image | list[rr.DescribedComponentBatch]:
         """A 0/255 mask as a 1-bit PNG (about 2 KB, exact), or raw 8-bit on request."""
         if self.raw_images:
             return rr.Image(mask, color_model="L")
-        return rr.EncodedImage(contents=bilevel_png(mask), media_type="image/png")
+        return encoded_image(bilevel_png(mask), PNG)
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self._queue.put(_END)
