@@ -55,6 +55,7 @@ PNG_BILEVEL_HEADER = (1, 0, 0, 0, 0)  # bit depth 1, grayscale, deflate, filter 
 PNG_ROW_UNFILTERED = 0  # each row's filter-type byte: the bits are sent as they are
 MASK_ZLIB_LEVEL = 1  # the packed mask is mostly zero bytes: level 1 is 3x faster than 6 for 1.4x the size
 WARN_WORDS = ("lost", "restarted")
+SIDES = ("left", "right")
 _END = object()
 # An encoded image goes as its two components built here: EncodedImage's own conversion copies the
 # bytes twice and made each image's log call cost 0.18 ms instead of 0.06.
@@ -145,7 +146,20 @@ def encoded_image(data: bytes | np.ndarray, media_type: rr.DescribedComponentBat
 
 
 def _strip(rows: np.ndarray, xs: list[float | None]) -> np.ndarray:
-    return np.array([(x, y) for x, y in zip(xs, rows) if x is not None], np.float32).reshape(-1, 2)
+    """The known points of one boundary (None becomes NaN in the array, then is dropped)."""
+    x = np.array(xs, np.float32)
+    known = ~np.isnan(x)
+    return np.column_stack([x[known], rows[known]]).astype(np.float32)
+
+
+def _lane_style(present: tuple[int, ...]) -> rr.LineStrips2D:
+    return rr.LineStrips2D.from_fields(radii=LINE_RADIUS_PX, labels=[SIDES[i] for i in present],
+                                       colors=[_rgb((LEFT_COLOR, RIGHT_COLOR)[i]) for i in present])
+
+
+# Colors, labels and radius of the lane strips by which sides are present, built once (half the
+# cost of building the archetype each frame).
+LANE_STYLES = {present: _lane_style(present) for present in ((), (0,), (1,), (0, 1))}
 
 
 class RerunSink:
@@ -251,10 +265,8 @@ class RerunSink:
                            self.engine.config.overlay.minimap_width)
         rec.log(MINIMAP, self._color(view))
         strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
-        present = [i for i, strip in enumerate(strips) if len(strip) > 1]
-        rec.log(LANE, rr.LineStrips2D([strips[i] for i in present], radii=LINE_RADIUS_PX,
-                                      colors=[_rgb((LEFT_COLOR, RIGHT_COLOR)[i]) for i in present],
-                                      labels=[("left", "right")[i] for i in present]))
+        present = tuple(i for i, strip in enumerate(strips) if len(strip) > 1)
+        rec.log(LANE, rr.LineStrips2D.from_fields(strips=[strips[i] for i in present]), LANE_STYLES[present])
         series = {
             RADIUS: [record["radius_m"], record["left_radius_m"], record["right_radius_m"]],
             TIMINGS: [record["timings_ms"].get(stage) for stage in STAGES],
