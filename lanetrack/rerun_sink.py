@@ -115,12 +115,13 @@ def perspective_quad(engine: LaneEngine) -> np.ndarray:
 
 
 def _shrink(image: np.ndarray, scale: float) -> np.ndarray:
-    """Downsize by a power of two in halving steps: OpenCV's 2x area resize is a fast special
-    case (0.25 ms at 720p), a direct 4x area resize is ten times slower."""
-    while scale < 1.0:
-        image = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-        scale *= 2
-    return image
+    """Downsize by a power of two in one bilinear resize: at half size that is the mean of each 2x2
+    block (exactly OpenCV's area resize, as fast), at a quarter the mean of the central 2x2 of each
+    4x4 block, which reads half the rows: 0.4 ms at 720p instead of 0.8 for two halving steps,
+    37.8 dB from the area mean on the real clip, fine for the input view's backdrop."""
+    if scale == 1.0:
+        return image
+    return cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
 
 
 def _png_chunk(kind: bytes, data: bytes) -> bytes:
