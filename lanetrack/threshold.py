@@ -58,14 +58,23 @@ def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     if floor == 0 or cv2.countNonZero(candidates) > FULL_LAB_FRACTION * candidates.size:
         return _in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b)
     mask = np.zeros(bgr.shape[:2], np.uint8)
-    points = cv2.findNonZero(candidates)
-    if points is None:
-        return mask
-    cols, rows = points.reshape(-1, 2).T
-    lab = cv2.cvtColor(bgr[rows, cols].reshape(-1, 1, 3), cv2.COLOR_BGR2LAB)
-    inside = _in_range(lab[:, 0, 2], cfg.lab_b).ravel() > 0
-    mask[rows[inside], cols[inside]] = MASK_ON
+    found = _nonzero(candidates)
+    if found is not None:
+        flat = found[0]
+        lab = cv2.cvtColor(bgr.reshape(-1, 3).take(flat, axis=0).reshape(-1, 1, 3), cv2.COLOR_BGR2LAB)
+        inside = _in_range(lab[:, 0, 2], cfg.lab_b).ravel() > 0
+        mask.ravel()[np.compress(inside, flat)] = MASK_ON
     return mask
+
+
+def _nonzero(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(flat index, column) of a mask's nonzero pixels, or None. Flat indices make the gathers
+    that follow a `take` (5x faster than indexing with row and column arrays)."""
+    points = cv2.findNonZero(mask)
+    if points is None:
+        return None
+    cols, rows = points.reshape(-1, 2).T
+    return rows * mask.shape[1] + cols, cols
 
 
 def bright_test(lightness: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
@@ -104,15 +113,15 @@ def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.
     return cv2.compare(cv2.subtract(lightness, road), cfg.ridge_contrast, cv2.CMP_GE)
 
 
-def ridge_at(lightness: np.ndarray, rows: np.ndarray, cols: np.ndarray, cfg: ThresholdConfig, scale: float,
+def ridge_at(lightness: np.ndarray, flat: np.ndarray, cols: np.ndarray, cfg: ThresholdConfig, scale: float,
              contrast: int) -> np.ndarray:
-    """`ridge_mask`'s test (with another contrast) at the given pixels only: the same strips, read
-    at the clipped columns a replicated border gives."""
+    """`ridge_mask`'s test (with another contrast) at the given pixels (flat index, column) only:
+    the same strips, read at the clipped columns a replicated border gives."""
     side, reach = _road_reach(cfg, scale)
-    strips = _road_strips(lightness, side)
+    strips = _road_strips(lightness, side).ravel()
     last = lightness.shape[1] - 1
-    road = np.maximum(strips[rows, np.maximum(cols - reach, 0)], strips[rows, np.minimum(cols + reach, last)])
-    return lightness[rows, cols].astype(np.int16) - road >= contrast
+    road = np.maximum(strips.take(flat - np.minimum(cols, reach)), strips.take(flat + np.minimum(last - cols, reach)))
+    return lightness.ravel().take(flat).astype(np.int16) - road >= contrast
 
 
 def _sobel(lightness: np.ndarray, cfg: ThresholdConfig) -> tuple[np.ndarray, np.ndarray, float]:
@@ -154,24 +163,33 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
     lightness = cv2.extractChannel(hls, 1)
     mask = line_width_only(yellow_mask(bgr, cfg), cfg, scale)
-    points = cv2.findNonZero(ridge_mask(lightness, cfg, scale))
-    if points is None:
+    found = _nonzero(ridge_mask(lightness, cfg, scale))
+    if found is None:
         return mask
-    cols, rows = points.reshape(-1, 2).T
-    lit = lightness[rows, cols]
+    flat, cols = found
+    lit = lightness.ravel().take(flat)
     gx, gy, per_level = _sobel(lightness, cfg)
-    keep = bright_test(lit, hls[rows, cols, 2], cfg) | edge_test(gx[rows, cols], gy[rows, cols], lit, cfg, per_level)
+    keep = bright_test(lit, cv2.extractChannel(hls, 2).ravel().take(flat), cfg) | edge_test(
+        gx.ravel().take(flat), gy.ravel().take(flat), lit, cfg, per_level)
     if cfg.ridge_alone_contrast is not None:
         along = max(1, round(RIDGE_ALONE_SMOOTHING_PX * scale))
         smoothed = cv2.blur(lightness, (1, along), borderType=cv2.BORDER_REPLICATE)
-        keep |= ridge_at(smoothed, rows, cols, cfg, scale, cfg.ridge_alone_contrast)
-    mask[rows[keep], cols[keep]] = MASK_ON
+        keep |= ridge_at(smoothed, flat, cols, cfg, scale, cfg.ridge_alone_contrast)
+    mask.ravel()[np.compress(keep, flat)] = MASK_ON
     return mask
 
 
 def line_width_only(mask: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
     """Drop the parts of a mask wider than `max_line_width` (canvas px): a yellow car or a sign
-    is a blob, paint is a stripe. A horizontal opening keeps exactly the wide parts."""
+    is a blob, paint is a stripe. A horizontal opening keeps exactly the wide parts; it runs on
+    the box around the marked pixels (plus its own reach), which is all it can change."""
     width = max(3, round(cfg.max_line_width * scale) | 1)
-    wide = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (width, 1)))
-    return cv2.subtract(mask, wide)
+    x, y, w, h = cv2.boundingRect(mask)
+    if w < width:
+        return mask
+    x0, x1 = max(x - width, 0), min(x + w + width, mask.shape[1])
+    box = mask[y : y + h, x0:x1]
+    wide = cv2.morphologyEx(box, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (width, 1)))
+    narrow = mask.copy()
+    narrow[y : y + h, x0:x1] = cv2.subtract(box, wide)
+    return narrow
