@@ -23,6 +23,8 @@ HUD_LINE_PX = 34
 HUD_MARGIN = 16
 HUD_PANEL_WIDTH = 520
 HUD_PANEL_DIM = 0.45  # the panel behind the HUD keeps this much of the frame's brightness
+SUBPIXEL_BITS = 4  # antialiased outlines are filled at 1/16 px
+SUBPIXEL_SCALE = 1 << SUBPIXEL_BITS
 MINIMAP_CURVE_SAMPLES = 16  # a 180-px-high mini-map needs no more points per curve
 WHITE = (255, 255, 255)
 LEFT_COLOR, RIGHT_COLOR = (255, 80, 0), (0, 80, 255)  # BGR: blue left, red right
@@ -69,7 +71,17 @@ def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, cf
     """Lane area and boundaries (polylines in the image's own pixels) onto `image`, in place."""
     fill_lane(image, np.vstack([left_pts, right_pts[::-1]]), cfg.lane_color, cfg.alpha)
     for points, color in ((left_pts, LEFT_COLOR), (right_pts, RIGHT_COLOR)):
-        cv2.polylines(image, [np.round(points).astype(np.int32)], False, color, cfg.line_thickness, cv2.LINE_AA)
+        outline = np.round(stroke_outline(points, cfg.line_thickness) * SUBPIXEL_SCALE).astype(np.int32)
+        cv2.fillPoly(image, [outline], color, cv2.LINE_AA, SUBPIXEL_BITS)
+
+
+def stroke_outline(points: np.ndarray, thickness: float) -> np.ndarray:
+    """The outline of a polyline drawn `thickness` wide (flat ends), as one polygon: filling it
+    antialiased costs a quarter of a thick antialiased polylines call."""
+    tangent = np.gradient(np.asarray(points, np.float64), axis=0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
+    offset = tangent[:, ::-1] * (-thickness / 2, thickness / 2)  # the normal (-ty, tx), half thick
+    return np.vstack([points + offset, (points - offset)[::-1]])
 
 
 def describe_offset(offset_m: float) -> str:
@@ -118,11 +130,12 @@ def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate
     scale = width / birdseye.canvas_size[0]
     height = round(birdseye.canvas_size[1] * scale)
     view = cv2.cvtColor(cv2.resize(mask, (width, height), interpolation=cv2.INTER_AREA) // 3, cv2.COLOR_GRAY2BGR)
+    colored = view.reshape(-1, 3)
     for pixels, color in ((search.left_pixels, LEFT_COLOR), (search.right_pixels, RIGHT_COLOR)):
         if len(pixels):
             cols = np.clip(((pixels.x + 0.5) * scale).astype(np.intp), 0, width - 1)
             rows = np.clip(((pixels.y + 0.5) * scale).astype(np.intp), 0, height - 1)
-            view[rows, cols] = color
+            colored[rows * width + cols] = color
     for window in search.windows:
         p0 = (round(window.x_low * scale), round(window.y_low * scale))
         p1 = (round(window.x_high * scale), round(window.y_high * scale))
