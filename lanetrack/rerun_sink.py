@@ -146,6 +146,12 @@ def encoded_image(data: bytes | np.ndarray, media_type: rr.DescribedComponentBat
     return [rr.components.BlobBatch(blob).described(BLOB), media_type]
 
 
+def _nanoseconds(seconds: tuple[float, ...]) -> np.ndarray:
+    """Times rounded to nanoseconds as `set_time` rounds them, as an array: TimeColumn converts
+    a sequence of seconds one element at a time (a third of the cost of a series flush)."""
+    return np.round(np.array(seconds) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+
+
 def _strip(rows: np.ndarray, xs: list[float | None]) -> np.ndarray:
     """The known points of one boundary (None becomes NaN in the array, then is dropped)."""
     x = np.array(xs, np.float32)
@@ -300,7 +306,8 @@ class RerunSink:
                 indexes, times, values = zip(*rows)
                 self.recording.send_columns(
                     path,
-                    indexes=[rr.TimeColumn("frame", sequence=indexes), rr.TimeColumn("video_time", duration=times)],
+                    indexes=[rr.TimeColumn("frame", sequence=np.array(indexes)),
+                             rr.TimeColumn("video_time", duration=_nanoseconds(times))],
                     columns=rr.Scalars.columns(scalars=np.array(values, np.float64)),
                 )
         self._series_frames, self._buffered_frames = {}, 0
