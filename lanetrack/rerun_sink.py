@@ -61,6 +61,8 @@ _END = object()
 # bytes twice and made each image's log call cost 0.18 ms instead of 0.06.
 BLOB_TYPE = rr.components.BlobBatch(b"").as_arrow_array().type
 BLOB = rr.EncodedImage.descriptor_blob()
+STRIPS_TYPE = rr.components.LineStrip2DBatch([]).as_arrow_array().type
+STRIPS = rr.LineStrips2D.descriptor_strips()
 JPEG, PNG = (rr.components.MediaTypeBatch(media).described(rr.EncodedImage.descriptor_media_type())
              for media in ("image/jpeg", "image/png"))
 
@@ -162,6 +164,15 @@ def _strip(rows: np.ndarray, xs: list[float | None]) -> np.ndarray:
 def _lane_style(present: tuple[int, ...]) -> rr.LineStrips2D:
     return rr.LineStrips2D.from_fields(radii=LINE_RADIUS_PX, labels=[SIDES[i] for i in present],
                                        colors=[_rgb((LEFT_COLOR, RIGHT_COLOR)[i]) for i in present])
+
+
+def line_strips(strips: list[np.ndarray]) -> rr.DescribedComponentBatch:
+    """The strips component of an `rr.LineStrips2D`, built as Arrow in one piece: the archetype
+    converts each strip on its own (the lane's log call 0.2 -> 0.13 ms)."""
+    points = pa.array(np.concatenate([np.empty((0, 2), np.float32), *strips]).reshape(-1))
+    offsets = pa.array(np.cumsum([0, *map(len, strips)], dtype=np.int32))
+    inner = pa.FixedSizeListArray.from_arrays(points, type=STRIPS_TYPE.value_type)
+    return rr.components.LineStrip2DBatch(pa.ListArray.from_arrays(offsets, inner, type=STRIPS_TYPE)).described(STRIPS)
 
 
 # Colors, labels and radius of the lane strips by which sides are present, built once (half the
@@ -273,7 +284,7 @@ class RerunSink:
         rec.log(MINIMAP, self._color(view))
         strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
         present = tuple(i for i, strip in enumerate(strips) if len(strip) > 1)
-        rec.log(LANE, rr.LineStrips2D.from_fields(strips=[strips[i] for i in present]), LANE_STYLES[present])
+        rec.log(LANE, [line_strips([strips[i] for i in present])], LANE_STYLES[present])
         series = {
             RADIUS: [record["radius_m"], record["left_radius_m"], record["right_radius_m"]],
             TIMINGS: [record["timings_ms"].get(stage) for stage in STAGES],
