@@ -57,8 +57,9 @@ MASK_ZLIB_LEVEL = 1  # the packed mask is mostly zero bytes: level 1 is 3x faste
 WARN_WORDS = ("lost", "restarted")
 SIDES = ("left", "right")
 _END = object()
-# An encoded image goes as its two components built here: EncodedImage's own conversion copies the
-# bytes twice and made each image's log call cost 0.18 ms instead of 0.06.
+# Per-frame components built here straight as Arrow, constant ones once: EncodedImage's own conversion
+# copies the bytes twice (an image's log call cost 0.18 ms instead of 0.06), LineStrips2D converts
+# each strip on its own.
 BLOB_TYPE = rr.components.BlobBatch(b"").as_arrow_array().type
 BLOB = rr.EncodedImage.descriptor_blob()
 STRIPS_TYPE = rr.components.LineStrip2DBatch([]).as_arrow_array().type
@@ -141,8 +142,8 @@ def bilevel_png(mask: np.ndarray) -> bytes:
                      _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), MASK_ZLIB_LEVEL)), _png_chunk(b"IEND", b"")))
 
 
-def encoded_image(data: bytes | np.ndarray, media_type: rr.DescribedComponentBatch) -> list[rr.DescribedComponentBatch]:
-    """The components of an `rr.EncodedImage` of `data` (bytes, as Arrow without a copy)."""
+def _encoded_image(data: bytes | np.ndarray, media_type: rr.DescribedComponentBatch) -> list[rr.DescribedComponentBatch]:
+    """The components of an `rr.EncodedImage` of `data` (the bytes go to Arrow without a copy)."""
     values = pa.array(np.frombuffer(data, np.uint8))
     blob = pa.ListArray.from_arrays(pa.array([0, len(values)], pa.int32()), values, type=BLOB_TYPE)
     return [rr.components.BlobBatch(blob).described(BLOB), media_type]
@@ -166,9 +167,9 @@ def _lane_style(present: tuple[int, ...]) -> rr.LineStrips2D:
                                        colors=[_rgb((LEFT_COLOR, RIGHT_COLOR)[i]) for i in present])
 
 
-def line_strips(strips: list[np.ndarray]) -> rr.DescribedComponentBatch:
-    """The strips component of an `rr.LineStrips2D`, built as Arrow in one piece: the archetype
-    converts each strip on its own (the lane's log call 0.2 -> 0.13 ms)."""
+def _line_strips(strips: list[np.ndarray]) -> rr.DescribedComponentBatch:
+    """The strips component of an `rr.LineStrips2D`, as one Arrow array (the lane's log call
+    0.2 -> 0.13 ms)."""
     points = pa.array(np.concatenate([np.empty((0, 2), np.float32), *strips]).reshape(-1))
     offsets = pa.array(np.cumsum([0, *map(len, strips)], dtype=np.int32))
     inner = pa.FixedSizeListArray.from_arrays(points, type=STRIPS_TYPE.value_type)
@@ -284,7 +285,7 @@ class RerunSink:
         rec.log(MINIMAP, self._color(view))
         strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
         present = tuple(i for i, strip in enumerate(strips) if len(strip) > 1)
-        rec.log(LANE, [line_strips([strips[i] for i in present])], LANE_STYLES[present])
+        rec.log(LANE, [_line_strips([strips[i] for i in present])], LANE_STYLES[present])
         series = {
             RADIUS: [record["radius_m"], record["left_radius_m"], record["right_radius_m"]],
             TIMINGS: [record["timings_ms"].get(stage) for stage in STAGES],
@@ -327,7 +328,7 @@ class RerunSink:
         ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if not ok:
             raise RuntimeError("JPEG encoding failed")
-        return encoded_image(data, JPEG)
+        return _encoded_image(data, JPEG)
 
     def _color(self, image: np.ndarray, scale: float = 1.0) -> rr.Image | list[rr.DescribedComponentBatch]:
         """Raw at full size on request, else a JPEG at `scale` (a static transform scales it back)."""
@@ -339,7 +340,7 @@ class RerunSink:
         """A 0/255 mask as a 1-bit PNG (about 2 KB, exact), or raw 8-bit on request."""
         if self.raw_images:
             return rr.Image(mask, color_model="L")
-        return encoded_image(bilevel_png(mask), PNG)
+        return _encoded_image(bilevel_png(mask), PNG)
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self._queue.put(_END)
