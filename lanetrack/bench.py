@@ -29,7 +29,7 @@ import imageio_ffmpeg
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine import STAGES, FrameResult, LaneEngine
+from lanetrack.engine import STAGES, FrameResult, LaneEngine, usable_cores
 from lanetrack.video import VideoError, VideoInfo, VideoSink, read_frames
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
@@ -71,8 +71,8 @@ class Machine:
 
     cpu: str
     cores: int | None
-    usable_cores: int | None
-    opencv_threads: int  # read after the engines ran, so any setNumThreads they did shows
+    usable_cores: int
+    opencv_threads: int  # OpenCV's own default; an overlapped engine runs it at 1 meanwhile
     python: str
     platform: str
     opencv: str
@@ -106,12 +106,13 @@ class BenchResult:
     frames: int
     repeat: int
     setup_ms: float  # median time to build an engine (camera maps, tracker); not in the FPS
+    threads: int  # the engine's threads (stages overlapped when more than 1)
     stages: dict[str, StageStats]
-    frame: StageStats  # the sum of the stages, per frame
-    processing_s: tuple[float, ...]  # summed stage time of each repeat
-    fps_per_repeat: tuple[float, ...]  # frames / processing_s
+    frame: StageStats  # the sum of the stages, per frame: one frame's latency
+    seconds_per_repeat: tuple[float, ...]  # wall time of the engine over all frames, per repeat
+    fps_per_repeat: tuple[float, ...]  # frames / seconds_per_repeat
     fps: float  # median of fps_per_repeat: the processing-only figure
-    loop_fps: float  # median over repeats of frames / wall time of the engine.process loop
+    latency_fps: float  # 1000 / mean frame latency: what one frame at a time, no overlap, would give
     memory: Memory
     machine: Machine
     end_to_end: EndToEnd | None = None
@@ -159,11 +160,10 @@ def _version(distribution: str) -> str | None:
 
 
 def machine_info() -> Machine:
-    affinity = getattr(os, "sched_getaffinity", None)
     return Machine(
         cpu=_cpu_model(),
         cores=os.cpu_count(),
-        usable_cores=len(affinity(0)) if affinity else os.cpu_count(),
+        usable_cores=usable_cores(),
         opencv_threads=cv2.getNumThreads(),
         python=platform.python_version(),
         platform=platform.platform(),
@@ -196,23 +196,25 @@ def _stats(values: np.ndarray, total: float) -> StageStats:
 
 
 def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
-                       repeat: int = DEFAULT_REPEAT) -> BenchResult:
-    """Run the whole per-frame pipeline `repeat` times over the first `frames` frames of `path`."""
+                       repeat: int = DEFAULT_REPEAT, threads: int | None = None) -> BenchResult:
+    """Run the whole per-frame pipeline (`LaneEngine.run`, as `process` does) `repeat` times over
+    the first `frames` frames of `path`, decoded into memory first."""
     clock = time.perf_counter
     info, decoded = decode_frames(path, limit=frames)
     gc.collect()
     after_decode = rss_mb()
-    setup_s, processing_s, wall_s, after_repeat, timings = [], [], [], [], []
+    setup_s, wall_s, after_repeat, timings = [], [], [], []
+    engine_threads = 1
     for _ in range(repeat):
         started = clock()
-        engine = LaneEngine(config, info)
+        engine = LaneEngine(config, info, threads=threads)
         looping = clock()
-        rows = [_stage_ms(engine.process(frame, index)) for index, frame in enumerate(decoded)]
+        rows = [_stage_ms(result) for result in engine.run(decoded)]
         done = clock()
         setup_s.append(looping - started)
         wall_s.append(done - looping)
-        processing_s.append(sum(map(sum, rows)) / 1e3)
         timings += rows
+        engine_threads = engine.threads
         del engine
         gc.collect()
         after_repeat.append(rss_mb())
@@ -220,18 +222,18 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     per_frame = per_stage.sum(axis=1)
     total = float(per_frame.sum())
     count = len(decoded)
-    fps_per_repeat = tuple(count / seconds for seconds in processing_s)
+    fps_per_repeat = tuple(count / seconds for seconds in wall_s)
     known = [mb for mb in after_repeat if mb is not None]
     return BenchResult(
         input=str(path), config=config.name, width=info.width, height=info.height,
-        frames=count, repeat=repeat,
+        frames=count, repeat=repeat, threads=engine_threads,
         setup_ms=statistics.median(setup_s) * 1e3,
         stages={stage: _stats(per_stage[:, column], total) for column, stage in enumerate(STAGES)},
         frame=_stats(per_frame, total),
-        processing_s=tuple(processing_s),
+        seconds_per_repeat=tuple(wall_s),
         fps_per_repeat=fps_per_repeat,
         fps=statistics.median(fps_per_repeat),
-        loop_fps=statistics.median(count / seconds for seconds in wall_s),
+        latency_fps=1e3 / float(per_frame.mean()),
         memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
                       growth_mb=known[-1] - known[0] if known else None),
         machine=machine_info(),
@@ -285,13 +287,13 @@ def measure_end_to_end(path: Path | str, config: LanetrackConfig, *, frames: int
 
 
 def run_bench(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
-              repeat: int = DEFAULT_REPEAT, process: ProcessRunner | None = None,
+              repeat: int = DEFAULT_REPEAT, threads: int | None = None, process: ProcessRunner | None = None,
               rounds: int = END_TO_END_ROUNDS) -> BenchResult:
     """Processing figures, plus the end-to-end ones when given a way to run `process`.
 
     The decoded frames are released before the end-to-end part, so it runs in normal memory.
     """
-    result = measure_processing(path, config, frames=frames, repeat=repeat)
+    result = measure_processing(path, config, frames=frames, repeat=repeat, threads=threads)
     if process is None:
         return result
     return replace(result, end_to_end=measure_end_to_end(path, config, frames=result.frames, process=process,
@@ -313,7 +315,7 @@ def format_table(result: BenchResult) -> str:
         f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {m.opencv_threads} threads",
         f"  python {m.python}, opencv {m.opencv}, ffmpeg {m.ffmpeg}, {libraries}",
         "",
-        f"{'stage':<12}{'median ms':>11}{'p95 ms':>10}{'share':>8}",
+        f"{'stage':<12}{'median ms':>11}{'p95 ms':>10}{'share':>8}",  # per frame, on whichever thread ran it
     ]
     rows = [*result.stages.items(), ("frame (sum)", result.frame)]
     lines += [f"{name:<12}{s.median_ms:>11.2f}{s.p95_ms:>10.2f}{s.share:>8.0%}" for name, s in rows]
@@ -321,7 +323,8 @@ def format_table(result: BenchResult) -> str:
     growth = "n/a" if mem.growth_mb is None else f"{mem.growth_mb:+.1f}"
     lines += [
         "",
-        f"processing FPS {result.fps:.1f} (median of {per_repeat}); engine loop {result.loop_fps:.1f}",
+        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {result.threads} threads;"
+         f" one frame at a time {result.latency_fps:.1f}"),
         (f"memory MiB: {_mb(mem.after_decode_mb)} after decode, peak {mem.peak_mb:.0f},"
          f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (growth {growth})"),
     ]

@@ -6,9 +6,13 @@ Stages are called in order and timed individually; the stages themselves hold no
 
 from __future__ import annotations
 
+import os
+import sys
 import time
+from collections import deque
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -25,6 +29,11 @@ from lanetrack.video import VideoInfo, read_frames
 
 TELEMETRY_ROW_STEP = 10
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the HUD's FPS
+PREPARE_AHEAD = 3  # frames warped and thresholded ahead of the tracker (bounds memory and latency)
+DRAW_AHEAD = 2  # frames being drawn before `run` waits for the oldest
+# A thread back from an OpenCV call waits for the GIL until the running one yields it; Python's
+# 5 ms default would serialize stages that take 1-5 ms, 0.2 ms lets them interleave.
+GIL_SWITCH_INTERVAL_S = 0.0002
 STAGES = ("warp", "threshold", "search", "track", "overlay")
 
 
@@ -62,49 +71,129 @@ def camera_for(config: LanetrackConfig, size: tuple[int, int]) -> CameraModel:
     return camera.scaled_to(size)
 
 
-class LaneEngine:
-    """Runs the pipeline on the frames of one video (call `reset()` before reusing it)."""
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity, not the machine's total)."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity else os.cpu_count() or 1
 
-    def __init__(self, config: LanetrackConfig, info: VideoInfo) -> None:
+
+@dataclass
+class _Frame:
+    """One frame on its way through the stages (filled in stage by stage; engine-internal)."""
+
+    index: int
+    time_s: float
+    frame: np.ndarray
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    birdseye: np.ndarray | None = None
+    mask: np.ndarray | None = None
+    search: SearchResult | None = None
+    lane: LaneEstimate | None = None
+    curves: tuple[np.ndarray, np.ndarray] | None = None
+    fps: float | None = None
+
+    def timed(self, stage: str, started: float) -> float:
+        """Record `stage` as having run from `started` until now; returns now."""
+        now = time.perf_counter()
+        self.timings_ms[stage] = (now - started) * 1e3
+        return now
+
+
+class LaneEngine:
+    """Runs the pipeline on the frames of one video (call `reset()` before reusing it).
+
+    Three steps per frame: prepare (warp + threshold; no state, so frames can be prepared ahead
+    and in parallel), track (search + tracker; in frame order, it carries the lane from frame to
+    frame) and draw (overlay). `process` runs them on the calling thread; `run` overlaps them on
+    `threads` threads (default: the usable cores), since OpenCV and numpy release the GIL.
+    """
+
+    def __init__(self, config: LanetrackConfig, info: VideoInfo, *, threads: int | None = None) -> None:
         self.config, self.info = config, info
+        self.threads = max(1, threads if threads is not None else usable_cores())
         self.camera = camera_for(config, info.size)
         self.birdseye: Birdseye = build_birdseye(self.camera, config.perspective)
         self.tracker = LaneTracker(self.birdseye, config.search, config.tracking)
         self.rows = quad_rows(config.perspective, info.height, TELEMETRY_ROW_STEP)
         self._undistort_maps = self.camera.undistort_maps() if config.overlay.canvas == "undistorted" else None
         self._fps: float | None = None
+        self._last_tracked: float | None = None
 
     def reset(self) -> None:
         self.tracker.reset()
-        self._fps = None
+        self._fps = self._last_tracked = None
 
     def process(self, frame: np.ndarray, index: int, time_s: float | None = None) -> FrameResult:
+        """One frame through all stages on this thread (frames must come in order)."""
+        return self._draw(self._track(self._prepare(frame, index, time_s)))
+
+    def run(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
+        """Results of `frames` in order, the stages overlapped when `threads` > 1: frames are
+        prepared up to PREPARE_AHEAD ahead on a worker, this thread tracks, another worker draws.
+        OpenCV runs one thread per call meanwhile (its own splitting of small images costs more
+        than it saves once the stages use the cores) and Python switches threads more often."""
+        if self.threads == 1:
+            for index, frame in enumerate(frames):
+                yield self.process(frame, index)
+            return
+        opencv_threads, switch_interval = cv2.getNumThreads(), sys.getswitchinterval()
+        cv2.setNumThreads(1)
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        preparing, drawing = ThreadPoolExecutor(self.threads - 1), ThreadPoolExecutor(1)
+        prepared: deque[Future[_Frame]] = deque()
+        drawn: deque[Future[FrameResult]] = deque()
+        try:
+            for index, frame in enumerate(frames):
+                prepared.append(preparing.submit(self._prepare, frame, index))
+                if len(prepared) > PREPARE_AHEAD:
+                    drawn.append(drawing.submit(self._draw, self._track(prepared.popleft().result())))
+                while drawn and (drawn[0].done() or len(drawn) > DRAW_AHEAD):
+                    yield drawn.popleft().result()
+            while prepared:
+                drawn.append(drawing.submit(self._draw, self._track(prepared.popleft().result())))
+            while drawn:
+                yield drawn.popleft().result()
+        finally:
+            preparing.shutdown(cancel_futures=True)
+            drawing.shutdown(cancel_futures=True)
+            cv2.setNumThreads(opencv_threads)
+            sys.setswitchinterval(switch_interval)
+
+    def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
         if frame.shape != (self.info.height, self.info.width, 3):
             raise ValueError(f"frame {index} has shape {frame.shape}, expected {self.info.height}x{self.info.width}x3")
-        clock = time.perf_counter
-        marks = [clock()]
-        birdseye = self.birdseye.warp(frame)
-        marks.append(clock())
-        mask = lane_mask(birdseye, self.config.threshold, scale=self.birdseye.work_scale)
-        marks.append(clock())
-        search = self.tracker.search(mask)
-        marks.append(clock())
-        lane = self.tracker.update(search)
-        curves = boundary_curves(self.birdseye, lane.left, lane.right, "input") if lane.detected else None
-        left_x, right_x = self._boundaries(curves)
-        marks.append(clock())
-        annotated, view = self._annotate(frame, mask, search, lane, curves)
-        marks.append(clock())
-        timings = {stage: (b - a) * 1e3 for stage, a, b in zip(STAGES, marks, marks[1:])}
-        elapsed = marks[-1] - marks[0]
-        rate = 1.0 / max(elapsed, 1e-6)
-        self._fps = rate if self._fps is None else (1 - FPS_SMOOTHING) * self._fps + FPS_SMOOTHING * rate
+        work = _Frame(index, index / self.info.fps if time_s is None else time_s, frame)
+        started = time.perf_counter()
+        work.birdseye = self.birdseye.warp(frame)
+        started = work.timed("warp", started)
+        work.mask = lane_mask(work.birdseye, self.config.threshold, scale=self.birdseye.work_scale)
+        work.timed("threshold", started)
+        return work
+
+    def _track(self, work: _Frame) -> _Frame:
+        started = time.perf_counter()
+        work.search = self.tracker.search(work.mask)
+        started = work.timed("search", started)
+        work.lane = self.tracker.update(work.search)
+        if work.lane.detected:
+            work.curves = boundary_curves(self.birdseye, work.lane.left, work.lane.right, "input")
+        done = work.timed("track", started)
+        if self._last_tracked is not None:  # frames per second through the tracker, the loop's pace
+            rate = 1.0 / max(done - self._last_tracked, 1e-6)
+            self._fps = rate if self._fps is None else (1 - FPS_SMOOTHING) * self._fps + FPS_SMOOTHING * rate
+        self._last_tracked, work.fps = done, self._fps
+        return work
+
+    def _draw(self, work: _Frame) -> FrameResult:
+        started = time.perf_counter()
+        annotated, view = self._annotate(work)
+        work.timed("overlay", started)
+        left_x, right_x = self._boundaries(work.curves)
         return FrameResult(
-            index=index,
-            time_s=index / self.info.fps if time_s is None else time_s,
-            frame=frame, birdseye=birdseye, mask=mask, search=search, lane=lane,
+            index=work.index, time_s=work.time_s,
+            frame=work.frame, birdseye=work.birdseye, mask=work.mask, search=work.search, lane=work.lane,
             rows=self.rows, left_x=left_x, right_x=right_x, annotated=annotated, minimap=view,
-            timings_ms=timings, fps=self._fps,
+            timings_ms=work.timings_ms, fps=work.fps,
         )
 
     def _boundaries(self, curves: tuple[np.ndarray, np.ndarray] | None) -> tuple[list, list]:
@@ -114,27 +203,22 @@ class LaneEngine:
             return unknown, list(unknown)
         return x_at_rows(curves[0], self.rows), x_at_rows(curves[1], self.rows)
 
-    def _annotate(self, frame: np.ndarray, mask: np.ndarray, search: SearchResult, lane: LaneEstimate,
-                  curves: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray | None]:
-        cfg = self.config.overlay
+    def _annotate(self, work: _Frame) -> tuple[np.ndarray, np.ndarray | None]:
+        cfg, lane, curves = self.config.overlay, work.lane, work.curves
         if self._undistort_maps is not None:
-            image = cv2.remap(frame, *self._undistort_maps, cv2.INTER_LINEAR)
+            image = cv2.remap(work.frame, *self._undistort_maps, cv2.INTER_LINEAR)
             if curves is not None:
                 curves = boundary_curves(self.birdseye, lane.left, lane.right, "undistorted")
         else:
-            image = frame.copy()
+            image = work.frame.copy()
         if curves is not None:
             draw_lane(image, *curves, cfg)
-        view = minimap(mask, self.birdseye, search, lane, cfg.minimap_width) if cfg.minimap else None
+        view = minimap(work.mask, self.birdseye, work.search, lane, cfg.minimap_width) if cfg.minimap else None
         if cfg.hud:
-            draw_hud(image, lane, self._fps)
+            draw_hud(image, lane, work.fps)
         if view is not None:
             place_minimap(image, view)
         return image, view
-
-    def run(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
-        for index, frame in enumerate(frames):
-            yield self.process(frame, index)
 
 
 def run_video(path: Path | str, config: LanetrackConfig, limit: int | None = None) -> Iterator[FrameResult]:

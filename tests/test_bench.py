@@ -15,7 +15,7 @@ from make_reference import SYNTHETIC_CONFIG, synthetic_frames
 from app.commands import bench as bench_command
 from app.errors import USER_ERRORS, UserError
 from lanetrack.bench import BenchResult, format_table, measure_processing
-from lanetrack.engine import STAGES, LaneEngine
+from lanetrack.engine import STAGES, LaneEngine, usable_cores
 from lanetrack.video import VideoSink
 
 CLIP_FRAMES = 6
@@ -51,11 +51,11 @@ def check_processing(result: BenchResult, *, frames: int, repeat: int) -> None:
         assert stats.p95_ms >= stats.median_ms
     assert math.isclose(sum(s.share for s in result.stages.values()), 1.0)
     assert result.frame.share == pytest.approx(1.0)
-    assert len(result.processing_s) == len(result.fps_per_repeat) == repeat
-    for seconds, fps in zip(result.processing_s, result.fps_per_repeat, strict=True):
+    assert len(result.seconds_per_repeat) == len(result.fps_per_repeat) == repeat
+    for seconds, fps in zip(result.seconds_per_repeat, result.fps_per_repeat, strict=True):
         assert fps == pytest.approx(frames / seconds)
     assert result.fps == statistics.median(result.fps_per_repeat)
-    assert _positive(result.loop_fps) and _positive(result.setup_ms)
+    assert _positive(result.latency_fps) and _positive(result.setup_ms)
     memory = result.memory
     assert len(memory.after_repeat_mb) == repeat
     assert _positive(memory.peak_mb) and all(_positive(mb) for mb in memory.after_repeat_mb)
@@ -67,20 +67,22 @@ def check_processing(result: BenchResult, *, frames: int, repeat: int) -> None:
 
 def test_processing_figures_are_consistent(result) -> None:
     check_processing(result, frames=BENCH_FRAMES, repeat=BENCH_REPEAT)
+    assert result.threads == usable_cores()
     assert result.end_to_end is None
     assert (result.width, result.height) == SYNTHETIC_CONFIG.perspective.reference_size
 
 
 def test_each_repeat_runs_every_frame_once_through_a_fresh_engine(clip, monkeypatch) -> None:
     engines, calls = set(), []
-    original = LaneEngine.process
+    original = LaneEngine.run
 
-    def counting(engine, frame, index, time_s=None):
+    def counting(engine, frames):
         engines.add(id(engine))
-        calls.append(index)
-        return original(engine, frame, index, time_s)
+        for result in original(engine, frames):
+            calls.append(result.index)
+            yield result
 
-    monkeypatch.setattr(LaneEngine, "process", counting)
+    monkeypatch.setattr(LaneEngine, "run", counting)
     measure_processing(clip, SYNTHETIC_CONFIG, frames=BENCH_FRAMES, repeat=BENCH_REPEAT)
     assert calls == list(range(BENCH_FRAMES)) * BENCH_REPEAT
     assert len(engines) == BENCH_REPEAT

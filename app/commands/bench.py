@@ -9,7 +9,12 @@ import sys
 from pathlib import Path
 
 from app.commands import process
-from app.commands.common import add_config_options, add_input_argument, config_from_args
+from app.commands.common import (
+    add_config_options,
+    add_input_argument,
+    add_threads_option,
+    config_from_args,
+)
 from app.errors import UserError
 from lanetrack.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
 
@@ -21,6 +26,7 @@ def add_parser(subparsers) -> None:
                         help=f"decode the first N frames into memory (default {DEFAULT_FRAMES})")
     parser.add_argument("--repeat", type=int, default=DEFAULT_REPEAT,
                         help=f"run the pipeline over them K times (default {DEFAULT_REPEAT})")
+    add_threads_option(parser)
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results as JSON")
     add_config_options(parser)
     parser.add_argument("--end-to-end", action="store_true",
@@ -35,7 +41,8 @@ def process_runner(args: argparse.Namespace) -> ProcessRunner:
     process.add_parser(parser.add_subparsers())
     config_argv = [*(["--config", str(args.config)] if args.config else []),
                    *(arg for override in args.overrides for arg in ("--set", override))]
-    argv = ["process", str(args.input), "--frames", str(args.frames), "--quiet", "--overwrite", *config_argv]
+    argv = ["process", str(args.input), "--frames", str(args.frames), "--quiet", "--overwrite", *config_argv,
+            *(["--threads", str(args.threads)] if args.threads else [])]
 
     def run_process(output: Path) -> None:
         command = parser.parse_args([*argv, "--output", str(output)])
@@ -54,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     print(f"benchmarking {args.input}: up to {args.frames} frames x {args.repeat} repeats"
           + (", then end to end" if args.end_to_end else ""), file=sys.stderr)
-    result = run_bench(args.input, config, frames=args.frames, repeat=args.repeat,
+    result = run_bench(args.input, config, frames=args.frames, repeat=args.repeat, threads=args.threads,
                        process=process_runner(args) if args.end_to_end else None)
     print(format_table(result))
     if args.json:

@@ -24,3 +24,19 @@ def add_input_argument(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace, extra: list[str] | None = None) -> LanetrackConfig:
     return load_config(args.config, [*args.overrides, *(extra or [])])
+
+
+def _thread_count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 1, got {text!r}")
+    return value
+
+
+def add_threads_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--threads", type=_thread_count, default=None, metavar="N",
+                        help="threads the pipeline's stages overlap on (default: the usable cores;"
+                             " 1 runs one frame at a time)")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from app.commands.common import add_config_options, add_input_argument, config_from_args
+from app.commands.common import add_config_options, add_input_argument, add_threads_option, config_from_args
 from app.commands.rerun_options import add_rerun_options, open_rerun_sink
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine import LaneEngine
@@ -38,6 +38,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--frames", type=int, default=None, help="process only the first N frames")
     parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_threads_option(parser)
     add_rerun_options(parser)
     parser.set_defaults(run=run)
 
@@ -55,10 +56,10 @@ def run(args: argparse.Namespace) -> int:
     config = effective_config(args)
     output = args.output or config.output.directory / f"{args.input.stem}_lanes.mp4"
     info, frames = read_frames(args.input, limit=args.frames)
-    engine = LaneEngine(config, info)
+    engine = LaneEngine(config, info, threads=args.threads)
     total = info.frame_count if args.frames is None else min(args.frames, info.frame_count or args.frames)
     processed = detected = 0
-    processing_s = 0.0
+    work_s = 0.0
     started = time.perf_counter()
     sink = None
     try:
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
                     rerun.log(result, record)
                 processed += 1
                 detected += result.lane.detected
-                processing_s += sum(result.timings_ms.values()) / 1e3
+                work_s += sum(result.timings_ms.values()) / 1e3
                 progress.update()
     except KeyboardInterrupt:
         # the sinks have seen the interrupt: each kept what it had under a .partial name
@@ -97,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
         return 130
     wall = time.perf_counter() - started
     print(f"{processed} frames, lanes found on {detected} ({100 * detected / max(processed, 1):.1f}%),"
-          f" {processed / wall:.1f} FPS end-to-end, {processed / max(processing_s, 1e-9):.0f} FPS processing")
+          f" {processed / wall:.1f} FPS end-to-end, {1e3 * work_s / max(processed, 1):.1f} ms of pipeline work"
+          " a frame")
     written = [sink.final_path] + [w.final_path for w in (telemetry, tusimple, rerun) if w is not None]
     print("wrote " + ", ".join(str(path) for path in written))
     return 0
