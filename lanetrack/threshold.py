@@ -61,8 +61,9 @@ def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     found = _nonzero(candidates)
     if found is not None:
         flat = found[0]
-        lab = cv2.cvtColor(bgr.reshape(-1, 3).take(flat, axis=0).reshape(-1, 1, 3), cv2.COLOR_BGR2LAB)
-        inside = _in_range(lab[:, 0, 2], cfg.lab_b).ravel() > 0
+        # one row of pixels: OpenCV converts a 1xN image 4x faster than an Nx1 one
+        lab = cv2.cvtColor(bgr.reshape(-1, 3).take(flat, axis=0).reshape(1, -1, 3), cv2.COLOR_BGR2LAB)
+        inside = _in_range(lab[0, :, 2], cfg.lab_b).ravel() > 0
         mask.ravel()[np.compress(inside, flat)] = MASK_ON
     return mask
 
@@ -169,7 +170,8 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     flat, cols = found
     lit = lightness.ravel().take(flat)
     gx, gy, per_level = _sobel(lightness, cfg)
-    keep = bright_test(lit, cv2.extractChannel(hls, 2).ravel().take(flat), cfg) | edge_test(
+    saturation = hls.ravel().take(flat * 3 + 2)  # HLS is interleaved: S of pixel i is element 3i + 2
+    keep = bright_test(lit, saturation, cfg) | edge_test(
         gx.ravel().take(flat), gy.ravel().take(flat), lit, cfg, per_level)
     if cfg.ridge_alone_contrast is not None:
         along = max(1, round(RIDGE_ALONE_SMOOTHING_PX * scale))
