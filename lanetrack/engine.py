@@ -31,8 +31,8 @@ TELEMETRY_ROW_STEP = 10
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the HUD's FPS
 PREPARE_AHEAD = 3  # frames warped and thresholded ahead of the tracker (bounds memory and latency)
 DRAW_AHEAD = 2  # frames being drawn before `run` waits for the oldest
-# A thread back from an OpenCV call waits for the GIL until the running one yields it; Python's
-# 5 ms default would serialize stages that take 1-5 ms, 0.2 ms lets them interleave.
+# A thread back from an OpenCV call or a pipe waits for the GIL until the running one yields it;
+# Python's 5 ms default serializes stages of 1-5 ms and stalls the video reader and writer.
 GIL_SWITCH_INTERVAL_S = 0.0002
 STAGES = ("warp", "threshold", "search", "track", "overlay")
 
@@ -130,15 +130,25 @@ class LaneEngine:
     def run(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
         """Results of `frames` in order, the stages overlapped when `threads` > 1: frames are
         prepared up to PREPARE_AHEAD ahead on a worker, this thread tracks, another worker draws.
-        OpenCV runs one thread per call meanwhile (its own splitting of small images costs more
-        than it saves once the stages use the cores) and Python switches threads more often."""
-        if self.threads == 1:
-            for index, frame in enumerate(frames):
-                yield self.process(frame, index)
-            return
-        opencv_threads, switch_interval = cv2.getNumThreads(), sys.getswitchinterval()
-        cv2.setNumThreads(1)
+
+        Meanwhile Python switches threads every GIL_SWITCH_INTERVAL_S (the video reader and
+        writer threads, and the stages, get the GIL back promptly after their I/O and OpenCV
+        calls), and an overlapped run gives OpenCV one thread per call (its own splitting of
+        small images costs more than it saves once the stages use the cores)."""
+        switch_interval, opencv_threads = sys.getswitchinterval(), cv2.getNumThreads()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        try:
+            if self.threads == 1:
+                for index, frame in enumerate(frames):
+                    yield self.process(frame, index)
+            else:
+                cv2.setNumThreads(1)
+                yield from self._run_overlapped(frames)
+        finally:
+            sys.setswitchinterval(switch_interval)
+            cv2.setNumThreads(opencv_threads)
+
+    def _run_overlapped(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
         preparing, drawing = ThreadPoolExecutor(self.threads - 1), ThreadPoolExecutor(1)
         prepared: deque[Future[_Frame]] = deque()
         drawn: deque[Future[FrameResult]] = deque()
@@ -156,8 +166,6 @@ class LaneEngine:
         finally:
             preparing.shutdown(cancel_futures=True)
             drawing.shutdown(cancel_futures=True)
-            cv2.setNumThreads(opencv_threads)
-            sys.setswitchinterval(switch_interval)
 
     def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
         if frame.shape != (self.info.height, self.info.width, 3):

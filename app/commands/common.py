@@ -36,7 +36,8 @@ def _thread_count(text: str) -> int:
     return value
 
 
-def add_threads_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--threads", type=_thread_count, default=None, metavar="N",
-                        help="threads the pipeline's stages overlap on (default: the usable cores;"
+def add_threads_option(parser: argparse.ArgumentParser, *, default: int | None = None, why: str = "") -> None:
+    shown = "the usable cores" if default is None else str(default)
+    parser.add_argument("--threads", type=_thread_count, default=default, metavar="N",
+                        help=f"threads the pipeline's stages overlap on (default {shown}{why};"
                              " 1 runs one frame at a time)")

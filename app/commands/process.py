@@ -21,6 +21,11 @@ from lanetrack.video import VideoSink, read_frames
 PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
 
 
+# Writing H.264 keeps a 2-core machine busy; overlapping the stages on top of it only competes
+# (measured on the real clip: 0.81x the no-processing copy at 1 thread, 0.73x at 2).
+PROCESS_THREADS = 1
+
+
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("process", help="annotate a video: lane overlay, HUD, mini-map")
     add_input_argument(parser)
@@ -38,7 +43,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--frames", type=int, default=None, help="process only the first N frames")
     parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_threads_option(parser)
+    add_threads_option(parser, default=PROCESS_THREADS, why=": the encoder keeps the cores busy")
     add_rerun_options(parser)
     parser.set_defaults(run=run)
 
