@@ -187,16 +187,6 @@ def curves_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURV
     return np.stack([x, np.broadcast_to(y, x.shape)], axis=-1)
 
 
-def curve_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
-    """Points (N, 2) of one fit x = f(y) over the birdseye's curve rows, in canvas pixels."""
-    return curves_in_canvas(birdseye, coeffs, samples)[0]
-
-
-def curve_in_input(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
-    """A canvas fit drawn as a polyline (N, 2) in input-image pixels (through the lens)."""
-    return birdseye.canvas_to_input(curve_in_canvas(birdseye, coeffs, samples))
-
-
 def x_at_rows(polyline: np.ndarray, rows: np.ndarray) -> list[float | None]:
     """x of a polyline (y increasing) at the given rows; None outside its y range."""
     y, x = polyline[:, 1], polyline[:, 0]

@@ -12,7 +12,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from lanetrack.birdseye import Birdseye, curve_in_canvas, curve_in_input, curves_in_canvas
+from lanetrack.birdseye import Birdseye, curves_in_canvas
 from lanetrack.config import OverlayConfig
 from lanetrack.line import LaneEstimate
 from lanetrack.search import SearchResult
@@ -35,11 +35,12 @@ STATUS_COLORS = {"predicted": (0, 200, 255), "none": (0, 0, 255)}
 
 def boundary_curves(birdseye: Birdseye, left: np.ndarray, right: np.ndarray,
                     canvas: str) -> tuple[np.ndarray, np.ndarray]:
-    """Left and right boundary polylines in `canvas` ("input" or "undistorted") pixels."""
-    if canvas == "input":
-        return curve_in_input(birdseye, left), curve_in_input(birdseye, right)
-    return (birdseye.canvas_to_undistorted(curve_in_canvas(birdseye, left)),
-            birdseye.canvas_to_undistorted(curve_in_canvas(birdseye, right)))
+    """Left and right boundary polylines in `canvas` ("input" or "undistorted") pixels, both
+    projected in one call."""
+    points = curves_in_canvas(birdseye, np.array([left, right]))
+    project = birdseye.canvas_to_input if canvas == "input" else birdseye.canvas_to_undistorted
+    left_pts, right_pts = project(points.reshape(-1, 2)).reshape(2, -1, 2)
+    return left_pts, right_pts
 
 
 @lru_cache(maxsize=4)
