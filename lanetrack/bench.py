@@ -62,7 +62,7 @@ class Memory:
     after_decode_mb: float | None
     peak_mb: float
     after_repeat_mb: tuple[float | None, ...]
-    growth_mb: float | None  # last repeat minus first
+    growth_mb: float | None  # the trend over the repeats (least-squares line, first to last), not noise
 
 
 @dataclass(frozen=True)
@@ -195,6 +195,15 @@ def _stats(values: np.ndarray, total: float) -> StageStats:
                       share=float(values.sum() / total))
 
 
+def memory_trend_mb(after_repeat: list[float]) -> float | None:
+    """Growth from the first repeat to the last along the least-squares line: a leak rises
+    steadily, while allocator noise (a few MiB up and down between repeats) averages out."""
+    if len(after_repeat) < 2:
+        return 0.0 if after_repeat else None
+    slope = np.polyfit(np.arange(len(after_repeat)), after_repeat, 1)[0]
+    return float(slope * (len(after_repeat) - 1))
+
+
 def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
                        repeat: int = DEFAULT_REPEAT, threads: int | None = None) -> BenchResult:
     """Run the whole per-frame pipeline (`LaneEngine.run`, as `process` does) `repeat` times over
@@ -235,7 +244,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         fps=statistics.median(fps_per_repeat),
         latency_fps=1e3 / float(per_frame.mean()),
         memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
-                      growth_mb=known[-1] - known[0] if known else None),
+                      growth_mb=memory_trend_mb(known)),
         machine=machine_info(),
     )
 
@@ -326,7 +335,7 @@ def format_table(result: BenchResult) -> str:
         (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {result.threads} threads;"
          f" one frame at a time {result.latency_fps:.1f}"),
         (f"memory MiB: {_mb(mem.after_decode_mb)} after decode, peak {mem.peak_mb:.0f},"
-         f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (growth {growth})"),
+         f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (trend {growth})"),
     ]
     if (e2e := result.end_to_end) is not None:
         lines += [

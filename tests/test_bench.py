@@ -14,7 +14,7 @@ from make_reference import SYNTHETIC_CONFIG, synthetic_frames
 
 from app.commands import bench as bench_command
 from app.errors import USER_ERRORS, UserError
-from lanetrack.bench import BenchResult, format_table, measure_processing
+from lanetrack.bench import BenchResult, format_table, measure_processing, memory_trend_mb
 from lanetrack.engine import STAGES, LaneEngine, usable_cores
 from lanetrack.video import VideoSink
 
@@ -59,10 +59,16 @@ def check_processing(result: BenchResult, *, frames: int, repeat: int) -> None:
     memory = result.memory
     assert len(memory.after_repeat_mb) == repeat
     assert _positive(memory.peak_mb) and all(_positive(mb) for mb in memory.after_repeat_mb)
-    assert memory.growth_mb == pytest.approx(memory.after_repeat_mb[-1] - memory.after_repeat_mb[0])
+    assert memory.growth_mb == pytest.approx(memory_trend_mb(list(memory.after_repeat_mb)))
     machine = result.machine
     assert machine.cores >= 1 and machine.usable_cores >= 1 and machine.opencv_threads >= 1
     assert machine.opencv and machine.python and machine.libraries["numpy"]
+
+
+def test_memory_trend_tells_a_leak_from_noise() -> None:
+    assert memory_trend_mb([641, 643, 641, 643, 644, 641, 644, 641, 643, 642]) == pytest.approx(0.0, abs=1.5)
+    assert memory_trend_mb([600, 610, 620, 630]) == pytest.approx(30.0)
+    assert memory_trend_mb([600]) == 0.0 and memory_trend_mb([]) is None
 
 
 def test_processing_figures_are_consistent(result) -> None:
