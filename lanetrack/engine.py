@@ -1,7 +1,8 @@
 """The frame loop: owns one video's state (camera maps, tracker) and turns each input frame into
 a typed `FrameResult` that sinks (MP4 writer, telemetry, Rerun, benchmark) consume.
 
-Stages are called in order and timed individually; the stages themselves hold no state.
+Stages are timed individually and hold no state themselves; `LaneEngine.run` overlaps them on
+worker threads, in frame order (see the class).
 """
 
 from __future__ import annotations
