@@ -30,6 +30,7 @@ import numpy as np
 
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine import STAGES, FrameResult, LaneEngine, usable_cores
+from lanetrack.telemetry import frame_record
 from lanetrack.video import VideoError, VideoInfo, VideoSink, read_frames
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
@@ -81,6 +82,18 @@ class Machine:
 
 
 @dataclass(frozen=True)
+class RerunCost:
+    """What streaming to Rerun costs per frame (`--rerun`): CPU of the sink's write-behind thread
+    (encoding and logging; the frame loop itself only queues the frame) and the recording's size."""
+
+    frames: int
+    cpu_median_ms: float
+    cpu_p95_ms: float
+    cpu_mean_ms: float
+    kib_per_frame: float
+
+
+@dataclass(frozen=True)
 class EndToEnd:
     """Frames per second from opening the input to a finished MP4 (median over rounds)."""
 
@@ -116,6 +129,7 @@ class BenchResult:
     memory: Memory
     machine: Machine
     end_to_end: EndToEnd | None = None
+    rerun: RerunCost | None = None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), allow_nan=False, indent=2)
@@ -295,18 +309,39 @@ def measure_end_to_end(path: Path | str, config: LanetrackConfig, *, frames: int
     )
 
 
+def measure_rerun(path: Path | str, config: LanetrackConfig, *, frames: int) -> RerunCost:
+    """Run the pipeline over the first `frames` frames, recording them to a temporary .rrd with
+    the default image settings, and report the sink's per-frame CPU and the size per frame."""
+    from lanetrack.rerun_sink import RerunSink  # the only module that imports rerun; optional here
+
+    info, decoded = decode_frames(path, limit=frames)
+    engine = LaneEngine(config, info)
+    with tempfile.TemporaryDirectory(prefix="lanetrack-bench-") as scratch:
+        target = Path(scratch, "bench.rrd")
+        with RerunSink(engine, save=target) as sink:
+            for result in engine.run(decoded):
+                sink.log(result, frame_record(result))
+        size = target.stat().st_size
+    cpu = np.asarray(sink.log_cpu_ms)
+    return RerunCost(frames=len(cpu), cpu_median_ms=float(np.median(cpu)), cpu_p95_ms=float(np.percentile(cpu, 95)),
+                     cpu_mean_ms=float(cpu.mean()), kib_per_frame=size / len(cpu) / 1024)
+
+
 def run_bench(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
               repeat: int = DEFAULT_REPEAT, threads: int | None = None, process: ProcessRunner | None = None,
-              rounds: int = END_TO_END_ROUNDS) -> BenchResult:
-    """Processing figures, plus the end-to-end ones when given a way to run `process`.
+              rounds: int = END_TO_END_ROUNDS, rerun: bool = False) -> BenchResult:
+    """Processing figures, plus the end-to-end ones when given a way to run `process`, plus the
+    Rerun logging cost when `rerun`.
 
     The decoded frames are released before the end-to-end part, so it runs in normal memory.
     """
     result = measure_processing(path, config, frames=frames, repeat=repeat, threads=threads)
-    if process is None:
-        return result
-    return replace(result, end_to_end=measure_end_to_end(path, config, frames=result.frames, process=process,
-                                                         rounds=rounds))
+    if process is not None:
+        result = replace(result, end_to_end=measure_end_to_end(path, config, frames=result.frames,
+                                                               process=process, rounds=rounds))
+    if rerun:
+        result = replace(result, rerun=measure_rerun(path, config, frames=result.frames))
+    return result
 
 
 def _mb(value: float | None) -> str:
@@ -345,5 +380,12 @@ def format_table(result: BenchResult) -> str:
             f"  decode only       {e2e.decode_fps:8.1f} FPS",
             f"  copy (no work)    {e2e.copy_fps:8.1f} FPS",
             f"  process           {e2e.process_fps:8.1f} FPS = {e2e.process_vs_copy:.2f}x copy",
+        ]
+    if (cost := result.rerun) is not None:
+        lines += [
+            "",
+            f"rerun logging, {cost.frames} frames saved to .rrd (write-behind thread CPU per frame):",
+            (f"  median {cost.cpu_median_ms:.2f} ms, p95 {cost.cpu_p95_ms:.2f}, mean {cost.cpu_mean_ms:.2f};"
+             f" recording {cost.kib_per_frame:.1f} KiB/frame"),
         ]
     return "\n".join(lines)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import queue
 import struct
 import threading
+import time
 import zlib
 from pathlib import Path
 from typing import Any, Self
@@ -211,6 +212,7 @@ class RerunSink:
         self.recording_name = recording_name
         self.url = web_viewer_url(port, web_port) if serve else None
         self.frames_logged = 0
+        self.log_cpu_ms: list[float] = []  # CPU the write-behind thread spent on each frame
         self._series_frames: dict[str, list] = {}  # entity -> buffered (frame, time, values)
         self._buffered_frames = 0
         self.recording: rr.RecordingStream | None = None
@@ -266,10 +268,12 @@ class RerunSink:
     def _drain(self) -> None:
         while (item := self._queue.get()) is not _END:
             if self._error is None:
+                started = time.thread_time()
                 try:
                     self._log_now(*item)
                 except Exception as exc:  # noqa: BLE001 - reported by log() and __exit__
                     self._error = exc
+                self.log_cpu_ms.append((time.thread_time() - started) * 1e3)
 
     def _log_now(self, result: FrameResult, record: dict[str, Any]) -> None:
         rec = self.recording

@@ -105,6 +105,16 @@ def test_json_round_trip_and_table(result) -> None:
     assert "end to end" not in table
 
 
+def test_rerun_cost_is_measured_per_frame(clip, tmp_path, capsys) -> None:
+    args = _args(str(clip), "--frames", "3", "--repeat", "1", "--rerun", "--json", str(tmp_path / "b.json"))
+    assert args.run(args) == 0
+    cost = json.loads((tmp_path / "b.json").read_text(encoding="utf-8"))["rerun"]
+    assert cost["frames"] == 3
+    assert 0 < cost["cpu_median_ms"] <= cost["cpu_p95_ms"] and _positive(cost["cpu_mean_ms"])
+    assert 1 < cost["kib_per_frame"] < 150  # compressed images: far below raw frames
+    assert "rerun logging, 3 frames" in capsys.readouterr().out
+
+
 def test_real_clip(udacity_clip, udacity_config) -> None:
     check_processing(measure_processing(udacity_clip, udacity_config, frames=BENCH_FRAMES, repeat=1),
                      frames=BENCH_FRAMES, repeat=1)

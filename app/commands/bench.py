@@ -31,6 +31,8 @@ def add_parser(subparsers) -> None:
     add_config_options(parser)
     parser.add_argument("--end-to-end", action="store_true",
                         help="also time decode only, a no-processing decode-to-encode copy and `process`")
+    parser.add_argument("--rerun", action="store_true",
+                        help="also time streaming the frames to a Rerun recording (CPU per frame, KiB per frame)")
     parser.set_defaults(run=run)
 
 
@@ -60,9 +62,10 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"{option} must be at least 1, got {value}")
     config = config_from_args(args)
     print(f"benchmarking {args.input}: up to {args.frames} frames x {args.repeat} repeats"
-          + (", then end to end" if args.end_to_end else ""), file=sys.stderr)
+          + (", then end to end" if args.end_to_end else "") + (", then Rerun logging" if args.rerun else ""),
+          file=sys.stderr)
     result = run_bench(args.input, config, frames=args.frames, repeat=args.repeat, threads=args.threads,
-                       process=process_runner(args) if args.end_to_end else None)
+                       process=process_runner(args) if args.end_to_end else None, rerun=args.rerun)
     print(format_table(result))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
