@@ -161,7 +161,7 @@ class OutputConfig(StageConfig):
     codec: str = "libx264"
     preset: Literal[
         "ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow"
-    ] = "veryfast"
+    ] = "veryfast"  # the smallest file at faster than real time here (configs/udacity.toml has the figures)
     crf: int = Field(23, ge=0, le=51)
 
 
