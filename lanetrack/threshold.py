@@ -6,8 +6,8 @@ saturation and gradient tests also fire on pale concrete, tar seams and shadow e
 only count where the pixel is a ridge: lighter than the road beside it by `ridge_contrast`
 (paint is a bright stripe narrower than `ridge_width`; a seam is dark, an edge is one-sided).
 Working on the bird's-eye image means lines are near vertical everywhere, so one direction
-window fits the whole image and only the pixels the search uses are processed. All tests run
-on uint8/float32 arrays; nothing here allocates float64 images.
+window fits the whole image. The ridge test runs on every pixel; the others, ANDed with it, only
+at the few percent of pixels it passes. All tests run on uint8/int16/int32 arrays.
 """
 
 from __future__ import annotations
@@ -58,9 +58,8 @@ def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     if floor == 0 or cv2.countNonZero(candidates) > FULL_LAB_FRACTION * candidates.size:
         return _in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b)
     mask = np.zeros(bgr.shape[:2], np.uint8)
-    found = _nonzero(candidates)
-    if found is not None:
-        flat = found[0]
+    flat = _nonzero(candidates)
+    if flat is not None:
         # one row of pixels: OpenCV converts a 1xN image 4x faster than an Nx1 one
         lab = cv2.cvtColor(bgr.reshape(-1, 3).take(flat, axis=0).reshape(1, -1, 3), cv2.COLOR_BGR2LAB)
         inside = _in_range(lab[0, :, 2], cfg.lab_b).ravel() > 0
@@ -68,14 +67,14 @@ def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     return mask
 
 
-def _nonzero(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(flat index, column) of a mask's nonzero pixels, or None. Flat indices make the gathers
-    that follow a `take` (5x faster than indexing with row and column arrays)."""
+def _nonzero(mask: np.ndarray) -> np.ndarray | None:
+    """Flat indices of a mask's nonzero pixels, or None. Flat indices make the gathers that
+    follow a `take` (5x faster than indexing with row and column arrays)."""
     points = cv2.findNonZero(mask)
     if points is None:
         return None
     cols, rows = points.reshape(-1, 2).T
-    return rows * mask.shape[1] + cols, cols
+    return rows * mask.shape[1] + cols
 
 
 def bright_test(lightness: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
@@ -89,39 +88,29 @@ def bright_mask(hls: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     return bright_test(hls[..., 1], hls[..., 2], cfg).astype(np.uint8) * MASK_ON
 
 
-def _road_reach(cfg: ThresholdConfig, scale: float) -> tuple[int, int]:
-    """(strip width, distance from a pixel to the middle of the road strip beside it) in work px."""
+def road_beside(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
+    """The lightness of the road beside each pixel: the lighter of the mean lightness of a strip
+    `ridge_width / 2` wide starting `max_line_width` away on each side (so a pixel anywhere
+    inside a line compares with road, not paint; the image's edge columns are repeated)."""
     side = max(1, round(cfg.ridge_width * scale / 2))
-    return side, max(1, round(cfg.max_line_width * scale)) + side // 2
-
-
-def _road_strips(lightness: np.ndarray, side: int) -> np.ndarray:
-    return cv2.blur(lightness, (side, 1), borderType=cv2.BORDER_REPLICATE)
+    reach = max(1, round(cfg.max_line_width * scale)) + side // 2  # from the pixel to a strip's middle
+    strips = cv2.blur(lightness, (side, 1), borderType=cv2.BORDER_REPLICATE)
+    padded = cv2.copyMakeBorder(strips, 0, 0, reach, reach, cv2.BORDER_REPLICATE)
+    return cv2.max(padded[:, : lightness.shape[1]], padded[:, 2 * reach :])
 
 
 def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
-    """Pixels lighter by `ridge_contrast` than the road on BOTH sides.
-
-    The road beside a pixel is the mean lightness of a strip `ridge_width / 2` wide starting
-    `max_line_width` away on each side (so a pixel anywhere inside a line compares with road,
-    not paint); taking the lighter side makes a one-sided step, such as a shadow edge or the
-    border of a concrete patch, fail, while a painted stripe passes.
-    """
-    side, reach = _road_reach(cfg, scale)
-    padded = cv2.copyMakeBorder(_road_strips(lightness, side), 0, 0, reach, reach, cv2.BORDER_REPLICATE)
-    width = lightness.shape[1]
-    road = cv2.max(padded[:, :width], padded[:, 2 * reach:])
+    """Pixels lighter by `ridge_contrast` than the road on BOTH sides (`road_beside`): taking the
+    lighter side makes a one-sided step, such as a shadow edge or the border of a concrete
+    patch, fail, while a painted stripe passes."""
+    road = road_beside(lightness, cfg, scale)
     return cv2.compare(cv2.subtract(lightness, road), cfg.ridge_contrast, cv2.CMP_GE)
 
 
-def ridge_at(lightness: np.ndarray, flat: np.ndarray, cols: np.ndarray, cfg: ThresholdConfig, scale: float,
+def ridge_at(lightness: np.ndarray, flat: np.ndarray, cfg: ThresholdConfig, scale: float,
              contrast: int) -> np.ndarray:
-    """`ridge_mask`'s test (with another contrast) at the given pixels (flat index, column) only:
-    the same strips, read at the clipped columns a replicated border gives."""
-    side, reach = _road_reach(cfg, scale)
-    strips = _road_strips(lightness, side).ravel()
-    last = lightness.shape[1] - 1
-    road = np.maximum(strips.take(flat - np.minimum(cols, reach)), strips.take(flat + np.minimum(last - cols, reach)))
+    """`ridge_mask`'s test, with another contrast, read at the given pixels (flat indices)."""
+    road = road_beside(lightness, cfg, scale).ravel().take(flat)
     return lightness.ravel().take(flat).astype(np.int16) - road >= contrast
 
 
@@ -164,10 +153,9 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
     lightness = cv2.extractChannel(hls, 1)
     mask = line_width_only(yellow_mask(bgr, cfg), cfg, scale)
-    found = _nonzero(ridge_mask(lightness, cfg, scale))
-    if found is None:
+    flat = _nonzero(ridge_mask(lightness, cfg, scale))
+    if flat is None:
         return mask
-    flat, cols = found
     lit = lightness.ravel().take(flat)
     gx, gy, per_level = _sobel(lightness, cfg)
     saturation = hls.ravel().take(flat * 3 + 2)  # HLS is interleaved: S of pixel i is element 3i + 2
@@ -176,7 +164,7 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     if cfg.ridge_alone_contrast is not None:
         along = max(1, round(RIDGE_ALONE_SMOOTHING_PX * scale))
         smoothed = cv2.blur(lightness, (1, along), borderType=cv2.BORDER_REPLICATE)
-        keep |= ridge_at(smoothed, flat, cols, cfg, scale, cfg.ridge_alone_contrast)
+        keep |= ridge_at(smoothed, flat, cfg, scale, cfg.ridge_alone_contrast)
     mask.ravel()[np.compress(keep, flat)] = MASK_ON
     return mask
 
