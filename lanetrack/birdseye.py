@@ -16,6 +16,7 @@ S·H·K), so a frame is resampled once, at the small size the search needs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -105,10 +106,14 @@ class Birdseye:
         """Input frame -> undistorted bird's-eye image at work resolution (one remap)."""
         return cv2.remap(frame, self.map1, self.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
+    @cached_property
+    def undistorted_from_canvas(self) -> np.ndarray:
+        """The inverse homography, computed once (boundaries are projected with it every frame)."""
+        return np.linalg.inv(self.canvas_from_undistorted)
+
     def canvas_to_undistorted(self, points: np.ndarray) -> np.ndarray:
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 1, 2)
-        inverse = np.linalg.inv(self.canvas_from_undistorted)
-        return cv2.perspectiveTransform(pts, inverse).reshape(-1, 2)
+        return cv2.perspectiveTransform(pts, self.undistorted_from_canvas).reshape(-1, 2)
 
     def canvas_to_input(self, points: np.ndarray) -> np.ndarray:
         return self.camera.distort_points(self.canvas_to_undistorted(points))
