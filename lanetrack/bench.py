@@ -323,8 +323,9 @@ def measure_rerun(path: Path | str, config: LanetrackConfig, *, frames: int) -> 
                 sink.log(result, frame_record(result))
         size = target.stat().st_size
     cpu = np.asarray(sink.log_cpu_ms)
-    return RerunCost(frames=len(cpu), cpu_median_ms=float(np.median(cpu)), cpu_p95_ms=float(np.percentile(cpu, 95)),
-                     cpu_mean_ms=float(cpu.mean()), kib_per_frame=size / len(cpu) / 1024)
+    return RerunCost(frames=len(cpu), cpu_median_ms=float(np.median(cpu)),
+                     cpu_p95_ms=float(np.percentile(cpu, TAIL_PERCENTILE)), cpu_mean_ms=float(cpu.mean()),
+                     kib_per_frame=size / len(cpu) / 1024)
 
 
 def run_bench(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
