@@ -86,6 +86,12 @@ class Line:
         return self.kf is not None
 
     @property
+    def tracked(self) -> bool:
+        """Initialized and measured within `max_lost_frames`: its prediction can be searched around
+        and gate measurements (otherwise the line counts as lost)."""
+        return self.kf is not None and self.frames_since_update < self.cfg.max_lost_frames
+
+    @property
     def coeffs(self) -> np.ndarray | None:
         return None if self.kf is None else self._from_pivot @ self.kf.x[:COEFFS, 0]
 
@@ -202,10 +208,7 @@ class LaneTracker:
     def _search(self, mask: np.ndarray) -> SearchResult:
         b = self.birdseye
         left, right = self.lines["left"], self.lines["right"]
-        tracked = all(
-            ln.initialized and ln.frames_since_update < self.cfg.max_lost_frames for ln in (left, right)
-        )
-        if self.cfg.enabled and tracked:
+        if self.cfg.enabled and left.tracked and right.tracked:
             return look_ahead_search(mask, b.work_scale, self.search_cfg, left.coeffs, right.coeffs)
         center_x = b.vehicle_point[0]
         if left.coeffs is not None and right.coeffs is not None:
@@ -226,7 +229,7 @@ class LaneTracker:
         accepted = self._validate(result, events)
         for side, line in self.lines.items():
             fit = result.fit(side)
-            was_lost = line.initialized and line.frames_since_update >= self.cfg.max_lost_frames
+            was_lost = line.initialized and not line.tracked
             if accepted[side]:
                 line.accept(fit)
                 if was_lost:
@@ -244,7 +247,7 @@ class LaneTracker:
             elif fit.residual_px > self.cfg.max_residual_px:
                 gated[side] = False
                 events.append(f"{side} measurement rejected: scattered pixels (residual {fit.residual_px:.0f} px)")
-            elif line.initialized and line.frames_since_update < self.cfg.max_lost_frames:
+            elif line.tracked:
                 distance = line.gate_distance(fit)
                 gated[side] = distance <= self.cfg.gate_chi2
                 if not gated[side]:
