@@ -5,6 +5,7 @@ from __future__ import annotations
 from lanetrack.camera import CalibrationError
 from lanetrack.config import ConfigError
 from lanetrack.outputs import OutputExistsError
+from lanetrack.rerun_settings import RerunError
 from lanetrack.video import VideoError
 
 
@@ -13,4 +14,4 @@ class UserError(Exception):
 
 
 # Library errors whose messages are already written for the user.
-USER_ERRORS = (UserError, ConfigError, CalibrationError, VideoError, OutputExistsError)
+USER_ERRORS = (UserError, ConfigError, CalibrationError, VideoError, OutputExistsError, RerunError)

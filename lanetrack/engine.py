@@ -45,7 +45,6 @@ class FrameResult:
     index: int
     time_s: float
     frame: np.ndarray
-    birdseye: np.ndarray
     mask: np.ndarray
     search: SearchResult
     lane: LaneEstimate
@@ -86,7 +85,6 @@ class _Frame:
     time_s: float
     frame: np.ndarray
     timings_ms: dict[str, float] = field(default_factory=dict)
-    birdseye: np.ndarray | None = None
     mask: np.ndarray | None = None
     search: SearchResult | None = None
     lane: LaneEstimate | None = None
@@ -173,9 +171,9 @@ class LaneEngine:
             raise ValueError(f"frame {index} has shape {frame.shape}, expected {self.info.height}x{self.info.width}x3")
         work = _Frame(index, index / self.info.fps if time_s is None else time_s, frame)
         started = time.perf_counter()
-        work.birdseye = self.birdseye.warp(frame)
+        warped = self.birdseye.warp(frame)
         started = work.timed("warp", started)
-        work.mask = lane_mask(work.birdseye, self.config.threshold, scale=self.birdseye.work_scale)
+        work.mask = lane_mask(warped, self.config.threshold, scale=self.birdseye.work_scale)
         work.timed("threshold", started)
         return work
 
@@ -200,7 +198,7 @@ class LaneEngine:
         left_x, right_x = self._boundaries(work.curves)
         return FrameResult(
             index=work.index, time_s=work.time_s,
-            frame=work.frame, birdseye=work.birdseye, mask=work.mask, search=work.search, lane=work.lane,
+            frame=work.frame, mask=work.mask, search=work.search, lane=work.lane,
             rows=self.rows, left_x=left_x, right_x=right_x, annotated=annotated, minimap=view,
             timings_ms=work.timings_ms, fps=work.fps,
         )
@@ -212,6 +210,11 @@ class LaneEngine:
             return unknown, list(unknown)
         return x_at_rows(curves[0], self.rows), x_at_rows(curves[1], self.rows)
 
+    def draw_minimap(self, mask: np.ndarray, search: SearchResult, lane: LaneEstimate) -> np.ndarray:
+        """The bird's-eye search view of one frame at the configured width (the overlay's inset,
+        and the Rerun view when the overlay has it switched off)."""
+        return minimap(mask, self.birdseye, search, lane, self.config.overlay.minimap_width)
+
     def _annotate(self, work: _Frame) -> tuple[np.ndarray, np.ndarray | None]:
         cfg, lane, curves = self.config.overlay, work.lane, work.curves
         if self._undistort_maps is not None:
@@ -222,7 +225,7 @@ class LaneEngine:
             image = work.frame.copy()
         if curves is not None:
             draw_lane(image, *curves, cfg)
-        view = minimap(work.mask, self.birdseye, work.search, lane, cfg.minimap_width) if cfg.minimap else None
+        view = self.draw_minimap(work.mask, work.search, lane) if cfg.minimap else None
         if cfg.hud:
             draw_hud(image, lane, work.fps)
         if view is not None:

@@ -22,6 +22,7 @@ HUD_SCALE = 0.8
 HUD_LINE_PX = 34
 HUD_MARGIN = 16
 HUD_PANEL_WIDTH = 520
+STRAIGHT_RADIUS_M = 5000  # the HUD (and the Rerun radius plot's range) calls anything above this straight
 HUD_PANEL_DIM = 0.45  # the panel behind the HUD keeps this much of the frame's brightness
 SUBPIXEL_BITS = 4  # antialiased outlines are filled at 1/16 px
 SUBPIXEL_SCALE = 1 << SUBPIXEL_BITS
@@ -93,7 +94,7 @@ def describe_offset(offset_m: float) -> str:
 
 
 def describe_radius(radius_m: float, curvature_1pm: float) -> str:
-    if radius_m >= 5000:
+    if radius_m >= STRAIGHT_RADIUS_M:
         return "straight"
     return f"{radius_m:,.0f} m {'right' if curvature_1pm > 0 else 'left'}"
 

@@ -12,6 +12,10 @@ VIEWER_MEMORY_LIMIT = "25%"  # of system RAM; past it the viewer (or the serve b
 JPEG_QUALITY = 75
 
 
+class RerunError(RuntimeError):
+    """A Rerun output could not be started or written (e.g. a port in use); the message says which."""
+
+
 def grpc_url(port: int) -> str:
     """Where a viewer on this machine reaches the stream (or the spawned viewer) on `port`."""
     return f"rerun+http://{LOOPBACK}:{port}/proxy"

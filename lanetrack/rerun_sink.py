@@ -31,12 +31,13 @@ import rerun.blueprint as rrb
 
 from lanetrack.engine import STAGES, FrameResult, LaneEngine
 from lanetrack.outputs import check_target, finish, temporary_path
-from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, minimap
+from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M
 from lanetrack.rerun_settings import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
     JPEG_QUALITY,
     VIEWER_MEMORY_LIMIT,
+    RerunError,
     grpc_url,
     web_viewer_url,
 )
@@ -48,7 +49,6 @@ OVERLAY_IMAGE_SCALE = 0.5
 SERIES_BATCH_FRAMES = 10  # time series go out as columns every this many frames (0.4 s at 25 fps)
 QUAD_EDGE_SAMPLES = 16  # points per quad edge, so the edges bend with the lens
 WRITE_BEHIND_FRAMES = 4
-RADIUS_PLOT_MAX_M = 5000  # the HUD calls anything above this straight
 LINE_RADIUS_PX = 2.0
 QUAD_COLOR = (255, 200, 0)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -58,6 +58,7 @@ MASK_ZLIB_LEVEL = 1  # the packed mask is mostly zero bytes: level 1 is 3x faste
 WARN_WORDS = ("lost", "restarted")
 SIDES = ("left", "right")
 _END = object()
+CLEAR = rr.Clear(recursive=False)  # gaps a series (built once: it is logged on every frame without a lane)
 # Per-frame components built here straight as Arrow, constant ones once: EncodedImage's own conversion
 # copies the bytes twice (an image's log call cost 0.18 ms instead of 0.06), LineStrips2D converts
 # each strip on its own.
@@ -93,7 +94,7 @@ def blueprint() -> rrb.Blueprint:
             ),
             rrb.Horizontal(
                 rrb.TimeSeriesView(origin=RADIUS, name="Radius (m)",
-                                   axis_y=rrb.ScalarAxis(range=(0, RADIUS_PLOT_MAX_M))),
+                                   axis_y=rrb.ScalarAxis(range=(0, STRAIGHT_RADIUS_M))),
                 rrb.TimeSeriesView(origin=METRIC_PATHS["curvature_1pm"], name="Curvature (1/m)"),
                 rrb.TimeSeriesView(contents=[METRIC_PATHS["offset_m"], METRIC_PATHS["lane_width_m"]],
                                    name="Offset, lane width (m)"),
@@ -205,6 +206,7 @@ class RerunSink:
         self.save_path = Path(save) if save else None
         if self.save_path:
             check_target(self.save_path, overwrite)
+        self._tmp = temporary_path(self.save_path) if self.save_path else None
         self.final_path: Path | None = None
         self.spawn, self.serve, self.connect = spawn, serve, connect
         self.port, self.web_port, self.memory_limit = port, web_port, memory_limit
@@ -221,7 +223,7 @@ class RerunSink:
         self._error: BaseException | None = None
 
     def _sinks(self) -> list[Any]:
-        sinks: list[Any] = [rr.FileSink(temporary_path(self.save_path))] if self.save_path else []
+        sinks: list[Any] = [rr.FileSink(self._tmp)] if self._tmp else []
         if self.spawn:
             rr.spawn(port=self.port, connect=False, memory_limit=self.memory_limit, hide_welcome_screen=True)
             sinks.append(rr.GrpcSink(grpc_url(self.port)))
@@ -235,14 +237,22 @@ class RerunSink:
         if self.save_path:
             self.save_path.parent.mkdir(parents=True, exist_ok=True)
         rec = rr.RecordingStream(APPLICATION_ID)
-        rec.set_sinks(*self._sinks())
-        if self.serve:
-            rr.serve_web_viewer(web_port=self.web_port, open_browser=False, connect_to=grpc_url(self.port))
-        if self.recording_name:
-            rec.send_recording_name(self.recording_name)
-        rec.send_blueprint(blueprint())
-        self.recording = rec
-        self._log_static()
+        try:
+            rec.set_sinks(*self._sinks())
+            if self.serve:
+                rr.serve_web_viewer(web_port=self.web_port, open_browser=False, connect_to=grpc_url(self.port))
+            if self.recording_name:
+                rec.send_recording_name(self.recording_name)
+            rec.send_blueprint(blueprint())
+            self.recording = rec
+            self._log_static()
+        except BaseException as exc:  # nothing half-started stays behind: no stream, no temporary .rrd
+            rec.disconnect()
+            if self._tmp:
+                self._tmp.unlink(missing_ok=True)
+            if isinstance(exc, Exception):
+                raise RerunError(f"could not start the Rerun output: {exc}") from exc
+            raise
         self._thread = threading.Thread(target=self._drain, name="lanetrack-rerun", daemon=True)
         self._thread.start()
         return self
@@ -262,7 +272,7 @@ class RerunSink:
     def log(self, result: FrameResult, record: dict[str, Any]) -> None:
         """Queue one frame (`record` is its telemetry, so the series equal the telemetry)."""
         if self._error is not None:
-            raise RuntimeError(f"Rerun logging failed: {self._error}") from self._error
+            raise RerunError(f"Rerun logging failed: {self._error}") from self._error
         self._queue.put((result, record))
 
     def _drain(self) -> None:
@@ -284,8 +294,7 @@ class RerunSink:
         rec.log(MASK, self._mask(result.mask))
         view = result.minimap
         if view is None:  # the overlay has it switched off; the viewer still shows it
-            view = minimap(result.mask, self.engine.birdseye, result.search, result.lane,
-                           self.engine.config.overlay.minimap_width)
+            view = self.engine.draw_minimap(result.mask, result.search, result.lane)
         rec.log(MINIMAP, self._color(view))
         strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
         present = tuple(i for i, strip in enumerate(strips) if len(strip) > 1)
@@ -310,7 +319,7 @@ class RerunSink:
         """Buffer one frame of a series (NaN where one value is unknown); a frame where all are
         unknown is logged at once as a Clear, which gaps the plot."""
         if all(v is None for v in values):
-            self.recording.log(path, rr.Clear(recursive=False))
+            self.recording.log(path, CLEAR)
             return
         frames = self._series_frames.setdefault(path, [])
         frames.append((index, time_s, [np.nan if v is None else v for v in values]))
@@ -355,6 +364,6 @@ class RerunSink:
         self.recording.disconnect()
         failure = exc_type or (type(self._error) if self._error is not None else None)
         if self.save_path:
-            self.final_path = finish(temporary_path(self.save_path), self.save_path, failure, self.frames_logged)
+            self.final_path = finish(self._tmp, self.save_path, failure, self.frames_logged)
         if self._error is not None and exc_type is None:
-            raise RuntimeError(f"Rerun logging failed: {self._error}") from self._error
+            raise RerunError(f"Rerun logging failed: {self._error}") from self._error

@@ -20,9 +20,10 @@ from rerun.chunk import RrdReader
 from app.commands.common import add_input_argument
 from app.commands.live import paced
 from app.commands.rerun_options import add_rerun_options, open_rerun_sink
-from app.errors import UserError
+from app.errors import USER_ERRORS, UserError
 from lanetrack.config import DEFAULT_CONFIG, PROJECT_ROOT, load_config
 from lanetrack.engine import LaneEngine
+from lanetrack.rerun_settings import RerunError, web_viewer_url
 from lanetrack.rerun_sink import (
     EVENTS,
     FPS,
@@ -38,7 +39,6 @@ from lanetrack.rerun_sink import (
     TIMINGS,
     RerunSink,
     bilevel_png,
-    web_viewer_url,
 )
 from lanetrack.telemetry import frame_record
 from lanetrack.video import VideoInfo, VideoSink, read_frames
@@ -176,6 +176,29 @@ def test_a_failed_run_leaves_no_file_under_the_final_name(engine, tmp_path, erro
     assert [p.name for p in tmp_path.iterdir()] == ([left] if left else [])
 
 
+def test_a_busy_port_is_a_one_line_error_and_leaves_no_file(engine, tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("", 0))
+        busy.listen()
+        sink = RerunSink(engine, save=tmp_path / "clip.rrd", serve=True, port=free_port(),
+                         web_port=busy.getsockname()[1])
+        with pytest.raises(RerunError, match="could not start the Rerun output"), sink:
+            pass
+    assert list(tmp_path.iterdir()) == []
+    assert RerunError in USER_ERRORS
+
+
+def test_minimap_is_logged_when_the_overlay_has_it_off(tmp_path):
+    config = load_config(DEFAULT_CONFIG, ["overlay.minimap=false"])
+    engine = LaneEngine(config, VideoInfo(*SIZE, VIDEO_FPS, N_FRAMES))
+    results = [engine.process(road(engine, i), i) for i in range(3)]
+    assert all(r.minimap is None for r in results)
+    with RerunSink(engine, save=tmp_path / "off.rrd") as sink:
+        for result in results:
+            sink.log(result, frame_record(result))
+    assert read_entity(tmp_path / "off.rrd", f"/{MINIMAP}")["frame"] == [0, 1, 2]
+
+
 @pytest.mark.skipif(not REAL_CLIP.is_file(), reason=f"real clip not present: {REAL_CLIP}")
 def test_real_clip_stays_under_the_size_budget(tmp_path):
     path = tmp_path / "real.rrd"
@@ -252,7 +275,10 @@ def test_live_serve_answers_on_loopback_and_stops_cleanly(engine, tmp_path):
         lines = []
         deadline = time.monotonic() + STARTUP_TIMEOUT_S
         while not any("still serving" in line for line in lines) and time.monotonic() < deadline:
-            lines.append(live.stdout.readline())
+            line = live.stdout.readline()
+            if not line:  # the process ended: its output says why
+                break
+            lines.append(line)
         assert any(web_viewer_url(grpc_port, web_port) in line for line in lines), lines
         assert answers(grpc_port)
         with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=5) as page:
