@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from app.commands.common import add_config_options, add_input_argument, add_threads_option, config_from_args
-from app.commands.rerun_options import add_rerun_options, open_rerun_sink
+from app.commands.rerun_options import add_rerun_options, keep_serving, open_rerun_sink
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine import LaneEngine
 from lanetrack.evaluate import tusimple_record
@@ -65,43 +65,45 @@ def run(args: argparse.Namespace) -> int:
     total = info.frame_count if args.frames is None else min(args.frames, info.frame_count or args.frames)
     processed = detected = 0
     work_s = 0.0
+    # writers check their targets when built, so a refused output fails before anything starts
+    sink = VideoSink(output, info, codec=config.output.codec, preset=config.output.preset,
+                     crf=config.output.crf, overwrite=args.overwrite)
+    telemetry = TelemetryWriter(args.telemetry, overwrite=args.overwrite) if args.telemetry else None
+    tusimple = TelemetryWriter(args.tusimple, overwrite=args.overwrite) if args.tusimple else None
     started = time.perf_counter()
-    sink = None
     try:
-        with ExitStack() as stack:
-            stack.callback(frames.close)
-            sink = stack.enter_context(VideoSink(
-                output, info, codec=config.output.codec, preset=config.output.preset, crf=config.output.crf,
-                overwrite=args.overwrite,
-            ))
-            telemetry = (stack.enter_context(TelemetryWriter(args.telemetry, overwrite=args.overwrite))
-                         if args.telemetry else None)
-            tusimple = (stack.enter_context(TelemetryWriter(args.tusimple, overwrite=args.overwrite))
-                        if args.tusimple else None)
-            rerun = stack.enter_context(open_rerun_sink(args, engine) or nullcontext())
-            progress = stack.enter_context(tqdm(
-                total=total, unit="frame", desc=args.input.name, disable=args.quiet or None, file=sys.stderr,
-            ))
-            for result in engine.run(frames):
-                sink.write(result.annotated)
-                record = frame_record(result)
-                if telemetry is not None:
-                    telemetry.write(record)
-                if tusimple is not None:
-                    tusimple.write(tusimple_record(record, f"{args.input.name}#{result.index}",
-                                                   sum(result.timings_ms.values()), record["rows"]))
-                if rerun is not None:
-                    rerun.log(result, record)
-                processed += 1
-                detected += result.lane.detected
-                work_s += sum(result.timings_ms.values()) / 1e3
-                progress.update()
+        with ExitStack() as streaming:
+            rerun = streaming.enter_context(open_rerun_sink(args, engine) or nullcontext())
+            with ExitStack() as stack:  # the files are finished before a --serve stream is held open
+                stack.callback(frames.close)
+                for writer in (sink, telemetry, tusimple):
+                    if writer is not None:
+                        stack.enter_context(writer)
+                progress = stack.enter_context(tqdm(
+                    total=total, unit="frame", desc=args.input.name, disable=args.quiet or None, file=sys.stderr,
+                ))
+                for result in engine.run(frames):
+                    sink.write(result.annotated)
+                    record = frame_record(result)
+                    if telemetry is not None:
+                        telemetry.write(record)
+                    if tusimple is not None:
+                        tusimple.write(tusimple_record(record, f"{args.input.name}#{result.index}",
+                                                       sum(result.timings_ms.values()), record["rows"]))
+                    if rerun is not None:
+                        rerun.log(result, record)
+                    processed += 1
+                    detected += result.lane.detected
+                    work_s += sum(result.timings_ms.values()) / 1e3
+                    progress.update()
+            wall = time.perf_counter() - started
+            if rerun is not None:
+                keep_serving(rerun)
     except KeyboardInterrupt:
         # the sinks have seen the interrupt: each kept what it had under a .partial name
-        where = (sink.final_path if sink is not None else None) or "nothing"
-        print(f"interrupted: {sink.frames_written if sink else 0} frames written to {where}", file=sys.stderr)
+        where = sink.final_path or "nothing"
+        print(f"interrupted: {sink.frames_written} frames written to {where}", file=sys.stderr)
         return 130
-    wall = time.perf_counter() - started
     print(f"{processed} frames, lanes found on {detected} ({100 * detected / max(processed, 1):.1f}%),"
           f" {processed / wall:.1f} FPS end-to-end, {1e3 * work_s / max(processed, 1):.1f} ms of pipeline work"
           " a frame")
