@@ -145,10 +145,12 @@ SAMPLE_SCENARIO = "mixed"
 
 
 def scenario(name: str, **overrides: Any) -> Scene:
-    """A named scene (fixed seed) with some fields replaced; KeyError lists the names."""
+    """A named scene (fixed seed) with some fields replaced, validated like the scene itself
+    (pydantic's ValidationError names the bad field); KeyError lists the names."""
     if name not in SCENARIOS:
         raise KeyError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
-    return SCENARIOS[name].model_copy(update=overrides) if overrides else SCENARIOS[name]
+    base = SCENARIOS[name]
+    return Scene.model_validate({**base.model_dump(), **overrides}) if overrides else base
 
 
 @dataclass(frozen=True)
@@ -657,8 +659,10 @@ def render_clip(scene: Scene, config: LanetrackConfig, video: Path | str, truth:
     started = time.perf_counter()
     renderer = renderer_for(scene, config)
     info = VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count)
-    with VideoSink(video, info, preset="medium", crf=scene.crf, overwrite=overwrite) as sink, \
-            TelemetryWriter(truth, overwrite=overwrite) as writer:
+    # the truth writer is the outer context, so an encoder failure (raised as the video sink
+    # exits) reaches it too and neither file is kept
+    with TelemetryWriter(truth, overwrite=overwrite) as writer, \
+            VideoSink(video, info, preset="medium", crf=scene.crf, overwrite=overwrite) as sink:
         for rendered in renderer.frames():
             sink.write(rendered.image)
             writer.write(rendered.truth)

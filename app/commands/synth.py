@@ -9,7 +9,7 @@ from pydantic import ValidationError
 
 from app.commands.common import add_config_options, config_from_args
 from app.errors import UserError
-from lanetrack.synth import SCENARIOS, render_clip, scenario
+from lanetrack.synth import SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -22,8 +22,8 @@ def _size(text: str) -> tuple[int, int]:
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("synth", help="render a synthetic road clip with exact ground truth")
-    parser.add_argument("scenario", nargs="?", default="mixed", choices=sorted(SCENARIOS),
-                        help="named scene with a fixed seed (default: mixed, the embedded sample's)")
+    parser.add_argument("scenario", nargs="?", default=SAMPLE_SCENARIO, choices=sorted(SCENARIOS),
+                        help=f"named scene with a fixed seed (default: {SAMPLE_SCENARIO}, the embedded sample's)")
     parser.add_argument("-o", "--output", type=Path, default=None,
                         help="MP4 to write (default: out/<scenario>.mp4); truth goes to <name>.truth.jsonl")
     parser.add_argument("--truth", type=Path, default=None, help="ground-truth JSONL (default: next to the MP4)")
@@ -42,8 +42,7 @@ def run(args: argparse.Namespace) -> int:
     options = {"duration_s": args.duration, "seed": args.seed, "size": args.size, "fps": args.fps,
                "curvature_scale": args.curvature_scale, "lane_width_m": args.lane_width}
     try:
-        base = scenario(args.scenario)
-        scene = base.model_validate({**base.model_dump(), **{k: v for k, v in options.items() if v is not None}})
+        scene = scenario(args.scenario, **{k: v for k, v in options.items() if v is not None})
     except ValidationError as exc:
         first = exc.errors()[0]
         raise UserError(f"{'.'.join(map(str, first['loc']))}: {first['msg']}") from None
