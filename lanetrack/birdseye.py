@@ -25,6 +25,7 @@ from lanetrack.camera import CameraModel
 from lanetrack.config import PerspectiveConfig
 
 CURVE_SAMPLES = 48
+TELEMETRY_ROW_STEP = 10  # telemetry gives the boundaries every this many input rows (TuSimple samples them)
 CURVE_TOP_MARGIN = 0.05  # of the canvas height, so curves reach the quad's top row
 CURVE_BOTTOM_MARGIN = 0.08  # of the image height, below the undistorted image's bottom
 

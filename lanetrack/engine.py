@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lanetrack.birdseye import Birdseye, build_birdseye, quad_rows, x_at_rows
+from lanetrack.birdseye import TELEMETRY_ROW_STEP, Birdseye, build_birdseye, quad_rows, x_at_rows
 from lanetrack.camera import CalibrationError, CameraModel
 from lanetrack.config import LanetrackConfig
 from lanetrack.line import LaneEstimate, LaneTracker
@@ -28,7 +28,6 @@ from lanetrack.search import SearchResult
 from lanetrack.threshold import lane_mask
 from lanetrack.video import VideoInfo, read_frames
 
-TELEMETRY_ROW_STEP = 10
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the HUD's FPS
 PREPARE_AHEAD = 3  # frames warped and thresholded ahead of the tracker (bounds memory and latency)
 DRAW_AHEAD = 2  # frames being drawn before `run` waits for the oldest

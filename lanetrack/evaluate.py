@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from lanetrack.birdseye import TELEMETRY_ROW_STEP
 from lanetrack.measure import MAX_RADIUS_M
 
 NEAR_FIELD_ROWS = 120
@@ -23,7 +24,6 @@ TUSIMPLE_MATCH_FRACTION = 0.85
 TUSIMPLE_MISSING = -2
 RADIUS_EVAL_MAX_M = 3000.0
 SIGN_EVAL_MAX_M = 1500.0
-DEFAULT_ROW_STEP = 10
 LANES = ("left", "right")
 
 # Acceptance targets of the tracker on synthetic clips (issue 4).
@@ -127,7 +127,7 @@ def _pairs(truth: dict[int, dict], estimate: dict[int, dict], key: str) -> list[
 
 
 def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterable[dict[str, Any]], *,
-             row_step: int = DEFAULT_ROW_STEP) -> EvalReport:
+             row_step: int = TELEMETRY_ROW_STEP) -> EvalReport:
     """Score telemetry against ground truth; see the module docstring for the matching rules."""
     truth, estimate = _by_frame(truth_records), _by_frame(telemetry_records)
     if not truth:
@@ -135,7 +135,6 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
     detected = sum(1 for f in truth if estimate.get(f, {}).get("detected"))
 
     errors = {lane: {"near": [], "far": []} for lane in LANES}
-    accuracy_hits = accuracy_total = 0
     per_frame_accuracy = []
     lane_counts = {lane: {"fp": 0, "pred": 0, "fn": 0, "gt": 0} for lane in LANES}
     for frame, t in truth.items():
@@ -164,7 +163,6 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
                 counts["fp"] += not matched
         if frame_total:
             per_frame_accuracy.append(frame_hits / frame_total)
-        accuracy_hits, accuracy_total = accuracy_hits + frame_hits, accuracy_total + frame_total
 
     curvature = _pairs(truth, estimate, "curvature_1pm")
     radius = [(est, true) for est, true in _pairs(truth, estimate, "radius_m") if true < RADIUS_EVAL_MAX_M]
