@@ -42,3 +42,17 @@ def finish(tmp: Path, path: Path, exc_type: type[BaseException] | None, produced
         return target
     tmp.unlink(missing_ok=True)
     return None
+
+
+def write_text_output(path: Path, text: str, *, overwrite: bool) -> None:
+    """Write a small text output (JSON report, calibration) the same way: checked, written to
+    the temporary file, renamed when complete; a failed write leaves nothing."""
+    check_target(path, overwrite)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_path(path)
+    try:
+        tmp.write_text(text, encoding="utf-8")
+    except BaseException as exc:
+        finish(tmp, path, type(exc), 0)
+        raise
+    finish(tmp, path, None, 1)

@@ -17,6 +17,7 @@ from app.commands.common import (
 )
 from app.errors import UserError
 from lanetrack.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
+from lanetrack.outputs import write_text_output
 
 
 def add_parser(subparsers) -> None:
@@ -68,7 +69,6 @@ def run(args: argparse.Namespace) -> int:
                        process=process_runner(args) if args.end_to_end else None, rerun=args.rerun)
     print(format_table(result))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(result.to_json() + "\n", encoding="utf-8")
+        write_text_output(args.json, result.to_json() + "\n", overwrite=True)  # rewritten freely, never half
         print(f"wrote {args.json}")
     return 0

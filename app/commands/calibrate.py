@@ -8,7 +8,7 @@ from pathlib import Path
 
 from app.errors import UserError
 from lanetrack.camera import calibrate, calibration_images
-from lanetrack.outputs import check_target, finish, temporary_path
+from lanetrack.outputs import check_target, write_text_output
 
 
 def board_size(text: str) -> tuple[int, int]:
@@ -33,10 +33,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"no images found at {args.images}")
     check_target(args.output, args.overwrite)
     result = calibrate(files, args.board)
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_path(args.output)
-    tmp.write_text(result.to_json() + "\n", encoding="utf-8")
-    finish(tmp, args.output, None, 1)
+    write_text_output(args.output, result.to_json() + "\n", overwrite=args.overwrite)
     cam = result.camera
     print(f"used {len(result.used)} of {len(files)} images, RMS reprojection error {cam.rms_px:.3f} px")
     for name, reason in result.rejected.items():

@@ -10,6 +10,7 @@ from app.commands.common import add_config_options, config_from_args
 from app.errors import UserError
 from lanetrack.engine import run_video
 from lanetrack.evaluate import evaluate, format_report
+from lanetrack.outputs import write_text_output
 from lanetrack.telemetry import iter_records, read_records
 
 
@@ -46,6 +47,6 @@ def run(args: argparse.Namespace) -> int:
     report = evaluate(truth, telemetry)
     print(format_report(report))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report.to_dict(), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        # a report is rewritten freely, but never left half-written
+        write_text_output(args.json, json.dumps(report.to_dict(), indent=2, allow_nan=False) + "\n", overwrite=True)
     return 0
