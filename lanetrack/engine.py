@@ -50,7 +50,7 @@ class FrameResult:
     rows: np.ndarray
     left_x: list[float | None]
     right_x: list[float | None]
-    annotated: np.ndarray
+    annotated: np.ndarray | None  # None when the engine does not draw (telemetry-only runs)
     minimap: np.ndarray | None
     timings_ms: dict[str, float]
     fps: float | None
@@ -102,12 +102,14 @@ class LaneEngine:
 
     Three steps per frame: prepare (warp + threshold; no state, so frames can be prepared ahead
     and in parallel), track (search + tracker; in frame order, it carries the lane from frame to
-    frame) and draw (overlay). `process` runs them on the calling thread; `run` overlaps them on
-    `threads` threads (default: the usable cores), since OpenCV and numpy release the GIL.
+    frame) and draw (overlay; skipped with `draw=False` when only the telemetry is wanted).
+    `process` runs them on the calling thread; `run` overlaps them on `threads` threads (default:
+    the usable cores), since OpenCV and numpy release the GIL.
     """
 
-    def __init__(self, config: LanetrackConfig, info: VideoInfo, *, threads: int | None = None) -> None:
-        self.config, self.info = config, info
+    def __init__(self, config: LanetrackConfig, info: VideoInfo, *, threads: int | None = None,
+                 draw: bool = True) -> None:
+        self.config, self.info, self.draw = config, info, draw
         self.threads = max(1, threads if threads is not None else usable_cores())
         self.camera = camera_for(config, info.size)
         self.birdseye: Birdseye = build_birdseye(self.camera, config.perspective)
@@ -192,7 +194,7 @@ class LaneEngine:
 
     def _draw(self, work: _Frame) -> FrameResult:
         started = time.perf_counter()
-        annotated, view = self._annotate(work)
+        annotated, view = self._annotate(work) if self.draw else (None, None)
         work.timed("overlay", started)
         left_x, right_x = self._boundaries(work.curves)
         return FrameResult(
@@ -232,10 +234,12 @@ class LaneEngine:
         return image, view
 
 
-def run_video(path: Path | str, config: LanetrackConfig, limit: int | None = None) -> Iterator[FrameResult]:
-    """Process a video file from the start with a fresh engine."""
+def run_video(path: Path | str, config: LanetrackConfig, limit: int | None = None, *,
+              draw: bool = True) -> Iterator[FrameResult]:
+    """Process a video file from the start with a fresh engine (`draw=False`: telemetry only,
+    no overlay is drawn)."""
     info, frames = read_frames(path, limit=limit)
-    engine = LaneEngine(config, info)
+    engine = LaneEngine(config, info, draw=draw)
     try:
         yield from engine.run(frames)
     finally:

@@ -92,13 +92,13 @@ def boundary_records(results: Iterable[FrameResult]) -> list[dict[str, Any]]:
 
 def udacity_records() -> list[dict[str, Any]]:
     """The calibrated path: the Udacity preset on the real clip, every frame."""
-    return boundary_records(run_video(UDACITY_CLIP, load_config(CONFIG_DIR / "udacity.toml")))
+    return boundary_records(run_video(UDACITY_CLIP, load_config(CONFIG_DIR / "udacity.toml"), draw=False))
 
 
 def synthetic_records() -> list[dict[str, Any]]:
     """The uncalibrated (ideal camera) path: built-in defaults on the synthetic clip."""
     info, frames = synthetic_frames()
-    return boundary_records(LaneEngine(SYNTHETIC_CONFIG, info).run(frames))
+    return boundary_records(LaneEngine(SYNTHETIC_CONFIG, info, draw=False).run(frames))
 
 
 # name -> (input it needs, records): the real case is skipped where the shared data is absent.

@@ -47,6 +47,15 @@ def test_overlapped_run_equals_frame_by_frame(clip):
     assert _worker_threads() <= before
 
 
+def test_telemetry_only_runs_skip_the_drawing_and_match(clip):
+    info, frames = clip
+    drawn = list(LaneEngine(CONFIG, info).run(frames))
+    undrawn = list(LaneEngine(CONFIG, info, draw=False).run(frames))
+    assert all(r.annotated is None and r.minimap is None for r in undrawn)
+    assert [(r.left_x, r.right_x) for r in undrawn] == [(r.left_x, r.right_x) for r in drawn]
+    assert all(set(r.timings_ms) == set(STAGES) for r in undrawn)
+
+
 def test_stopping_early_and_errors_leave_no_threads(clip):
     info, frames = clip
     before = _worker_threads()

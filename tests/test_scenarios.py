@@ -46,10 +46,10 @@ def test_tracker_meets_targets_on_scenario(name, tmp_path):
     if name == MP4_SCENARIO or FULL:
         summary = render_clip(scene, CONFIG, tmp_path / f"{name}.mp4", tmp_path / f"{name}.truth.jsonl")
         truth = read_records(summary.truth)
-        telemetry = [frame_record(result) for result in run_video(summary.video, CONFIG)]
+        telemetry = [frame_record(result) for result in run_video(summary.video, CONFIG, draw=False)]
     else:
         renderer = renderer_for(scene, CONFIG)
-        engine = LaneEngine(CONFIG, VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count))
+        engine = LaneEngine(CONFIG, VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count), draw=False)
         truth, telemetry = [], []
         for index in range(scene.frame_count):
             rendered = renderer.frame(index)
@@ -61,7 +61,7 @@ def test_tracker_meets_targets_on_scenario(name, tmp_path):
 
 def test_tracker_meets_targets_on_embedded_sample():
     truth = read_records(SAMPLE_TRUTH)
-    telemetry = [frame_record(result) for result in run_video(SAMPLE_VIDEO, CONFIG)]
+    telemetry = [frame_record(result) for result in run_video(SAMPLE_VIDEO, CONFIG, draw=False)]
     assert len(telemetry) == len(truth) == 250
     report = evaluate(truth, telemetry)
     check_targets("embedded sample", report)

@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if args.telemetry is not None:
         telemetry = _records(args.telemetry)
     else:
-        telemetry = list(iter_records(run_video(args.video, config_from_args(args))))
+        telemetry = list(iter_records(run_video(args.video, config_from_args(args), draw=False)))
     report = evaluate(truth, telemetry)
     print(format_report(report))
     if args.json is not None:
