@@ -22,6 +22,7 @@ import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -198,10 +199,14 @@ class Road:
     heading: np.ndarray
     curvature: np.ndarray
 
+    @cached_property
+    def grid(self) -> np.ndarray:
+        """Arc length of each sample, built once (`at` runs several times a frame)."""
+        return self.s0 + TABLE_STEP_M * np.arange(len(self.x))
+
     def at(self, s: float) -> tuple[float, float, float, float]:
         """(x, y, heading, curvature) at arc length s."""
-        grid = self.s0 + TABLE_STEP_M * np.arange(len(self.x))
-        return tuple(float(np.interp(s, grid, a)) for a in (self.x, self.y, self.heading, self.curvature))
+        return tuple(float(np.interp(s, self.grid, a)) for a in (self.x, self.y, self.heading, self.curvature))
 
 
 def curvature_knots(scene: Scene, length_m: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
