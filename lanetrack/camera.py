@@ -18,6 +18,7 @@ import numpy as np
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 SUBPIX_WINDOW = (11, 11)
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)  # to ~1e-6 px
 MIN_CALIBRATION_IMAGES = 3
 MAX_SIZE_SLACK_PX = 4  # images this much larger than the common size are cropped, not rejected
 
@@ -89,12 +90,16 @@ class CameraModel:
         projected, _ = cv2.projectPoints(normalized, np.zeros(3), np.zeros(3), self.matrix, self.dist)
         return projected.reshape(-1, 2)
 
-    def undistort_points(self, points: np.ndarray) -> np.ndarray:
-        """Input-image pixel coordinates (N, 2) -> undistorted pixel coordinates."""
+    def undistort_points(self, points: np.ndarray, *, normalized: bool = False) -> np.ndarray:
+        """Input-image pixel coordinates (N, 2) -> undistorted pixel coordinates (or, `normalized`,
+        the ray directions x/z, y/z). Iterated to 1e-10 (OpenCV stops after 5 iterations by
+        default, ~0.3 px off in the corners at k1=-0.25), so it inverts `distort_points`."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 1, 2)
-        if self.is_ideal or len(points) == 0:
+        if len(points) == 0 or (self.is_ideal and not normalized):
             return points.reshape(-1, 2).copy()
-        return cv2.undistortPoints(points, self.matrix, self.dist, P=self.matrix).reshape(-1, 2)
+        target = None if normalized else self.matrix
+        return cv2.undistortPoints(points, self.matrix, self.dist, None, target,
+                                   criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
 
 
 @dataclass

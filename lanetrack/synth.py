@@ -52,7 +52,6 @@ MAX_RANGE_M = 250.0  # road drawn up to here, fading into haze
 NEWTON_STEPS = 3
 TRUTH_RANGE_M = (0.5, 150.0)  # centerline span projected for the ground truth
 TRUTH_STEP_M = 0.05
-UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
 MIN_DEPTH_M = 0.3  # vehicle corners closer than this to the image plane are not drawn
 
 # Curvature profile segments (meters).
@@ -367,11 +366,8 @@ class Renderer:
         """Per input pixel: the road point its ray hits, in the vehicle's road frame (fixed)."""
         w, h = self.scene.size
         ys, xs = np.mgrid[0:h, 0:w]
-        pixels = np.c_[xs.ravel(), ys.ravel()].astype(np.float64).reshape(-1, 1, 2)
-        # camera.undistort_points stops at OpenCV's default 5 iterations (~0.3 px off in the
-        # corners at k1=-0.25); the ground truth needs the inverse of distort_points to 1e-6 px.
-        undistorted = cv2.undistortPoints(pixels, self.camera.matrix, self.camera.dist, None,
-                                          criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
+        pixels = np.c_[xs.ravel(), ys.ravel()].astype(np.float64)
+        undistorted = self.camera.undistort_points(pixels, normalized=True)  # inverts distort_points
         rays = np.c_[undistorted, np.ones(len(undistorted))] @ self.mount.rotation  # road-frame dirs
         right, forward, up = (rays[:, i].reshape(h, w) for i in range(3))
         self._azimuth = np.arctan2(right, forward).astype(np.float32)
