@@ -479,11 +479,13 @@ class Renderer:
             out.append((float(np.linalg.norm(center)), faces, vehicle, s_c))
         return sorted(out, key=lambda item: -item[0])
 
+    def _pinhole(self, points_cam: np.ndarray) -> np.ndarray:
+        """Camera-frame points (N, 3) -> undistorted pixels (the ideal pinhole image)."""
+        return points_cam[:, :2] / points_cam[:, 2:3] * np.diag(self.camera.matrix)[:2] + self.camera.matrix[:2, 2]
+
     def _project(self, points_cam: np.ndarray) -> np.ndarray:
         """Camera-frame points (N, 3) -> input pixels through the lens."""
-        undistorted = points_cam[:, :2] / points_cam[:, 2:3] * np.diag(self.camera.matrix)[:2] \
-            + self.camera.matrix[:2, 2]
-        return self.camera.distort_points(undistorted)
+        return self.camera.distort_points(self._pinhole(points_cam))
 
     def _draw_vehicles(self, image: np.ndarray, boxes: list) -> np.ndarray:
         """Paint the boxes far to near; returns the mask of pixels they cover."""
@@ -611,7 +613,7 @@ class Renderer:
         for name, center in (("left_x", -self.scene.lane_width_m / 2), ("right_x", self.scene.lane_width_m / 2)):
             local = np.stack([x + center * c, y - center * sn, np.full_like(s, -self.mount.height_m)], axis=1)
             cam = local @ self.mount.rotation.T
-            undistorted = cam[:, :2] / cam[:, 2:3] * np.diag(self.camera.matrix)[:2] + self.camera.matrix[:2, 2]
+            undistorted = self._pinhole(cam)
             # The lens polynomial folds back far outside the frame; keep to the calibrated field.
             inside = (np.abs(undistorted[:, 0] - w / 2) < 0.6 * w) & (np.abs(undistorted[:, 1] - h / 2) < 0.6 * h)
             polyline = self.camera.distort_points(undistorted[inside])
