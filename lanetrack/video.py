@@ -21,6 +21,7 @@ from lanetrack.outputs import check_target, finish, temporary_path
 
 READ_AHEAD_FRAMES = 8
 WRITE_BEHIND_FRAMES = 8
+ENCODER_POLL_S = 0.05  # how soon the encoder thread notices that the sink closed
 _END = object()
 
 
@@ -140,6 +141,7 @@ class VideoSink:
         self.final_path: Path | None = None
         self._tmp = temporary_path(self.path)
         self._queue: queue.Queue = queue.Queue(maxsize=WRITE_BEHIND_FRAMES)
+        self._closing = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
 
@@ -156,14 +158,25 @@ class VideoSink:
         self._thread.start()
         return self
 
+    def _queued(self) -> Iterator[np.ndarray]:
+        """The queued frames until the sink closes. Closing is a flag polled on a timeout, not a
+        sentinel: a Ctrl+C that lands inside `Queue.put` can lose the put's wake-up, and the
+        thread must still see the end."""
+        while True:
+            try:
+                yield self._queue.get(timeout=ENCODER_POLL_S)
+            except queue.Empty:
+                if self._closing.is_set():
+                    return
+
     def _encode(self, writer) -> None:
         try:
-            while (frame := self._queue.get()) is not _END:
+            for frame in self._queued():
                 if self._error is None:
                     writer.send(frame)
         except BaseException as exc:  # noqa: BLE001 - reported by write()/close
             self._error = exc
-            while self._queue.get() is not _END:
+            for _ in self._queued():
                 pass
         finally:
             try:
@@ -182,7 +195,7 @@ class VideoSink:
 
     def _finish(self) -> None:
         if self._thread is not None:
-            self._queue.put(_END)
+            self._closing.set()
             self._thread.join()
             self._thread = None
 
