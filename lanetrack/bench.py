@@ -64,6 +64,7 @@ class Memory:
     peak_mb: float
     after_repeat_mb: tuple[float | None, ...]
     growth_mb: float | None  # the trend over the repeats (least-squares line, first to last), not noise
+    child_peak_mb: float  # the largest child process: a prepare worker or the ffmpeg decoder
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,7 @@ class BenchResult:
     height: int
     frames: int
     repeat: int
-    setup_ms: float  # median time to build an engine (camera maps, tracker); not in the FPS
+    setup_ms: float  # median time to build an engine (maps, tracker, prepare workers); not in the FPS
     threads: int  # the engine's threads (stages overlapped when more than 1)
     stages: dict[str, StageStats]
     frame: StageStats  # the sum of the stages, per frame: one frame's latency
@@ -151,8 +152,9 @@ def rss_mb() -> float | None:
     return None
 
 
-def peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * MAXRSS_TO_MIB
+def peak_rss_mb(who: int = resource.RUSAGE_SELF) -> float:
+    """Peak resident memory of this process, or (RUSAGE_CHILDREN) of its largest ended child."""
+    return resource.getrusage(who).ru_maxrss * MAXRSS_TO_MIB
 
 
 def _cpu_model() -> str:
@@ -231,6 +233,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     for _ in range(repeat):
         started = clock()
         engine = LaneEngine(config, info, threads=threads)
+        engine.start()  # the prepare workers' start-up is setup, like building the maps
         looping = clock()
         rows = [_stage_ms(result) for result in engine.run(decoded)]
         done = clock()
@@ -258,7 +261,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         fps=statistics.median(fps_per_repeat),
         latency_fps=1e3 / float(per_frame.mean()),
         memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
-                      growth_mb=memory_trend_mb(known)),
+                      growth_mb=memory_trend_mb(known), child_peak_mb=peak_rss_mb(resource.RUSAGE_CHILDREN)),
         machine=machine_info(),
     )
 
@@ -368,10 +371,11 @@ def format_table(result: BenchResult) -> str:
     growth = "n/a" if mem.growth_mb is None else f"{mem.growth_mb:+.1f}"
     lines += [
         "",
-        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {result.threads} threads;"
+        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) at --threads {result.threads};"
          f" one frame at a time {result.latency_fps:.1f}"),
         (f"memory MiB: {_mb(mem.after_decode_mb)} after decode, peak {mem.peak_mb:.0f},"
-         f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (trend {growth})"),
+         f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (trend {growth});"
+         f" largest child process (prepare worker or decoder) peak {mem.child_peak_mb:.0f}"),
     ]
     if (e2e := result.end_to_end) is not None:
         lines += [
