@@ -64,7 +64,7 @@ class Memory:
     peak_mb: float
     after_repeat_mb: tuple[float | None, ...]
     growth_mb: float | None  # the trend over the repeats (least-squares line, first to last), not noise
-    child_peak_mb: float  # the largest child process: a prepare worker or the ffmpeg decoder
+    worker_peak_mb: float | None  # the largest prepare worker process (None at --threads 1)
 
 
 @dataclass(frozen=True)
@@ -127,6 +127,8 @@ class BenchResult:
     fps_per_repeat: tuple[float, ...]  # frames / seconds_per_repeat
     fps: float  # median of fps_per_repeat: the processing-only figure
     latency_fps: float  # 1000 / mean frame latency: what one frame at a time, no overlap, would give
+    cpu_ms: float  # CPU per frame of this process over the repeats (user + system)
+    worker_cpu_ms: float  # CPU per frame of the prepare worker processes, from their start
     memory: Memory
     machine: Machine
     end_to_end: EndToEnd | None = None
@@ -152,9 +154,15 @@ def rss_mb() -> float | None:
     return None
 
 
-def peak_rss_mb(who: int = resource.RUSAGE_SELF) -> float:
-    """Peak resident memory of this process, or (RUSAGE_CHILDREN) of its largest ended child."""
-    return resource.getrusage(who).ru_maxrss * MAXRSS_TO_MIB
+def peak_rss_mb(usage: resource.struct_rusage | None = None) -> float:
+    """Peak resident memory of this process, or of the process `usage` describes."""
+    return (usage or resource.getrusage(resource.RUSAGE_SELF)).ru_maxrss * MAXRSS_TO_MIB
+
+
+def cpu_s(usage: resource.struct_rusage | None = None) -> float:
+    """User + system CPU seconds of this process, or of the process `usage` describes."""
+    usage = usage or resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _cpu_model() -> str:
@@ -229,18 +237,20 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     gc.collect()
     after_decode = rss_mb()
     setup_s, wall_s, after_repeat, timings = [], [], [], []
-    engine_threads = 1
+    engine_threads, main_cpu_s, workers = 1, 0.0, []
     for _ in range(repeat):
         started = clock()
         engine = LaneEngine(config, info, threads=threads)
         engine.start()  # the prepare workers' start-up is setup, like building the maps
-        looping = clock()
+        looping, cpu_before = clock(), cpu_s()
         rows = [_stage_ms(result) for result in engine.run(decoded)]
         done = clock()
+        main_cpu_s += cpu_s() - cpu_before
         setup_s.append(looping - started)
         wall_s.append(done - looping)
         timings += rows
         engine_threads = engine.threads
+        workers += engine.worker_usage
         del engine
         gc.collect()
         after_repeat.append(rss_mb())
@@ -260,8 +270,11 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         fps_per_repeat=fps_per_repeat,
         fps=statistics.median(fps_per_repeat),
         latency_fps=1e3 / float(per_frame.mean()),
+        cpu_ms=main_cpu_s / (count * repeat) * 1e3,
+        worker_cpu_ms=sum(map(cpu_s, workers)) / (count * repeat) * 1e3,
         memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
-                      growth_mb=memory_trend_mb(known), child_peak_mb=peak_rss_mb(resource.RUSAGE_CHILDREN)),
+                      growth_mb=memory_trend_mb(known),
+                      worker_peak_mb=max(map(peak_rss_mb, workers)) if workers else None),
         machine=machine_info(),
     )
 
@@ -373,9 +386,10 @@ def format_table(result: BenchResult) -> str:
         "",
         (f"processing FPS {result.fps:.1f} (median of {per_repeat}) at --threads {result.threads};"
          f" one frame at a time {result.latency_fps:.1f}"),
+        (f"CPU ms per frame: {result.cpu_ms:.2f} this process + {result.worker_cpu_ms:.2f} prepare workers"),
         (f"memory MiB: {_mb(mem.after_decode_mb)} after decode, peak {mem.peak_mb:.0f},"
          f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (trend {growth});"
-         f" largest child process (prepare worker or decoder) peak {mem.child_peak_mb:.0f}"),
+         f" prepare worker peak {_mb(mem.worker_peak_mb)}"),
     ]
     if (e2e := result.end_to_end) is not None:
         lines += [

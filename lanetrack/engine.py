@@ -8,6 +8,7 @@ worker process and threads, in frame order (see the class).
 from __future__ import annotations
 
 import os
+import resource
 import sys
 import time
 from collections import deque
@@ -120,6 +121,7 @@ class LaneEngine:
         self._fps: float | None = None
         self._last_tracked: float | None = None
         self._workers: PrepareWorkers | None = None
+        self.worker_usage: list[resource.struct_rusage] = []  # of the last run's prepare workers
 
     def start(self) -> None:
         """Start the prepare workers now (the next `run` uses them; otherwise it starts its own),
@@ -160,7 +162,7 @@ class LaneEngine:
             cv2.setNumThreads(opencv_threads)
             if self._workers is not None:
                 self._workers.close()
-                self._workers = None
+                self.worker_usage, self._workers = self._workers.usage, None
 
     def _run_overlapped(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
         drawing = ThreadPoolExecutor(1)

@@ -15,6 +15,7 @@ after the first time and never forks a process that has threads running (OpenCV'
 from __future__ import annotations
 
 import multiprocessing
+import resource
 import signal
 import time
 import weakref
@@ -62,8 +63,8 @@ def _context() -> multiprocessing.context.BaseContext:
 
 def _serve(conn: Connection, frames_name: str, masks_name: str, frames_shape: tuple[int, ...],
            masks_shape: tuple[int, ...], birdseye: Birdseye, cfg: ThresholdConfig) -> None:
-    """A worker's loop: prepare the frame in each slot it is sent until it gets None or the pipe
-    closes. Ctrl+C is the parent's to handle; it stops the worker by closing the pipe."""
+    """A worker's loop: prepare the frame in each slot it is sent until it gets None (answered
+    with the worker's resource usage) or the pipe closes. Ctrl+C is the parent's to handle."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     cv2.setNumThreads(1)  # one worker per core: OpenCV's own threads would only compete
     frames_memory = shared_memory.SharedMemory(frames_name)
@@ -79,6 +80,7 @@ def _serve(conn: Connection, frames_name: str, masks_name: str, frames_shape: tu
                 conn.send(PrepareError(f"preparing a frame failed: {type(error).__name__}: {error}"))
             else:
                 conn.send(timings)
+        conn.send(resource.getrusage(resource.RUSAGE_SELF))
     except (EOFError, BrokenPipeError):
         pass  # the parent is gone
     finally:
@@ -87,12 +89,22 @@ def _serve(conn: Connection, frames_name: str, masks_name: str, frames_shape: tu
         masks_memory.close()
 
 
-def _release(processes: list, conns: list[Connection], memories: list[shared_memory.SharedMemory]) -> None:
-    """Stop the workers and free the shared memory (also run if the owner is garbage-collected)."""
+def _release(processes: list, conns: list[Connection], memories: list[shared_memory.SharedMemory],
+             usage: list[resource.struct_rusage]) -> None:
+    """Stop the workers, collect their resource usage and free the shared memory (also run if
+    the owner is garbage-collected)."""
     for conn in conns:
         try:
             conn.send(None)
         except OSError:
+            pass
+    for conn in conns:
+        try:  # replies to frames still in flight come first
+            while conn.poll(WORKER_STOP_TIMEOUT_S):
+                if isinstance(reply := conn.recv(), resource.struct_rusage):
+                    usage.append(reply)
+                    break
+        except (EOFError, OSError):
             pass
         conn.close()
     for process in processes:
@@ -108,7 +120,8 @@ def _release(processes: list, conns: list[Connection], memories: list[shared_mem
 class PrepareWorkers:
     """`count` worker processes that prepare frames of `frame_shape` in the order they are given,
     with up to `slots` frames in flight. Call `close()` when done (it also runs if the object is
-    garbage-collected)."""
+    garbage-collected); `usage` then holds each worker's `resource.getrusage` (CPU time, peak
+    memory), which the parent's own usage does not include."""
 
     def __init__(self, birdseye: Birdseye, cfg: ThresholdConfig, frame_shape: tuple[int, int, int], *,
                  count: int, slots: int) -> None:
@@ -121,7 +134,8 @@ class PrepareWorkers:
                     for shape in (frames_shape, masks_shape)]
         processes: list = []
         self._conns: list[Connection] = []
-        self._finalizer = weakref.finalize(self, _release, processes, self._conns, memories)
+        self.usage: list[resource.struct_rusage] = []
+        self._finalizer = weakref.finalize(self, _release, processes, self._conns, memories, self.usage)
         self._frames = np.ndarray(frames_shape, np.uint8, memories[0].buf)
         self._masks = np.ndarray(masks_shape, np.uint8, memories[1].buf)
         context = _context()
