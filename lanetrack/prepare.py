@@ -69,9 +69,9 @@ def _serve(conn: Connection, frames_name: str, masks_name: str, frames_shape: tu
     cv2.setNumThreads(1)  # one worker per core: OpenCV's own threads would only compete
     frames_memory = shared_memory.SharedMemory(frames_name)
     masks_memory = shared_memory.SharedMemory(masks_name)
+    frames = np.ndarray(frames_shape, np.uint8, frames_memory.buf)
+    masks = np.ndarray(masks_shape, np.uint8, masks_memory.buf)
     try:
-        frames = np.ndarray(frames_shape, np.uint8, frames_memory.buf)
-        masks = np.ndarray(masks_shape, np.uint8, masks_memory.buf)
         conn.send(READY)
         while (slot := conn.recv()) is not None:
             try:
