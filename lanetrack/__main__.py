@@ -4,5 +4,4 @@ import sys
 
 from app.cli import main
 
-if __name__ == "__main__":
-    sys.exit(main())
+sys.exit(main())

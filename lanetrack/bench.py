@@ -64,7 +64,6 @@ class Memory:
     peak_mb: float
     after_repeat_mb: tuple[float | None, ...]
     growth_mb: float | None  # the trend over the repeats (least-squares line, first to last), not noise
-    worker_peak_mb: float | None  # the largest prepare worker process (None at --threads 1)
 
 
 @dataclass(frozen=True)
@@ -119,7 +118,7 @@ class BenchResult:
     height: int
     frames: int
     repeat: int
-    setup_ms: float  # median time to build an engine (maps, tracker, prepare workers); not in the FPS
+    setup_ms: float  # median time to build an engine (camera maps, tracker); not in the FPS
     threads: int  # the engine's threads (stages overlapped when more than 1)
     stages: dict[str, StageStats]
     frame: StageStats  # the sum of the stages, per frame: one frame's latency
@@ -127,8 +126,6 @@ class BenchResult:
     fps_per_repeat: tuple[float, ...]  # frames / seconds_per_repeat
     fps: float  # median of fps_per_repeat: the processing-only figure
     latency_fps: float  # 1000 / mean frame latency: what one frame at a time, no overlap, would give
-    cpu_ms: float  # CPU per frame of this process over the repeats (user + system)
-    worker_cpu_ms: float  # CPU per frame of the prepare worker processes, from their start
     memory: Memory
     machine: Machine
     end_to_end: EndToEnd | None = None
@@ -154,15 +151,8 @@ def rss_mb() -> float | None:
     return None
 
 
-def peak_rss_mb(usage: resource.struct_rusage | None = None) -> float:
-    """Peak resident memory of this process, or of the process `usage` describes."""
-    return (usage or resource.getrusage(resource.RUSAGE_SELF)).ru_maxrss * MAXRSS_TO_MIB
-
-
-def cpu_s(usage: resource.struct_rusage | None = None) -> float:
-    """User + system CPU seconds of this process, or of the process `usage` describes."""
-    usage = usage or resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * MAXRSS_TO_MIB
 
 
 def _cpu_model() -> str:
@@ -237,20 +227,17 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     gc.collect()
     after_decode = rss_mb()
     setup_s, wall_s, after_repeat, timings = [], [], [], []
-    engine_threads, main_cpu_s, workers = 1, 0.0, []
+    engine_threads = 1
     for _ in range(repeat):
         started = clock()
         engine = LaneEngine(config, info, threads=threads)
-        engine.start()  # the prepare workers' start-up is setup, like building the maps
-        looping, cpu_before = clock(), cpu_s()
+        looping = clock()
         rows = [_stage_ms(result) for result in engine.run(decoded)]
         done = clock()
-        main_cpu_s += cpu_s() - cpu_before
         setup_s.append(looping - started)
         wall_s.append(done - looping)
         timings += rows
         engine_threads = engine.threads
-        workers += engine.worker_usage
         del engine
         gc.collect()
         after_repeat.append(rss_mb())
@@ -270,11 +257,8 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         fps_per_repeat=fps_per_repeat,
         fps=statistics.median(fps_per_repeat),
         latency_fps=1e3 / float(per_frame.mean()),
-        cpu_ms=main_cpu_s / (count * repeat) * 1e3,
-        worker_cpu_ms=sum(map(cpu_s, workers)) / (count * repeat) * 1e3,
         memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
-                      growth_mb=memory_trend_mb(known),
-                      worker_peak_mb=max(map(peak_rss_mb, workers)) if workers else None),
+                      growth_mb=memory_trend_mb(known)),
         machine=machine_info(),
     )
 
@@ -384,12 +368,10 @@ def format_table(result: BenchResult) -> str:
     growth = "n/a" if mem.growth_mb is None else f"{mem.growth_mb:+.1f}"
     lines += [
         "",
-        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) at --threads {result.threads};"
+        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {result.threads} threads;"
          f" one frame at a time {result.latency_fps:.1f}"),
-        (f"CPU ms per frame: {result.cpu_ms:.2f} this process + {result.worker_cpu_ms:.2f} prepare workers"),
         (f"memory MiB: {_mb(mem.after_decode_mb)} after decode, peak {mem.peak_mb:.0f},"
-         f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (trend {growth});"
-         f" prepare worker peak {_mb(mem.worker_peak_mb)}"),
+         f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (trend {growth})"),
     ]
     if (e2e := result.end_to_end) is not None:
         lines += [

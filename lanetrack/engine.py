@@ -1,14 +1,13 @@
 """The frame loop: owns one video's state (camera maps, tracker) and turns each input frame into
 a typed `FrameResult` that sinks (MP4 writer, telemetry, Rerun, benchmark) consume.
 
-Stages are timed individually and hold no state themselves; `LaneEngine.run` overlaps them on a
-worker process and threads, in frame order (see the class).
+Stages are timed individually and hold no state themselves; `LaneEngine.run` overlaps them on
+worker threads, in frame order (see the class).
 """
 
 from __future__ import annotations
 
 import os
-import resource
 import sys
 import time
 from collections import deque
@@ -25,12 +24,12 @@ from lanetrack.camera import CalibrationError, CameraModel
 from lanetrack.config import LanetrackConfig
 from lanetrack.line import LaneEstimate, LaneTracker
 from lanetrack.overlay import boundary_curves, draw_hud, draw_lane, minimap, place_minimap
-from lanetrack.prepare import PrepareWorkers, prepare_frame
 from lanetrack.search import SearchResult
+from lanetrack.threshold import lane_mask
 from lanetrack.video import VideoInfo, read_frames
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the HUD's FPS
-PREPARE_AHEAD = 4  # frames in flight to each prepare worker (bounds memory and latency)
+PREPARE_AHEAD = 3  # frames warped and thresholded ahead of the tracker (bounds memory and latency)
 DRAW_AHEAD = 2  # frames being drawn before `run` waits for the oldest
 # A thread back from an OpenCV call or a pipe waits for the GIL until the running one yields it;
 # Python's 5 ms default serializes stages of 1-5 ms and stalls the video reader and writer.
@@ -104,9 +103,8 @@ class LaneEngine:
     Three steps per frame: prepare (warp + threshold; no state, so frames can be prepared ahead
     and in parallel), track (search + tracker; in frame order, it carries the lane from frame to
     frame) and draw (overlay; skipped with `draw=False` when only the telemetry is wanted).
-    `process` runs them on the calling thread. `run` with `threads` > 1 (default: the usable
-    cores) prepares in `threads - 1` worker processes (`lanetrack.prepare`), tracks on the
-    calling thread and draws on a worker thread (drawing is OpenCV calls, which release the GIL).
+    `process` runs them on the calling thread; `run` overlaps them on `threads` threads (default:
+    the usable cores), since OpenCV and numpy release the GIL.
     """
 
     def __init__(self, config: LanetrackConfig, info: VideoInfo, *, threads: int | None = None,
@@ -120,15 +118,6 @@ class LaneEngine:
         self._undistort_maps = self.camera.undistort_maps() if config.overlay.canvas == "undistorted" else None
         self._fps: float | None = None
         self._last_tracked: float | None = None
-        self._workers: PrepareWorkers | None = None
-        self.worker_usage: list[resource.struct_rusage] = []  # of the last run's prepare workers
-
-    def start(self) -> None:
-        """Start the prepare workers now (the next `run` uses them; otherwise it starts its own),
-        to keep their start-up out of a measurement. Nothing to start when `threads` is 1."""
-        if self.threads > 1 and self._workers is None:
-            self._workers = PrepareWorkers(self.birdseye, self.config.threshold, (self.info.height, self.info.width, 3),
-                                           count=self.threads - 1, slots=PREPARE_AHEAD * (self.threads - 1))
 
     def reset(self) -> None:
         self.tracker.reset()
@@ -140,8 +129,7 @@ class LaneEngine:
 
     def run(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
         """Results of `frames` in order, the stages overlapped when `threads` > 1: frames are
-        prepared up to PREPARE_AHEAD ahead in worker processes, this thread tracks, a worker
-        thread draws. The workers stop when the run ends.
+        prepared up to PREPARE_AHEAD ahead on a worker, this thread tracks, another worker draws.
 
         Meanwhile Python switches threads every GIL_SWITCH_INTERVAL_S (the video reader and
         writer threads, and the stages, get the GIL back promptly after their I/O and OpenCV
@@ -155,44 +143,40 @@ class LaneEngine:
                     yield self.process(frame, index)
             else:
                 cv2.setNumThreads(1)
-                self.start()
                 yield from self._run_overlapped(frames)
         finally:
             sys.setswitchinterval(switch_interval)
             cv2.setNumThreads(opencv_threads)
-            if self._workers is not None:
-                self._workers.close()
-                self.worker_usage, self._workers = self._workers.usage, None
 
     def _run_overlapped(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
-        drawing = ThreadPoolExecutor(1)
+        preparing, drawing = ThreadPoolExecutor(self.threads - 1), ThreadPoolExecutor(1)
+        prepared: deque[Future[_Frame]] = deque()
         drawn: deque[Future[FrameResult]] = deque()
-        given: deque[np.ndarray] = deque()  # the frames in flight, kept for drawing
-
-        def frames_given() -> Iterator[np.ndarray]:
-            for index, frame in enumerate(frames):
-                given.append(self._checked(frame, index))
-                yield frame
-
         try:
-            for index, (mask, timings) in enumerate(self._workers.map(frames_given())):
-                work = _Frame(index, index / self.info.fps, given.popleft(), timings_ms=timings, mask=mask)
-                drawn.append(drawing.submit(self._draw, self._track(work)))
+            for index, frame in enumerate(frames):
+                prepared.append(preparing.submit(self._prepare, frame, index))
+                if len(prepared) > PREPARE_AHEAD:
+                    drawn.append(drawing.submit(self._draw, self._track(prepared.popleft().result())))
                 while drawn and (drawn[0].done() or len(drawn) > DRAW_AHEAD):
                     yield drawn.popleft().result()
+            while prepared:
+                drawn.append(drawing.submit(self._draw, self._track(prepared.popleft().result())))
             while drawn:
                 yield drawn.popleft().result()
         finally:
+            preparing.shutdown(cancel_futures=True)
             drawing.shutdown(cancel_futures=True)
 
-    def _checked(self, frame: np.ndarray, index: int) -> np.ndarray:
+    def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
         if frame.shape != (self.info.height, self.info.width, 3):
             raise ValueError(f"frame {index} has shape {frame.shape}, expected {self.info.height}x{self.info.width}x3")
-        return frame
-
-    def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
-        mask, timings = prepare_frame(self.birdseye, self.config.threshold, self._checked(frame, index))
-        return _Frame(index, index / self.info.fps if time_s is None else time_s, frame, timings_ms=timings, mask=mask)
+        work = _Frame(index, index / self.info.fps if time_s is None else time_s, frame)
+        started = time.perf_counter()
+        warped = self.birdseye.warp(frame)
+        started = work.timed("warp", started)
+        work.mask = lane_mask(warped, self.config.threshold, scale=self.birdseye.work_scale)
+        work.timed("threshold", started)
+        return work
 
     def _track(self, work: _Frame) -> _Frame:
         started = time.perf_counter()

@@ -60,11 +60,6 @@ def check_processing(result: BenchResult, *, frames: int, repeat: int) -> None:
     assert len(memory.after_repeat_mb) == repeat
     assert _positive(memory.peak_mb) and all(_positive(mb) for mb in memory.after_repeat_mb)
     assert memory.growth_mb == pytest.approx(memory_trend_mb(list(memory.after_repeat_mb)))
-    assert _positive(result.cpu_ms)
-    if result.threads > 1:  # the prepare workers' CPU and memory are their own, reported apart
-        assert _positive(result.worker_cpu_ms) and _positive(memory.worker_peak_mb)
-    else:
-        assert result.worker_cpu_ms == 0 and memory.worker_peak_mb is None
     machine = result.machine
     assert machine.cores >= 1 and machine.usable_cores >= 1 and machine.opencv_threads >= 1
     assert machine.opencv and machine.python and machine.libraries["numpy"]
@@ -81,13 +76,6 @@ def test_processing_figures_are_consistent(result) -> None:
     assert result.threads == usable_cores()
     assert result.end_to_end is None
     assert (result.width, result.height) == SYNTHETIC_CONFIG.perspective.reference_size
-
-
-@pytest.mark.parametrize("threads", [1, 2])
-def test_both_ways_of_running_report_their_own_figures(clip, threads) -> None:
-    result = measure_processing(clip, SYNTHETIC_CONFIG, frames=BENCH_FRAMES, repeat=1, threads=threads)
-    assert result.threads == threads
-    check_processing(result, frames=BENCH_FRAMES, repeat=1)
 
 
 def test_each_repeat_runs_every_frame_once_through_a_fresh_engine(clip, monkeypatch) -> None:
