@@ -126,6 +126,7 @@ class BenchResult:
     fps_per_repeat: tuple[float, ...]  # frames / seconds_per_repeat
     fps: float  # median of fps_per_repeat: the processing-only figure
     latency_fps: float  # 1000 / mean frame latency: what one frame at a time, no overlap, would give
+    cpu_ms: float  # CPU (user + system, all threads) per frame over the repeats
     memory: Memory
     machine: Machine
     end_to_end: EndToEnd | None = None
@@ -153,6 +154,12 @@ def rss_mb() -> float | None:
 
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * MAXRSS_TO_MIB
+
+
+def cpu_s() -> float:
+    """User + system CPU seconds of this process so far (all its threads)."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _cpu_model() -> str:
@@ -227,13 +234,14 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     gc.collect()
     after_decode = rss_mb()
     setup_s, wall_s, after_repeat, timings = [], [], [], []
-    engine_threads = 1
+    engine_threads, loop_cpu_s = 1, 0.0
     for _ in range(repeat):
         started = clock()
         engine = LaneEngine(config, info, threads=threads)
-        looping = clock()
+        looping, cpu_before = clock(), cpu_s()
         rows = [_stage_ms(result) for result in engine.run(decoded)]
         done = clock()
+        loop_cpu_s += cpu_s() - cpu_before
         setup_s.append(looping - started)
         wall_s.append(done - looping)
         timings += rows
@@ -257,6 +265,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         fps_per_repeat=fps_per_repeat,
         fps=statistics.median(fps_per_repeat),
         latency_fps=1e3 / float(per_frame.mean()),
+        cpu_ms=loop_cpu_s / (count * repeat) * 1e3,
         memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
                       growth_mb=memory_trend_mb(known)),
         machine=machine_info(),
@@ -365,11 +374,14 @@ def format_table(result: BenchResult) -> str:
     rows = [*result.stages.items(), ("frame (sum)", result.frame)]
     lines += [f"{name:<12}{s.median_ms:>11.2f}{s.p95_ms:>10.2f}{s.share:>8.0%}" for name, s in rows]
     per_repeat = " ".join(f"{fps:.1f}" for fps in result.fps_per_repeat)
+    wall_ms = sum(result.seconds_per_repeat) / (result.frames * result.repeat) * 1e3
     growth = "n/a" if mem.growth_mb is None else f"{mem.growth_mb:+.1f}"
     lines += [
         "",
         (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {result.threads} threads;"
          f" one frame at a time {result.latency_fps:.1f}"),
+        (f"CPU {result.cpu_ms:.2f} ms a frame over {wall_ms:.2f} ms of wall time"
+         f" ({result.cpu_ms / wall_ms:.2f} cores busy)"),
         (f"memory MiB: {_mb(mem.after_decode_mb)} after decode, peak {mem.peak_mb:.0f},"
          f" after each repeat {' '.join(map(_mb, mem.after_repeat_mb))} (trend {growth})"),
     ]

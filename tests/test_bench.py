@@ -60,6 +60,7 @@ def check_processing(result: BenchResult, *, frames: int, repeat: int) -> None:
     assert len(memory.after_repeat_mb) == repeat
     assert _positive(memory.peak_mb) and all(_positive(mb) for mb in memory.after_repeat_mb)
     assert memory.growth_mb == pytest.approx(memory_trend_mb(list(memory.after_repeat_mb)))
+    assert _positive(result.cpu_ms)
     machine = result.machine
     assert machine.cores >= 1 and machine.usable_cores >= 1 and machine.opencv_threads >= 1
     assert machine.opencv and machine.python and machine.libraries["numpy"]
