@@ -30,7 +30,6 @@ from lanetrack.video import VideoInfo, read_frames
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the HUD's FPS
 PREPARE_AHEAD = 3  # frames warped and thresholded ahead of the tracker (bounds memory and latency)
-DRAW_AHEAD = 2  # frames being drawn before `run` waits for the oldest
 # A thread back from an OpenCV call or a pipe waits for the GIL until the running one yields it;
 # Python's 5 ms default serializes stages of 1-5 ms and stalls the video reader and writer.
 GIL_SWITCH_INTERVAL_S = 0.0002
@@ -104,7 +103,9 @@ class LaneEngine:
     and in parallel), track (search + tracker; in frame order, it carries the lane from frame to
     frame) and draw (overlay; skipped with `draw=False` when only the telemetry is wanted).
     `process` runs them on the calling thread; `run` overlaps them on `threads` threads (default:
-    the usable cores), since OpenCV and numpy release the GIL.
+    the usable cores), since OpenCV and numpy release the GIL: `threads - 1` workers prepare
+    while the calling thread tracks and draws (a thread of its own for drawing only competed
+    with the tracker for the GIL: 320-347 FPS against 341-353 without, in paired runs).
     """
 
     def __init__(self, config: LanetrackConfig, info: VideoInfo, *, threads: int | None = None,
@@ -129,7 +130,7 @@ class LaneEngine:
 
     def run(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
         """Results of `frames` in order, the stages overlapped when `threads` > 1: frames are
-        prepared up to PREPARE_AHEAD ahead on a worker, this thread tracks, another worker draws.
+        prepared up to PREPARE_AHEAD ahead on worker threads while this thread tracks and draws.
 
         Meanwhile Python switches threads every GIL_SWITCH_INTERVAL_S (the video reader and
         writer threads, and the stages, get the GIL back promptly after their I/O and OpenCV
@@ -149,23 +150,17 @@ class LaneEngine:
             cv2.setNumThreads(opencv_threads)
 
     def _run_overlapped(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
-        preparing, drawing = ThreadPoolExecutor(self.threads - 1), ThreadPoolExecutor(1)
+        preparing = ThreadPoolExecutor(self.threads - 1)
         prepared: deque[Future[_Frame]] = deque()
-        drawn: deque[Future[FrameResult]] = deque()
         try:
             for index, frame in enumerate(frames):
                 prepared.append(preparing.submit(self._prepare, frame, index))
                 if len(prepared) > PREPARE_AHEAD:
-                    drawn.append(drawing.submit(self._draw, self._track(prepared.popleft().result())))
-                while drawn and (drawn[0].done() or len(drawn) > DRAW_AHEAD):
-                    yield drawn.popleft().result()
+                    yield self._draw(self._track(prepared.popleft().result()))
             while prepared:
-                drawn.append(drawing.submit(self._draw, self._track(prepared.popleft().result())))
-            while drawn:
-                yield drawn.popleft().result()
+                yield self._draw(self._track(prepared.popleft().result()))
         finally:
             preparing.shutdown(cancel_futures=True)
-            drawing.shutdown(cancel_futures=True)
 
     def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
         if frame.shape != (self.info.height, self.info.width, 3):
