@@ -35,6 +35,7 @@ from lanetrack.video import VideoError, VideoInfo, VideoSink, read_frames
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
 DEFAULT_REPEAT = 5
+JPEG_REFERENCE_ROUNDS, JPEG_REFERENCE_ENCODES = 5, 10
 END_TO_END_ROUNDS = 3  # decode / copy / process interleaved, so drift hits all three alike
 TAIL_PERCENTILE = 95
 LIBRARIES = ("numpy", "filterpy", "rerun-sdk", "imageio-ffmpeg")
@@ -79,6 +80,10 @@ class Machine:
     opencv: str
     ffmpeg: str
     libraries: dict[str, str | None]
+    # the machine's speed before and after the repeats: one quality-80 JPEG of the first frame,
+    # single-threaded (this shared machine's speed drifts by 2x; normalize figures by it)
+    jpeg_ms_before: float
+    jpeg_ms_after: float
 
 
 @dataclass(frozen=True)
@@ -180,7 +185,19 @@ def _version(distribution: str) -> str | None:
         return None
 
 
-def machine_info() -> Machine:
+def jpeg_reference_ms(frame: np.ndarray) -> float:
+    """Milliseconds to encode `frame` as a quality-80 JPEG (best of JPEG_REFERENCE_ROUNDS): a
+    fixed single-threaded workload that tells how fast the machine is running right now."""
+    rounds = []
+    for _ in range(JPEG_REFERENCE_ROUNDS):
+        started = time.perf_counter()
+        for _ in range(JPEG_REFERENCE_ENCODES):
+            cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        rounds.append((time.perf_counter() - started) / JPEG_REFERENCE_ENCODES * 1e3)
+    return min(rounds)
+
+
+def machine_info(jpeg_ms_before: float, jpeg_ms_after: float) -> Machine:
     return Machine(
         cpu=_cpu_model(),
         cores=os.cpu_count(),
@@ -191,6 +208,8 @@ def machine_info() -> Machine:
         opencv=cv2.__version__,
         ffmpeg=imageio_ffmpeg.get_ffmpeg_version(),
         libraries={name: _version(name) for name in LIBRARIES},
+        jpeg_ms_before=jpeg_ms_before,
+        jpeg_ms_after=jpeg_ms_after,
     )
 
 
@@ -233,6 +252,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     info, decoded = decode_frames(path, limit=frames)
     gc.collect()
     after_decode = rss_mb()
+    jpeg_ms_before = jpeg_reference_ms(decoded[0])
     setup_s, wall_s, after_repeat, timings = [], [], [], []
     engine_threads, loop_cpu_s = 1, 0.0
     for _ in range(repeat):
@@ -268,7 +288,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         cpu_ms=loop_cpu_s / (count * repeat) * 1e3,
         memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
                       growth_mb=memory_trend_mb(known)),
-        machine=machine_info(),
+        machine=machine_info(jpeg_ms_before, jpeg_reference_ms(decoded[0])),
     )
 
 
@@ -368,6 +388,8 @@ def format_table(result: BenchResult) -> str:
          f" (setup {result.setup_ms:.0f} ms, not timed)"),
         f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {m.opencv_threads} threads",
         f"  python {m.python}, opencv {m.opencv}, ffmpeg {m.ffmpeg}, {libraries}",
+        (f"  speed: a quality-80 JPEG of the first frame took {m.jpeg_ms_before:.2f} ms before the"
+         f" repeats, {m.jpeg_ms_after:.2f} ms after"),
         "",
         f"{'stage':<12}{'median ms':>11}{'p95 ms':>10}{'share':>8}",  # per frame, on whichever thread ran it
     ]

@@ -64,6 +64,7 @@ def check_processing(result: BenchResult, *, frames: int, repeat: int) -> None:
     machine = result.machine
     assert machine.cores >= 1 and machine.usable_cores >= 1 and machine.opencv_threads >= 1
     assert machine.opencv and machine.python and machine.libraries["numpy"]
+    assert _positive(machine.jpeg_ms_before) and _positive(machine.jpeg_ms_after)
 
 
 def test_memory_trend_tells_a_leak_from_noise() -> None:
