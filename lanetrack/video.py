@@ -160,8 +160,9 @@ class VideoSink:
 
     def _queued(self) -> Iterator[np.ndarray]:
         """The queued frames until the sink closes. Closing is a flag polled on a timeout, not a
-        sentinel: a Ctrl+C that lands inside `Queue.put` can lose the put's wake-up, and the
-        thread must still see the end."""
+        sentinel in the queue: after a Ctrl+C, `lanetrack process` was seen (1 run in 6) to
+        leave this thread waiting for a sentinel already put, while the main thread joined it;
+        a polled flag cannot be missed."""
         while True:
             try:
                 yield self._queue.get(timeout=ENCODER_POLL_S)
