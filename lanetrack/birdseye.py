@@ -16,7 +16,7 @@ S·H·K), so a frame is resampled once, at the small size the search needs.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
@@ -184,13 +184,23 @@ def quad_rows(cfg: PerspectiveConfig, height: int, step: int = 1) -> np.ndarray:
     return np.arange(int(np.ceil(top)), height, step)
 
 
+@lru_cache(maxsize=8)
+def _curve_y(rows: tuple[float, float], samples: int) -> np.ndarray:
+    """The sample rows of `curves_in_canvas`, made once (read-only; several fits a frame use them)."""
+    y = np.linspace(*rows, samples)
+    y.flags.writeable = False
+    return y
+
+
 def curves_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
     """Points (K, N, 2) of x = f(y) for K fits (K, 3) over the birdseye's curve rows, in canvas
     pixels: one array evaluation, so drawing a fit history costs one call, not K."""
-    y = np.linspace(*birdseye.curve_rows, samples)
+    y = _curve_y(birdseye.curve_rows, samples)
     a, b, c = np.asarray(coeffs, np.float64).reshape(-1, 3).T[..., None]
-    x = (a * y + b) * y + c
-    return np.stack([x, np.broadcast_to(y, x.shape)], axis=-1)
+    points = np.empty((len(a), samples, 2))
+    points[..., 0] = (a * y + b) * y + c
+    points[..., 1] = y
+    return points
 
 
 def x_at_rows(polyline: np.ndarray, rows: np.ndarray) -> list[float | None]:
@@ -199,6 +209,6 @@ def x_at_rows(polyline: np.ndarray, rows: np.ndarray) -> list[float | None]:
     if len(y) < 2 or np.any(np.diff(y) <= 0):
         order = np.argsort(y)
         y, x = y[order], x[order]
-    values = np.interp(rows, y, x)
-    inside = (rows >= y[0]) & (rows <= y[-1])
-    return [round(float(v), 2) if ok else None for v, ok in zip(values, inside)]
+    values = np.interp(rows, y, x).tolist()
+    inside = ((rows >= y[0]) & (rows <= y[-1])).tolist()
+    return [round(v, 2) if ok else None for v, ok in zip(values, inside)]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import glob
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -21,6 +22,8 @@ SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
 UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)  # to ~1e-6 px
 MIN_CALIBRATION_IMAGES = 3
 MAX_SIZE_SLACK_PX = 4  # images this much larger than the common size are cropped, not rejected
+ZERO_VECTOR = np.zeros(3)  # no rotation, no translation: projectPoints applies only the lens
+ZERO_VECTOR.flags.writeable = False
 
 
 class CalibrationError(ValueError):
@@ -47,6 +50,11 @@ class CameraModel:
     @property
     def is_ideal(self) -> bool:
         return not np.any(self.dist)
+
+    @cached_property
+    def _inverse_matrix(self) -> np.ndarray:
+        """K⁻¹, computed once: boundaries go through `distort_points` every frame."""
+        return np.linalg.inv(self.matrix)
 
     @classmethod
     def load(cls, path: Path | str) -> CameraModel:
@@ -85,9 +93,8 @@ class CameraModel:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         if self.is_ideal or len(points) == 0:
             return points.copy()
-        inv = np.linalg.inv(self.matrix)
-        normalized = np.c_[points, np.ones(len(points))] @ inv.T
-        projected, _ = cv2.projectPoints(normalized, np.zeros(3), np.zeros(3), self.matrix, self.dist)
+        normalized = np.column_stack([points, np.ones(len(points))]) @ self._inverse_matrix.T
+        projected, _ = cv2.projectPoints(normalized, ZERO_VECTOR, ZERO_VECTOR, self.matrix, self.dist)
         return projected.reshape(-1, 2)
 
     def undistort_points(self, points: np.ndarray, *, normalized: bool = False) -> np.ndarray:

@@ -80,8 +80,11 @@ def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, cf
 def stroke_outline(points: np.ndarray, thickness: float) -> np.ndarray:
     """The outline of a polyline drawn `thickness` wide (flat ends), as one polygon: filling it
     antialiased costs a quarter of a thick antialiased polylines call."""
-    tangent = np.gradient(np.asarray(points, np.float64), axis=0)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
+    points = np.asarray(points, np.float64)
+    tangent = np.empty_like(points)  # np.gradient along the polyline, without its generality
+    tangent[1:-1] = (points[2:] - points[:-2]) / 2.0
+    tangent[0], tangent[-1] = points[1] - points[0], points[-1] - points[-2]
+    tangent /= np.maximum(np.sqrt((tangent * tangent).sum(axis=1, keepdims=True)), 1e-9)
     offset = tangent[:, ::-1] * (-thickness / 2, thickness / 2)  # the normal (-ty, tx), half thick
     return np.vstack([points + offset, (points - offset)[::-1]])
 
