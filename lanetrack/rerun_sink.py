@@ -15,9 +15,7 @@ only pays for a queue put; the queue is bounded so a slow viewer slows the loop,
 
 from __future__ import annotations
 
-import queue
 import struct
-import threading
 import time
 import zlib
 from pathlib import Path
@@ -30,7 +28,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from lanetrack.engine import STAGES, FrameResult, LaneEngine
-from lanetrack.outputs import check_target, finish, temporary_path
+from lanetrack.outputs import WriteBehind, check_target, finish, temporary_path
 from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M
 from lanetrack.rerun_settings import (
     DEFAULT_GRPC_PORT,
@@ -57,7 +55,6 @@ PNG_ROW_UNFILTERED = 0  # each row's filter-type byte: the bits are sent as they
 MASK_ZLIB_LEVEL = 1  # the packed mask is mostly zero bytes: level 1 is 3x faster than 6 for 1.4x the size
 WARN_WORDS = ("lost", "restarted")
 SIDES = ("left", "right")
-_END = object()
 CLEAR = rr.Clear(recursive=False)  # gaps a series (built once: it is logged on every frame without a lane)
 # Per-frame components built here straight as Arrow, constant ones once: EncodedImage's own conversion
 # copies the bytes twice (an image's log call cost 0.18 ms instead of 0.06), LineStrips2D converts
@@ -218,9 +215,7 @@ class RerunSink:
         self._series_frames: dict[str, list] = {}  # entity -> buffered (frame, time, values)
         self._buffered_frames = 0
         self.recording: rr.RecordingStream | None = None
-        self._queue: queue.Queue = queue.Queue(maxsize=WRITE_BEHIND_FRAMES)
-        self._thread: threading.Thread | None = None
-        self._error: BaseException | None = None
+        self._writer: WriteBehind | None = None
 
     def _sinks(self) -> list[Any]:
         sinks: list[Any] = [rr.FileSink(self._tmp)] if self._tmp else []
@@ -253,8 +248,7 @@ class RerunSink:
             if isinstance(exc, Exception):
                 raise RerunError(f"could not start the Rerun output: {exc}") from exc
             raise
-        self._thread = threading.Thread(target=self._drain, name="lanetrack-rerun", daemon=True)
-        self._thread.start()
+        self._writer = WriteBehind(self._log_timed, name="lanetrack-rerun", maxsize=WRITE_BEHIND_FRAMES)
         return self
 
     def _log_static(self) -> None:
@@ -271,19 +265,17 @@ class RerunSink:
 
     def log(self, result: FrameResult, record: dict[str, Any]) -> None:
         """Queue one frame (`record` is its telemetry, so the series equal the telemetry)."""
-        if self._error is not None:
-            raise RerunError(f"Rerun logging failed: {self._error}") from self._error
-        self._queue.put((result, record))
+        if (error := self._writer.error) is not None:
+            raise RerunError(f"Rerun logging failed: {error}") from error
+        self._writer.put((result, record))
 
-    def _drain(self) -> None:
-        while (item := self._queue.get()) is not _END:
-            if self._error is None:
-                started = time.thread_time()
-                try:
-                    self._log_now(*item)
-                except Exception as exc:  # noqa: BLE001 - reported by log() and __exit__
-                    self._error = exc
-                self.log_cpu_ms.append((time.thread_time() - started) * 1e3)
+    def _log_timed(self, item: tuple[FrameResult, dict[str, Any]]) -> None:
+        """Log one queued frame on the write-behind thread, keeping the CPU it took."""
+        started = time.thread_time()
+        try:
+            self._log_now(*item)
+        finally:
+            self.log_cpu_ms.append((time.thread_time() - started) * 1e3)
 
     def _log_now(self, result: FrameResult, record: dict[str, Any]) -> None:
         rec = self.recording
@@ -356,14 +348,14 @@ class RerunSink:
         return _encoded_image(bilevel_png(mask), PNG)
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self._queue.put(_END)
-        self._thread.join()
-        if self._error is None:
+        self._writer.close()
+        error = self._writer.error
+        if error is None:
             self._flush_series()
         self.recording.flush()
         self.recording.disconnect()
-        failure = exc_type or (type(self._error) if self._error is not None else None)
+        failure = exc_type or (type(error) if error is not None else None)
         if self.save_path:
             self.final_path = finish(self._tmp, self.save_path, failure, self.frames_logged)
-        if self._error is not None and exc_type is None:
-            raise RerunError(f"Rerun logging failed: {self._error}") from self._error
+        if error is not None and exc_type is None:
+            raise RerunError(f"Rerun logging failed: {error}") from error

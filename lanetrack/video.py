@@ -17,11 +17,10 @@ from typing import Self
 import imageio_ffmpeg
 import numpy as np
 
-from lanetrack.outputs import check_target, finish, temporary_path
+from lanetrack.outputs import WriteBehind, check_target, finish, temporary_path
 
 READ_AHEAD_FRAMES = 8
 WRITE_BEHIND_FRAMES = 8
-ENCODER_POLL_S = 0.05  # how soon the encoder thread notices that the sink closed
 _END = object()
 
 
@@ -140,10 +139,7 @@ class VideoSink:
         self.frames_written = 0
         self.final_path: Path | None = None
         self._tmp = temporary_path(self.path)
-        self._queue: queue.Queue = queue.Queue(maxsize=WRITE_BEHIND_FRAMES)
-        self._closing = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._error: BaseException | None = None
+        self._encoder: WriteBehind | None = None
 
     def __enter__(self) -> Self:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -153,56 +149,23 @@ class VideoSink:
             output_params=["-preset", self.preset, "-crf", str(self.crf)],
         )
         writer.send(None)
-        self._thread = threading.Thread(target=self._encode, args=(writer,), name="lanetrack-encode",
-                                        daemon=True)
-        self._thread.start()
+        self._encoder = WriteBehind(writer.send, name="lanetrack-encode", maxsize=WRITE_BEHIND_FRAMES,
+                                    finish=writer.close)
         return self
-
-    def _queued(self) -> Iterator[np.ndarray]:
-        """The queued frames until the sink closes. Closing is a flag polled on a timeout, not a
-        sentinel in the queue: after a Ctrl+C, `lanetrack process` was seen (1 run in 6) to
-        leave this thread waiting for a sentinel already put, while the main thread joined it;
-        a polled flag cannot be missed."""
-        while True:
-            try:
-                yield self._queue.get(timeout=ENCODER_POLL_S)
-            except queue.Empty:
-                if self._closing.is_set():
-                    return
-
-    def _encode(self, writer) -> None:
-        try:
-            for frame in self._queued():
-                if self._error is None:
-                    writer.send(frame)
-        except BaseException as exc:  # noqa: BLE001 - reported by write()/close
-            self._error = exc
-            for _ in self._queued():
-                pass
-        finally:
-            try:
-                writer.close()
-            except BaseException as exc:  # noqa: BLE001
-                self._error = self._error or exc
 
     def write(self, frame: np.ndarray) -> None:
         """Queue one BGR frame of the sink's size for encoding."""
-        if self._error is not None:
-            raise VideoError(f"encoding {self.path} failed: {self._error}")
+        if self._encoder.error is not None:
+            raise VideoError(f"encoding {self.path} failed: {self._encoder.error}")
         if frame.shape != (self.info.height, self.info.width, 3):
             raise ValueError(f"frame shape {frame.shape} does not match {self.info.width}x{self.info.height}")
-        self._queue.put(np.ascontiguousarray(frame))
+        self._encoder.put(np.ascontiguousarray(frame))
         self.frames_written += 1
 
-    def _finish(self) -> None:
-        if self._thread is not None:
-            self._closing.set()
-            self._thread.join()
-            self._thread = None
-
     def __exit__(self, exc_type, exc, tb) -> None:
-        self._finish()
-        failed = exc_type or (VideoError if self._error is not None else None)
+        self._encoder.close()
+        error = self._encoder.error
+        failed = exc_type or (VideoError if error is not None else None)
         self.final_path = finish(self._tmp, self.path, failed, self.frames_written)
-        if exc_type is None and self._error is not None:
-            raise VideoError(f"encoding {self.path} failed: {self._error}")
+        if exc_type is None and error is not None:
+            raise VideoError(f"encoding {self.path} failed: {error}")
