@@ -55,10 +55,16 @@ def homography(cfg: PerspectiveConfig, input_size: tuple[int, int]) -> np.ndarra
     return cv2.getPerspectiveTransform(src, np.float32(cfg.dst)).astype(np.float64)
 
 
+def _plane_in_camera(camera: CameraModel, canvas_from_undistorted: np.ndarray) -> np.ndarray:
+    """K⁻¹H⁻¹: canvas (x, y, 1) -> camera ray. Its columns are the road's canvas x and y axes and
+    the canvas origin in camera coordinates, up to one common scale (plane-induced homography)."""
+    return camera.inverse_matrix @ np.linalg.inv(canvas_from_undistorted)
+
+
 def road_pose(camera: CameraModel, canvas_from_undistorted: np.ndarray, xm_per_px: float,
               ym_per_px: float) -> RoadPose:
     """Recover the road plane's pose from K and the homography (plane-induced homography)."""
-    m = np.linalg.inv(camera.matrix) @ np.linalg.inv(canvas_from_undistorted)
+    m = _plane_in_camera(camera, canvas_from_undistorted)
     scale = np.linalg.norm(m[:, 0]) / xm_per_px
     if m[2, 2] < 0:  # choose the sign that puts the road in front of the camera
         m = -m
@@ -80,7 +86,7 @@ def derive_ym_per_px(camera: CameraModel, canvas_from_undistorted: np.ndarray, x
     The homography from the road plane to the image is K [r1 r2 t]; in canvas units its first
     two columns are mx·r1 and my·r2 with r1, r2 unit vectors, so my = mx·|K⁻¹H⁻¹ e2| / |K⁻¹H⁻¹ e1|.
     """
-    m = np.linalg.inv(camera.matrix) @ np.linalg.inv(canvas_from_undistorted)
+    m = _plane_in_camera(camera, canvas_from_undistorted)
     return float(xm_per_px * np.linalg.norm(m[:, 1]) / np.linalg.norm(m[:, 0]))
 
 

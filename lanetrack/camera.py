@@ -52,8 +52,9 @@ class CameraModel:
         return not np.any(self.dist)
 
     @cached_property
-    def _inverse_matrix(self) -> np.ndarray:
-        """K⁻¹, computed once: boundaries go through `distort_points` every frame."""
+    def inverse_matrix(self) -> np.ndarray:
+        """K⁻¹ (pixels -> ray directions), computed once: boundaries go through `distort_points`
+        every frame."""
         return np.linalg.inv(self.matrix)
 
     @classmethod
@@ -93,7 +94,7 @@ class CameraModel:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         if self.is_ideal or len(points) == 0:
             return points.copy()
-        normalized = np.column_stack([points, np.ones(len(points))]) @ self._inverse_matrix.T
+        normalized = np.column_stack([points, np.ones(len(points))]) @ self.inverse_matrix.T
         projected, _ = cv2.projectPoints(normalized, ZERO_VECTOR, ZERO_VECTOR, self.matrix, self.dist)
         return projected.reshape(-1, 2)
 

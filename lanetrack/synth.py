@@ -176,7 +176,7 @@ def camera_mount(camera: CameraModel, perspective: PerspectiveConfig, *,
     pose = road_pose(camera, birdseye.canvas_from_undistorted, birdseye.xm_per_px, birdseye.ym_per_px)
     right0, forward0, up = pose.rotation.T
     if yaw_deg is None:
-        lane = np.linalg.inv(camera.matrix) @ birdseye.undistorted_from_canvas[:, 1]
+        lane = camera.inverse_matrix @ birdseye.undistorted_from_canvas[:, 1]
         lane = -lane if lane @ forward0 < 0 else lane
         yaw_deg = math.degrees(math.atan2(-(lane @ right0), lane @ forward0))
     yaw = math.radians(yaw_deg)
