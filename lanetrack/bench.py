@@ -35,6 +35,7 @@ from lanetrack.video import VideoError, VideoInfo, VideoSink, read_frames
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
 DEFAULT_REPEAT = 5
+JPEG_REFERENCE_QUALITY = 80  # the issue's own reference: a full-size quality-80 JPEG (2.1 ms then)
 JPEG_REFERENCE_ROUNDS, JPEG_REFERENCE_ENCODES = 5, 10
 END_TO_END_ROUNDS = 3  # decode / copy / process interleaved, so drift hits all three alike
 TAIL_PERCENTILE = 95
@@ -80,7 +81,7 @@ class Machine:
     opencv: str
     ffmpeg: str
     libraries: dict[str, str | None]
-    # the machine's speed before and after the repeats: one quality-80 JPEG of the first frame,
+    # the machine's speed before and after the repeats: one JPEG_REFERENCE_QUALITY JPEG of the first frame,
     # single-threaded (this shared machine's speed drifts by 2x; normalize figures by it)
     jpeg_ms_before: float
     jpeg_ms_after: float
@@ -186,13 +187,13 @@ def _version(distribution: str) -> str | None:
 
 
 def jpeg_reference_ms(frame: np.ndarray) -> float:
-    """Milliseconds to encode `frame` as a quality-80 JPEG (best of JPEG_REFERENCE_ROUNDS): a
+    """Milliseconds to encode `frame` as a JPEG_REFERENCE_QUALITY JPEG (best of JPEG_REFERENCE_ROUNDS): a
     fixed single-threaded workload that tells how fast the machine is running right now."""
     rounds = []
     for _ in range(JPEG_REFERENCE_ROUNDS):
         started = time.perf_counter()
         for _ in range(JPEG_REFERENCE_ENCODES):
-            cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 80])
+            cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, JPEG_REFERENCE_QUALITY])
         rounds.append((time.perf_counter() - started) / JPEG_REFERENCE_ENCODES * 1e3)
     return min(rounds)
 
@@ -388,7 +389,7 @@ def format_table(result: BenchResult) -> str:
          f" (setup {result.setup_ms:.0f} ms, not timed)"),
         f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {m.opencv_threads} threads",
         f"  python {m.python}, opencv {m.opencv}, ffmpeg {m.ffmpeg}, {libraries}",
-        (f"  speed: a quality-80 JPEG of the first frame took {m.jpeg_ms_before:.2f} ms before the"
+        (f"  speed: a quality-{JPEG_REFERENCE_QUALITY} JPEG of the first frame took {m.jpeg_ms_before:.2f} ms before the"
          f" repeats, {m.jpeg_ms_after:.2f} ms after"),
         "",
         f"{'stage':<12}{'median ms':>11}{'p95 ms':>10}{'share':>8}",  # per frame, on whichever thread ran it

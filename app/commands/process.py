@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     engine = LaneEngine(config, info, threads=args.threads)
     total = info.frame_count if args.frames is None else min(args.frames, info.frame_count or args.frames)
     processed = detected = 0
-    work_s = 0.0
+    work_ms = 0.0
     # writers check their targets when built, so a refused output fails before anything starts
     sink = VideoSink(output, info, codec=config.output.codec, preset=config.output.preset,
                      crf=config.output.crf, overwrite=args.overwrite)
@@ -85,16 +85,17 @@ def run(args: argparse.Namespace) -> int:
                 for result in engine.run(frames):
                     sink.write(result.annotated)
                     record = frame_record(result)
+                    frame_ms = sum(result.timings_ms.values())
                     if telemetry is not None:
                         telemetry.write(record)
                     if tusimple is not None:
                         tusimple.write(tusimple_record(record, f"{args.input.name}#{result.index}",
-                                                       sum(result.timings_ms.values()), record["rows"]))
+                                                       frame_ms, record["rows"]))
                     if rerun is not None:
                         rerun.log(result, record)
                     processed += 1
                     detected += result.lane.detected
-                    work_s += sum(result.timings_ms.values()) / 1e3
+                    work_ms += frame_ms
                     progress.update()
             wall = time.perf_counter() - started
             if rerun is not None:
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"interrupted: {sink.frames_written} frames written to {where}", file=sys.stderr)
         return 130
     print(f"{processed} frames, lanes found on {detected} ({100 * detected / max(processed, 1):.1f}%),"
-          f" {processed / wall:.1f} FPS end-to-end, {1e3 * work_s / max(processed, 1):.1f} ms of pipeline work"
+          f" {processed / wall:.1f} FPS end-to-end, {work_ms / max(processed, 1):.1f} ms of pipeline work"
           " a frame")
     written = [sink.final_path] + [w.final_path for w in (telemetry, tusimple, rerun) if w is not None]
     print("wrote " + ", ".join(str(path) for path in written))
