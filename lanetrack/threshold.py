@@ -45,8 +45,9 @@ def yellow_floor(lab_b_low: int) -> int:
     return YELLOW_CHROMA_FLOOR[lab_b_low - 128] if lab_b_low >= 128 else 0
 
 
-def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
-    """Yellow paint by LAB b; it stays yellow on pale concrete, where its lightness does not stand out.
+def yellow_pixels(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+    """Flat indices (ascending) of yellow paint by LAB b; it stays yellow on pale concrete, where
+    its lightness does not stand out.
 
     LAB is computed only for pixels that can be yellow enough (max(R, G) - B at the exact floor
     of YELLOW_CHROMA_FLOOR), which on a road is a few percent of the image; the result is the
@@ -56,23 +57,28 @@ def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     blue, green, red = cv2.split(bgr)
     candidates = cv2.compare(cv2.subtract(cv2.max(green, red), blue), floor, cv2.CMP_GE)
     if floor == 0 or cv2.countNonZero(candidates) > FULL_LAB_FRACTION * candidates.size:
-        return _in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b)
-    mask = np.zeros(bgr.shape[:2], np.uint8)
+        return _nonzero(_in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b))
     flat = _nonzero(candidates)
-    if flat is not None:
-        # one row of pixels: OpenCV converts a 1xN image 4x faster than an Nx1 one
-        lab = cv2.cvtColor(bgr.reshape(-1, 3).take(flat, axis=0).reshape(1, -1, 3), cv2.COLOR_BGR2LAB)
-        inside = _in_range(lab[0, :, 2], cfg.lab_b).ravel() > 0
-        mask.ravel()[np.compress(inside, flat)] = MASK_ON
+    if not len(flat):
+        return flat
+    # one row of pixels: OpenCV converts a 1xN image 4x faster than an Nx1 one
+    lab = cv2.cvtColor(bgr.reshape(-1, 3).take(flat, axis=0).reshape(1, -1, 3), cv2.COLOR_BGR2LAB)
+    return np.compress(_in_range(lab[0, :, 2], cfg.lab_b).ravel() > 0, flat)
+
+
+def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+    """`yellow_pixels` as a 0/255 mask."""
+    mask = np.zeros(bgr.shape[:2], np.uint8)
+    mask.ravel()[yellow_pixels(bgr, cfg)] = MASK_ON
     return mask
 
 
-def _nonzero(mask: np.ndarray) -> np.ndarray | None:
-    """Flat indices of a mask's nonzero pixels, or None. Flat indices make the gathers that
+def _nonzero(mask: np.ndarray) -> np.ndarray:
+    """Flat indices (ascending) of a mask's nonzero pixels. Flat indices make the gathers that
     follow a `take` (5x faster than indexing with row and column arrays)."""
     points = cv2.findNonZero(mask)
     if points is None:
-        return None
+        return np.empty(0, np.intp)
     cols, rows = points.reshape(-1, 2).T
     return rows * mask.shape[1] + cols
 
@@ -152,9 +158,10 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
         raise ValueError(f"expected a BGR uint8 image, got shape {bgr.shape} dtype {bgr.dtype}")
     hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
     lightness = cv2.extractChannel(hls, 1)
-    mask = line_width_only(yellow_mask(bgr, cfg), cfg, scale)
+    mask = np.zeros(bgr.shape[:2], np.uint8)
+    mask.ravel()[narrow_runs(yellow_pixels(bgr, cfg), bgr.shape[1], cfg, scale)] = MASK_ON
     flat = _nonzero(ridge_mask(lightness, cfg, scale))
-    if flat is None:
+    if not len(flat):
         return mask
     lit = lightness.ravel().take(flat)
     gx, gy, per_level = _sobel(lightness, cfg)
@@ -169,17 +176,23 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     return mask
 
 
-def line_width_only(mask: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
-    """Drop the parts of a mask wider than `max_line_width` (canvas px): a yellow car or a sign
-    is a blob, paint is a stripe. A horizontal opening keeps exactly the wide parts; it runs on
-    the box around the marked pixels (plus its own reach), which is all it can change."""
+def narrow_runs(flat: np.ndarray, image_width: int, cfg: ThresholdConfig, scale: float) -> np.ndarray:
+    """The pixels (ascending flat indices) left after dropping every horizontal run of marked
+    pixels as wide as `max_line_width` (canvas px): a yellow car or a sign is a blob, paint is a
+    stripe. A run cut by the image's left or right edge counts as wide from half that width.
+    This is a horizontal morphological opening's result, read from the run lengths of the few
+    marked pixels instead of filtering the whole image."""
+    if not len(flat):
+        return flat
     width = max(3, round(cfg.max_line_width * scale) | 1)
-    x, y, w, h = cv2.boundingRect(mask)
-    if w < width:
-        return mask
-    x0, x1 = max(x - width, 0), min(x + w + width, mask.shape[1])
-    box = mask[y : y + h, x0:x1]
-    wide = cv2.morphologyEx(box, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (width, 1)))
-    narrow = mask.copy()
-    narrow[y : y + h, x0:x1] = cv2.subtract(box, wide)
-    return narrow
+    cols = flat % image_width
+    starts = np.empty(len(flat), bool)
+    starts[0] = True
+    np.not_equal(np.diff(flat), 1, out=starts[1:])
+    starts[1:] |= cols[1:] == 0  # a run does not continue onto the next row
+    first = np.flatnonzero(starts)
+    lengths = np.diff(first, append=len(flat))
+    first_col = cols[first]
+    cut = (first_col == 0) | (first_col + lengths == image_width)
+    wide = lengths >= np.where(cut, width // 2 + 1, width)
+    return flat[np.repeat(~wide, lengths)]

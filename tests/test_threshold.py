@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lanetrack.config import ThresholdConfig
-from lanetrack.threshold import bright_mask, gradient_mask, lane_mask, ridge_mask, yellow_mask
+from lanetrack.threshold import bright_mask, gradient_mask, lane_mask, narrow_runs, ridge_mask, yellow_mask
 
 YELLOW, WHITE, ASPHALT = (0, 190, 230), (235, 235, 235), (95, 95, 95)
 
@@ -98,3 +98,23 @@ def test_yellow_prefilter_matches_full_conversion(udacity_images, udacity_birdse
         image = udacity_birdseye.warp(cv2.imread(str(path)))
         full = cv2.inRange(cv2.cvtColor(image, cv2.COLOR_BGR2LAB)[..., 2], 150, 255)
         assert np.array_equal(yellow_mask(image, ThresholdConfig()), full), path.name
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_narrow_runs_equal_a_horizontal_opening(seed: int) -> None:
+    """Dropping wide runs from the pixel list gives what a morphological opening of the whole
+    mask removes, at the image's edges too."""
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((60, 200), np.uint8)
+    for _ in range(120):  # runs of every length, some touching the left or right edge
+        row, start, length = rng.integers(0, 60), rng.integers(-20, 200), rng.integers(1, 60)
+        mask[row, max(start, 0) : start + length] = 255
+    mask[5] = 255  # a full row
+    cfg, scale = ThresholdConfig(), 0.5
+    width = max(3, round(cfg.max_line_width * scale) | 1)
+    wide = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (width, 1)))
+    flat = np.flatnonzero(mask)
+    expected = np.flatnonzero(cv2.subtract(mask, wide))
+    assert 0 < len(expected) < len(flat)
+    assert np.array_equal(narrow_runs(flat, mask.shape[1], cfg, scale), expected)
+    assert len(narrow_runs(flat[:0], mask.shape[1], cfg, scale)) == 0
