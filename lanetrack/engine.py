@@ -104,8 +104,9 @@ class LaneEngine:
     frame) and draw (overlay; skipped with `draw=False` when only the telemetry is wanted).
     `process` runs them on the calling thread; `run` overlaps them on `threads` threads (default:
     the usable cores), since OpenCV and numpy release the GIL: `threads - 1` workers prepare
-    while the calling thread tracks and draws (a thread of its own for drawing only competed
-    with the tracker for the GIL: 320-347 FPS against 341-353 without, in paired runs).
+    while the calling thread tracks and draws, and prepares too whenever it would otherwise
+    wait for a worker (a thread of its own for drawing only competed with the tracker for the
+    GIL: 320-347 FPS against 341-353 without, in paired runs).
     """
 
     def __init__(self, config: LanetrackConfig, info: VideoInfo, *, threads: int | None = None,
@@ -130,7 +131,8 @@ class LaneEngine:
 
     def run(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
         """Results of `frames` in order, the stages overlapped when `threads` > 1: frames are
-        prepared up to PREPARE_AHEAD ahead on worker threads while this thread tracks and draws.
+        prepared up to PREPARE_AHEAD ahead on worker threads while this thread tracks and draws
+        (and prepares the queued frames no worker has started, rather than wait; `_next_prepared`).
 
         Meanwhile Python switches threads every GIL_SWITCH_INTERVAL_S (the video reader and
         writer threads, and the stages, get the GIL back promptly after their I/O and OpenCV
@@ -151,16 +153,35 @@ class LaneEngine:
 
     def _run_overlapped(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
         preparing = ThreadPoolExecutor(self.threads - 1)
-        prepared: deque[Future[_Frame]] = deque()
+        queued: deque[tuple[Future[_Frame], np.ndarray, int]] = deque()
         try:
             for index, frame in enumerate(frames):
-                prepared.append(preparing.submit(self._prepare, frame, index))
-                if len(prepared) > PREPARE_AHEAD:
-                    yield self._draw(self._track(prepared.popleft().result()))
-            while prepared:
-                yield self._draw(self._track(prepared.popleft().result()))
+                queued.append((preparing.submit(self._prepare, frame, index), frame, index))
+                if len(queued) > PREPARE_AHEAD:
+                    yield self._draw(self._track(self._next_prepared(queued)))
+            while queued:
+                yield self._draw(self._track(self._next_prepared(queued)))
         finally:
             preparing.shutdown(cancel_futures=True)
+
+    def _next_prepared(self, queued: deque[tuple[Future[_Frame], np.ndarray, int]]) -> _Frame:
+        """The oldest queued frame, prepared. Rather than wait for a worker, this thread prepares
+        frames that no worker has started yet (taking them back with `Future.cancel`): the oldest
+        one itself, or later ones while a worker finishes it, so the two sides share the
+        stateless work whatever its balance with tracking and drawing."""
+        head, frame, index = queued.popleft()
+        if head.cancel():
+            return self._prepare(frame, index)
+        while not head.done():
+            for position, (future, later, later_index) in enumerate(queued):
+                if future.cancel():
+                    stolen: Future[_Frame] = Future()
+                    stolen.set_result(self._prepare(later, later_index))
+                    queued[position] = (stolen, later, later_index)
+                    break
+            else:
+                break
+        return head.result()
 
     def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
         if frame.shape != (self.info.height, self.info.width, 3):
