@@ -150,6 +150,8 @@ class OverlayConfig(StageConfig):
     alpha: float = Field(0.35, ge=0, le=1)
     line_thickness: int = Field(6, ge=1)
     hud: bool = True
+    hud_refresh_frames: int = Field(5, ge=1, description="the HUD's numbers are redrawn every N frames"
+                                    " (status changes show at once)")
     minimap: bool = True
     minimap_width: int = Field(320, ge=64)
 

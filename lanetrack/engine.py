@@ -23,7 +23,7 @@ from lanetrack.birdseye import TELEMETRY_ROW_STEP, Birdseye, build_birdseye, qua
 from lanetrack.camera import CalibrationError, CameraModel
 from lanetrack.config import LanetrackConfig
 from lanetrack.line import LaneEstimate, LaneTracker
-from lanetrack.overlay import boundary_curves, draw_hud, draw_lane, minimap, place_minimap
+from lanetrack.overlay import Hud, boundary_curves, draw_lane, minimap, place_minimap
 from lanetrack.search import SearchResult
 from lanetrack.threshold import lane_mask
 from lanetrack.video import VideoInfo, read_frames
@@ -118,11 +118,13 @@ class LaneEngine:
         self.tracker = LaneTracker(self.birdseye, config.search, config.tracking)
         self.rows = quad_rows(config.perspective, info.height, TELEMETRY_ROW_STEP)
         self._undistort_maps = self.camera.undistort_maps() if config.overlay.canvas == "undistorted" else None
+        self.hud = Hud(config.overlay.hud_refresh_frames)
         self._fps: float | None = None
         self._last_tracked: float | None = None
 
     def reset(self) -> None:
         self.tracker.reset()
+        self.hud.reset()
         self._fps = self._last_tracked = None
 
     def process(self, frame: np.ndarray, index: int, time_s: float | None = None) -> FrameResult:
@@ -244,7 +246,7 @@ class LaneEngine:
             draw_lane(image, *curves, cfg)
         view = self.draw_minimap(work.mask, work.search, lane) if cfg.minimap else None
         if cfg.hud:
-            draw_hud(image, lane, work.fps)
+            self.hud.draw(image, lane, work.fps)
         if view is not None:
             place_minimap(image, view)
         return image, view

@@ -117,15 +117,44 @@ def hud_lines(estimate: LaneEstimate, fps: float | None) -> list[tuple[str, tupl
     return lines
 
 
-def draw_hud(image: np.ndarray, estimate: LaneEstimate, fps: float | None) -> None:
-    """Radius, offset, confidence/source and FPS at the top left (in place), on a darkened panel
-    so the text reads on any background (cheaper than outlining every glyph)."""
-    lines = hud_lines(estimate, fps)
-    panel = image[HUD_MARGIN // 2 : HUD_MARGIN + HUD_LINE_PX * len(lines), HUD_MARGIN // 2 : HUD_PANEL_WIDTH]
-    cv2.convertScaleAbs(panel, panel, HUD_PANEL_DIM)
-    for index, (text, color) in enumerate(lines):
-        origin = (HUD_MARGIN, HUD_MARGIN + HUD_LINE_PX * (index + 1) - 8)
-        cv2.putText(image, text, origin, FONT, HUD_SCALE, color, 2, cv2.LINE_AA)
+class Hud:
+    """Radius, offset, confidence/source and FPS at the top left, on a darkened panel so the
+    text reads on any background (cheaper than outlining every glyph).
+
+    The numbers are redrawn every `refresh_frames` frames, and at once when the status (lane
+    lost, or the source of the estimate) changes: values that change 25 times a second cannot be
+    read, and rasterizing the text once per refresh costs a fifth of doing it every frame at 5.
+    Between refreshes the same text layer is laid over each new frame's panel.
+    """
+
+    def __init__(self, refresh_frames: int) -> None:
+        self.refresh_frames = refresh_frames
+        self._text: np.ndarray | None = None
+        self._status: tuple | None = None
+        self._age = 0
+
+    def reset(self) -> None:
+        self._text, self._status, self._age = None, None, 0
+
+    def draw(self, image: np.ndarray, estimate: LaneEstimate, fps: float | None) -> None:
+        """Onto `image`, in place."""
+        status = (estimate.measurement is None, estimate.source, fps is None)
+        if self._text is None or status != self._status or self._age >= self.refresh_frames:
+            self._text, self._status, self._age = render_hud_text(hud_lines(estimate, fps)), status, 0
+        self._age += 1
+        rows, cols = self._text.shape[:2]
+        panel = image[HUD_MARGIN // 2 : HUD_MARGIN // 2 + rows, HUD_MARGIN // 2 : HUD_MARGIN // 2 + cols]
+        cv2.convertScaleAbs(panel, panel, HUD_PANEL_DIM)
+        cv2.max(panel, self._text[: panel.shape[0], : panel.shape[1]], panel)
+
+
+def render_hud_text(lines: list[tuple[str, tuple[int, int, int]]]) -> np.ndarray:
+    """The HUD's lines drawn on black, the panel's size (laid over the darkened panel with max)."""
+    text = np.zeros((HUD_MARGIN // 2 + HUD_LINE_PX * len(lines), HUD_PANEL_WIDTH - HUD_MARGIN // 2, 3), np.uint8)
+    for index, (line, color) in enumerate(lines):
+        origin = (HUD_MARGIN // 2, HUD_MARGIN // 2 + HUD_LINE_PX * (index + 1) - 8)
+        cv2.putText(text, line, origin, FONT, HUD_SCALE, color, 2, cv2.LINE_AA)
+    return text
 
 
 def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate: LaneEstimate,

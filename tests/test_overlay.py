@@ -11,7 +11,10 @@ from lanetrack.camera import CameraModel
 from lanetrack.config import OverlayConfig, PerspectiveConfig, SearchConfig
 from lanetrack.engine import LaneEngine
 from lanetrack.line import LaneEstimate
+from lanetrack.measure import measure_lane
 from lanetrack.overlay import (
+    HUD_PANEL_DIM,
+    Hud,
     boundary_curves,
     describe_offset,
     describe_radius,
@@ -69,6 +72,41 @@ def test_text():
     assert describe_offset(-0.21) == "0.21 m left of center"
     assert describe_offset(0.4) == "0.40 m right of center"
     assert describe_radius(950, -0.001) == "950 m left" and describe_radius(50_000, 0.0) == "straight"
+
+
+def measured(left_c: float) -> LaneEstimate:
+    """A detected lane whose left line is at canvas x `left_c` (so the HUD's numbers differ)."""
+    left = np.array([0.0, 0.0, left_c])
+    return LaneEstimate("look_ahead", left, RIGHT, measure_lane(left, RIGHT, (640.0, 700.0), 720, 0.0058, 0.048),
+                        1.0, (True, True))
+
+
+def hud_text(image: np.ndarray) -> np.ndarray:
+    """Where the HUD panel holds text (brighter than the darkened mid-grey background)."""
+    return image[:150, :520].max(axis=2) > 200
+
+
+def test_hud_is_text_on_a_darkened_panel():
+    image = np.full((720, 1280, 3), 200, np.uint8)
+    Hud(refresh_frames=1).draw(image, measured(320.0), 87.0)
+    panel, text = image[:150, :520], hud_text(image)
+    assert 0.02 < text.mean() < 0.5
+    dimmed = np.all(panel == round(200 * HUD_PANEL_DIM), axis=2)
+    assert dimmed.mean() > 0.6 and dimmed[10, 510]  # the background, a corner without text
+    assert np.all(image[200:] == 200) and np.all(image[:, 600:] == 200)
+
+
+def test_hud_numbers_refresh_every_n_frames_and_status_at_once():
+    hud, drawn = Hud(refresh_frames=3), []
+    for frame_index, left_c in enumerate((320.0, 300.0, 280.0, 260.0)):
+        image = np.full((720, 1280, 3), 100, np.uint8)
+        hud.draw(image, measured(left_c), 50.0 + frame_index)
+        drawn.append(hud_text(image))
+    assert np.array_equal(drawn[0], drawn[1]) and np.array_equal(drawn[1], drawn[2])
+    assert not np.array_equal(drawn[2], drawn[3])  # the 4th frame shows the new numbers
+    lost = np.full((720, 1280, 3), 100, np.uint8)
+    hud.draw(lost, LaneEstimate("none", None, None, None, 0.0, (False, False)), 54.0)
+    assert hud_text(lost)[100:].sum() < hud_text(lost)[:100].sum() / 10  # two short lines, no longer four
 
 
 def test_minimap_shows_windows_and_fits():
