@@ -15,7 +15,7 @@ import numpy as np
 from lanetrack.birdseye import Birdseye, curves_in_canvas
 from lanetrack.config import OverlayConfig
 from lanetrack.line import LaneEstimate
-from lanetrack.search import SearchResult
+from lanetrack.search import SearchResult, Side, Window
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 HUD_SCALE = 0.8
@@ -163,45 +163,62 @@ def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate
     measured fits (white), the recent filtered fits (dim) and the current filtered fits (yellow)."""
     scale = width / birdseye.canvas_size[0]
     height = round(birdseye.canvas_size[1] * scale)
-    view = cv2.cvtColor(cv2.resize(mask, (width, height), interpolation=cv2.INTER_AREA) // 3, cv2.COLOR_GRAY2BGR)
-    channels = view.reshape(-1)
-    for pixels, color in ((search.left_pixels, LEFT_COLOR), (search.right_pixels, RIGHT_COLOR)):
+    reduced = cv2.resize(mask, (width, height), interpolation=cv2.INTER_AREA)
+    view = cv2.cvtColor(reduced // 3, cv2.COLOR_GRAY2BGR)
+    bands, measured, history, filtered = _fit_curves(birdseye, (
+        search.band_fits, [fit and fit.coeffs for fit in (search.left, search.right)],
+        [*estimate.history[0], *estimate.history[1]], [estimate.left, estimate.right]))
+    marked = cv2.compare(reduced, 0, cv2.CMP_GT)
+    for side, pixels, band, color in (("left", search.left_pixels, bands[0], LEFT_COLOR),
+                                      ("right", search.right_pixels, bands[1], RIGHT_COLOR)):
         if len(pixels):
-            to_view = np.float32(scale)
-            cols = np.minimum(((pixels.x + np.float32(0.5)) * to_view).astype(np.int32), width - 1)
-            first = np.minimum(((pixels.y + np.float32(0.5)) * to_view).astype(np.int32), height - 1)
-            first *= width
-            first += cols
-            first *= 3  # index of each pixel's blue byte; one scatter per channel is 1.5x faster
-            for channel, value in enumerate(color):
-                channels[first + channel] = value
+            region = _search_region(marked.shape, search, side, band, scale)
+            cv2.copyTo(_solid(view.shape, view.dtype.str, color), cv2.bitwise_and(region, marked), view)
     for window in search.windows:
-        p0 = (round(window.x_low * scale), round(window.y_low * scale))
-        p1 = (round(window.x_high * scale), round(window.y_high * scale))
-        cv2.rectangle(view, p0, p1, WINDOW_COLOR, 1)
-    bands = _fit_curves(birdseye, search.band_fits)
-    _draw_curves(view, np.concatenate([bands - (search.band_margin, 0), bands + (search.band_margin, 0)]),
+        cv2.rectangle(view, *_window_corners(window, scale), WINDOW_COLOR, 1)
+    known_bands = [band for band in bands if band is not None]
+    margin = (search.band_margin, 0)
+    _draw_curves(view, [band - margin for band in known_bands] + [band + margin for band in known_bands],
                  scale, BAND_COLOR, 1)
-    _draw_curves(view, _fit_curves(birdseye, [fit and fit.coeffs for fit in (search.left, search.right)]),
-                 scale, WHITE, 1)
-    _draw_curves(view, _fit_curves(birdseye, [*estimate.history[0], *estimate.history[1]]), scale, HISTORY_COLOR, 1)
-    _draw_curves(view, _fit_curves(birdseye, [estimate.left, estimate.right]), scale, FIT_COLOR, 2)
+    for curves, color, thickness in ((measured, WHITE, 1), (history, HISTORY_COLOR, 1), (filtered, FIT_COLOR, 2)):
+        _draw_curves(view, [curve for curve in curves if curve is not None], scale, color, thickness)
     return view
 
 
-def _fit_curves(birdseye: Birdseye, fits: list) -> np.ndarray:
-    """Canvas curves (K, N, 2) of the fits that are not None, evaluated together."""
-    known = [coeffs for coeffs in fits if coeffs is not None]
-    if not known:
-        return np.empty((0, MINIMAP_CURVE_SAMPLES, 2))
-    return curves_in_canvas(birdseye, np.array(known), MINIMAP_CURVE_SAMPLES)
+def _search_region(shape: tuple[int, int], search: SearchResult, side: Side, band: np.ndarray | None,
+                   scale: float) -> np.ndarray:
+    """Where the search took one line's pixels (its windows or its band), as a mini-map stencil:
+    a line's pixels are the mask pixels inside it, so filling it over the mask colors them
+    without scattering each pixel."""
+    region = np.zeros(shape, np.uint8)
+    if band is not None:
+        margin = (search.band_margin, 0)
+        cv2.fillPoly(region, [np.round(np.vstack([band - margin, (band + margin)[::-1]]) * scale).astype(np.int32)], 255)
+    for window in search.windows:
+        if window.side == side:
+            cv2.rectangle(region, *_window_corners(window, scale), 255, -1)
+    return region
 
 
-def _draw_curves(view: np.ndarray, curves: np.ndarray, scale: float, color: tuple[int, int, int],
+def _window_corners(window: Window, scale: float) -> tuple[tuple[int, int], tuple[int, int]]:
+    return ((round(window.x_low * scale), round(window.y_low * scale)),
+            (round(window.x_high * scale), round(window.y_high * scale)))
+
+
+def _fit_curves(birdseye: Birdseye, groups: tuple[list, ...]) -> list[list[np.ndarray | None]]:
+    """Canvas curves (N x 2) of each group's fits, None where a fit is None, all evaluated in one
+    call."""
+    fits = [fit for group in groups for fit in group]
+    known = [fit for fit in fits if fit is not None]
+    curves = iter(curves_in_canvas(birdseye, np.array(known), MINIMAP_CURVE_SAMPLES) if known else ())
+    return [[None if fit is None else next(curves) for fit in group] for group in groups]
+
+
+def _draw_curves(view: np.ndarray, curves: list[np.ndarray], scale: float, color: tuple[int, int, int],
                  thickness: int) -> None:
-    """Canvas curves (K, N, 2) scaled onto the mini-map, all in one polylines call."""
-    if len(curves):
-        cv2.polylines(view, list(np.round(curves * scale).astype(np.int32)), False, color, thickness)
+    """Canvas curves (each N x 2) scaled onto the mini-map, all in one polylines call."""
+    if curves:
+        cv2.polylines(view, list(np.round(np.asarray(curves) * scale).astype(np.int32)), False, color, thickness)
 
 
 def place_minimap(image: np.ndarray, view: np.ndarray) -> None:

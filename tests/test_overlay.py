@@ -117,6 +117,10 @@ def test_minimap_shows_windows_and_fits():
     assert view.shape == (180, 320, 3)
     assert (np.all(view == (0, 255, 0), axis=2)).sum() > 100  # window outlines
     assert (np.all(view == (0, 255, 255), axis=2)).sum() > 100  # filtered fits
+    reduced = cv2.resize(mask, (320, 180), interpolation=cv2.INTER_AREA) > 0
+    for color in ((255, 80, 0), (0, 80, 255)):  # each line's search pixels, only where the mask is
+        colored = np.all(view == color, axis=2)
+        assert colored.sum() > 100 and reduced[colored].all()
     frame = np.zeros((720, 1280, 3), np.uint8)
     place_minimap(frame, view)
     assert frame[16:196, 1280 - 16 - 320 : 1280 - 16].any() and not frame[400:].any()
