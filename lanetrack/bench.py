@@ -85,6 +85,9 @@ class Machine:
     # single-threaded (this shared machine's speed drifts by 2x; normalize figures by it)
     jpeg_ms_before: float
     jpeg_ms_after: float
+    # the share of the machine's CPU time the hypervisor ran other guests on during the repeats
+    # (/proc/stat steal; None where unknown): a virtual machine's cores are not all ours
+    steal_percent: float | None
 
 
 @dataclass(frozen=True)
@@ -168,6 +171,26 @@ def cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) CPU time of the whole machine so far, in clock ticks, from /proc/stat
+    (Linux); None where there is no /proc."""
+    try:
+        with open("/proc/stat", encoding="ascii") as stat:
+            fields = stat.readline().split()
+    except OSError:
+        return None
+    # user nice system idle iowait irq softirq steal (guest time is already counted in user)
+    ticks = [int(value) for value in fields[1:9]]
+    return (ticks[7] if len(ticks) > 7 else 0), sum(ticks)
+
+
+def steal_percent(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """The share of CPU time stolen by the hypervisor between two `cpu_ticks` readings."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return 100.0 * (after[0] - before[0]) / (after[1] - before[1])
+
+
 def _cpu_model() -> str:
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as cpuinfo:
@@ -198,7 +221,7 @@ def jpeg_reference_ms(frame: np.ndarray) -> float:
     return min(rounds)
 
 
-def machine_info(jpeg_ms_before: float, jpeg_ms_after: float) -> Machine:
+def machine_info(jpeg_ms_before: float, jpeg_ms_after: float, steal: float | None) -> Machine:
     return Machine(
         cpu=_cpu_model(),
         cores=os.cpu_count(),
@@ -211,6 +234,7 @@ def machine_info(jpeg_ms_before: float, jpeg_ms_after: float) -> Machine:
         libraries={name: _version(name) for name in LIBRARIES},
         jpeg_ms_before=jpeg_ms_before,
         jpeg_ms_after=jpeg_ms_after,
+        steal_percent=steal,
     )
 
 
@@ -254,6 +278,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     gc.collect()
     after_decode = rss_mb()
     jpeg_ms_before = jpeg_reference_ms(decoded[0])
+    ticks_before = cpu_ticks()
     setup_s, wall_s, after_repeat, timings = [], [], [], []
     engine_threads, loop_cpu_s = 1, 0.0
     for _ in range(repeat):
@@ -289,7 +314,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         cpu_ms=loop_cpu_s / (count * repeat) * 1e3,
         memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
                       growth_mb=memory_trend_mb(known)),
-        machine=machine_info(jpeg_ms_before, jpeg_reference_ms(decoded[0])),
+        machine=machine_info(jpeg_ms_before, jpeg_reference_ms(decoded[0]), steal_percent(ticks_before, cpu_ticks())),
     )
 
 
@@ -390,7 +415,8 @@ def format_table(result: BenchResult) -> str:
         f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {m.opencv_threads} threads",
         f"  python {m.python}, opencv {m.opencv}, ffmpeg {m.ffmpeg}, {libraries}",
         (f"  speed: a quality-{JPEG_REFERENCE_QUALITY} JPEG of the first frame took {m.jpeg_ms_before:.2f} ms before the"
-         f" repeats, {m.jpeg_ms_after:.2f} ms after"),
+         f" repeats, {m.jpeg_ms_after:.2f} ms after"
+         + ("" if m.steal_percent is None else f"; steal {m.steal_percent:.0f}% of the machine's CPU time meanwhile")),
         "",
         f"{'stage':<12}{'median ms':>11}{'p95 ms':>10}{'share':>8}",  # per frame, on whichever thread ran it
     ]

@@ -14,7 +14,14 @@ from make_reference import SYNTHETIC_CONFIG, synthetic_frames
 
 from app.commands import bench as bench_command
 from app.errors import USER_ERRORS, UserError
-from lanetrack.bench import BenchResult, format_table, measure_processing, memory_trend_mb
+from lanetrack.bench import (
+    BenchResult,
+    cpu_ticks,
+    format_table,
+    measure_processing,
+    memory_trend_mb,
+    steal_percent,
+)
 from lanetrack.engine import STAGES, LaneEngine, usable_cores
 from lanetrack.video import VideoSink
 
@@ -65,6 +72,15 @@ def check_processing(result: BenchResult, *, frames: int, repeat: int) -> None:
     assert machine.cores >= 1 and machine.usable_cores >= 1 and machine.opencv_threads >= 1
     assert machine.opencv and machine.python and machine.libraries["numpy"]
     assert _positive(machine.jpeg_ms_before) and _positive(machine.jpeg_ms_after)
+    assert machine.steal_percent is None or 0.0 <= machine.steal_percent <= 100.0
+
+
+def test_steal_share_between_two_readings() -> None:
+    assert steal_percent((10, 1000), (60, 1200)) == pytest.approx(25.0)
+    assert steal_percent(None, (60, 1200)) is None and steal_percent((10, 1000), (10, 1000)) is None
+    ticks = cpu_ticks()
+    if ticks is not None:  # Linux: a real reading, steal within the total
+        assert 0 <= ticks[0] <= ticks[1]
 
 
 def test_memory_trend_tells_a_leak_from_noise() -> None:
