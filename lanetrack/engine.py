@@ -177,13 +177,21 @@ class LaneEngine:
         while not head.done():
             for position, (future, later, later_index) in enumerate(queued):
                 if future.cancel():
-                    stolen: Future[_Frame] = Future()
-                    stolen.set_result(self._prepare(later, later_index))
-                    queued[position] = (stolen, later, later_index)
+                    queued[position] = (self._prepared_here(later, later_index), later, later_index)
                     break
             else:
                 break
         return head.result()
+
+    def _prepared_here(self, frame: np.ndarray, index: int) -> Future[_Frame]:
+        """`_prepare` on this thread, as a done future: like a worker's, it holds the frame's error
+        until its turn comes, so earlier frames still come out first."""
+        future: Future[_Frame] = Future()
+        try:
+            future.set_result(self._prepare(frame, index))
+        except Exception as error:  # noqa: BLE001 - re-raised in frame order by `result()`
+            future.set_exception(error)
+        return future
 
     def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
         if frame.shape != (self.info.height, self.info.width, 3):

@@ -4,6 +4,7 @@ frame order, passes errors through and leaves no worker threads behind."""
 from __future__ import annotations
 
 import threading
+import time
 
 import cv2
 import numpy as np
@@ -56,6 +57,16 @@ def test_telemetry_only_runs_skip_the_drawing_and_match(clip):
     assert all(set(r.timings_ms) == set(STAGES) for r in undrawn)
 
 
+class SlowWorkers(LaneEngine):
+    """Worker threads take long over each frame, so the calling thread prepares the later queued
+    frames itself (the bad one among them) before the worker's frame is done."""
+
+    def _prepare(self, frame, index, time_s=None):
+        if threading.current_thread() is not threading.main_thread():
+            time.sleep(0.05)
+        return super()._prepare(frame, index, time_s)
+
+
 def test_stopping_early_and_errors_leave_no_threads(clip):
     info, frames = clip
     before = _worker_threads()
@@ -65,7 +76,10 @@ def test_stopping_early_and_errors_leave_no_threads(clip):
     results.close()
     assert _worker_threads() <= before
     bad = [*frames[:5], frames[5][:100], *frames[6:]]
-    with pytest.raises(ValueError, match="frame 5 has shape"):
-        list(LaneEngine(CONFIG, info, threads=2).run(bad))
+    for engine in (LaneEngine(CONFIG, info, threads=2), SlowWorkers(CONFIG, info, threads=2)):
+        done = []  # the frames before the bad one come out first, whichever thread prepared it
+        with pytest.raises(ValueError, match="frame 5 has shape"):
+            done.extend(result.index for result in engine.run(bad))
+        assert done == [0, 1, 2, 3, 4]
     assert _worker_threads() <= before
     assert cv2.getNumThreads() == opencv_threads
