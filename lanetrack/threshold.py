@@ -178,8 +178,8 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
 
 def narrow_runs(flat: np.ndarray, image_width: int, cfg: ThresholdConfig, scale: float) -> np.ndarray:
     """The pixels (ascending flat indices) left after dropping every horizontal run of marked
-    pixels as wide as `max_line_width` (canvas px): a yellow car or a sign is a blob, paint is a
-    stripe. A run cut by the image's left or right edge counts as wide from half that width.
+    pixels at least `max_line_width` (canvas px) long: a yellow car or a sign is a blob, paint is
+    a stripe. A run cut by the image's left or right edge counts as wide from half that width.
     This is a horizontal morphological opening's result, read from the run lengths of the few
     marked pixels instead of filtering the whole image."""
     if not len(flat):
