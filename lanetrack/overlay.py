@@ -168,32 +168,32 @@ def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate
     bands, measured, history, filtered = _fit_curves(birdseye, (
         search.band_fits, [fit and fit.coeffs for fit in (search.left, search.right)],
         [*estimate.history[0], *estimate.history[1]], [estimate.left, estimate.right]))
+    margin = (search.band_margin, 0)
+    edges = [None if band is None else (band - margin, band + margin) for band in bands]
     marked = cv2.compare(reduced, 0, cv2.CMP_GT)
-    for side, pixels, band, color in (("left", search.left_pixels, bands[0], LEFT_COLOR),
-                                      ("right", search.right_pixels, bands[1], RIGHT_COLOR)):
+    for side, pixels, band_edges, color in (("left", search.left_pixels, edges[0], LEFT_COLOR),
+                                            ("right", search.right_pixels, edges[1], RIGHT_COLOR)):
         if len(pixels):
-            region = _search_region(marked.shape, search, side, band, scale)
+            region = _search_region(marked.shape, search, side, band_edges, scale)
             cv2.copyTo(_solid(view.shape, view.dtype.str, color), cv2.bitwise_and(region, marked), view)
     for window in search.windows:
         cv2.rectangle(view, *_window_corners(window, scale), WINDOW_COLOR, 1)
-    known_bands = [band for band in bands if band is not None]
-    margin = (search.band_margin, 0)
-    _draw_curves(view, [band - margin for band in known_bands] + [band + margin for band in known_bands],
+    _draw_curves(view, [edge for band_edges in edges if band_edges is not None for edge in band_edges],
                  scale, BAND_COLOR, 1)
     for curves, color, thickness in ((measured, WHITE, 1), (history, HISTORY_COLOR, 1), (filtered, FIT_COLOR, 2)):
         _draw_curves(view, [curve for curve in curves if curve is not None], scale, color, thickness)
     return view
 
 
-def _search_region(shape: tuple[int, int], search: SearchResult, side: Side, band: np.ndarray | None,
-                   scale: float) -> np.ndarray:
-    """Where the search took one line's pixels (its windows or its band), as a mini-map stencil:
-    a line's pixels are the mask pixels inside it, so filling it over the mask colors them
-    without scattering each pixel."""
+def _search_region(shape: tuple[int, int], search: SearchResult, side: Side,
+                   band_edges: tuple[np.ndarray, np.ndarray] | None, scale: float) -> np.ndarray:
+    """Where the search took one line's pixels (its windows, or its band between the two canvas
+    curves `band_edges`), as a mini-map stencil: a line's pixels are the mask pixels inside it,
+    so filling it over the mask colors them without scattering each pixel."""
     region = np.zeros(shape, np.uint8)
-    if band is not None:
-        margin = (search.band_margin, 0)
-        cv2.fillPoly(region, [np.round(np.vstack([band - margin, (band + margin)[::-1]]) * scale).astype(np.int32)], 255)
+    if band_edges is not None:
+        low, high = band_edges
+        cv2.fillPoly(region, [np.round(np.vstack([low, high[::-1]]) * scale).astype(np.int32)], 255)
     for window in search.windows:
         if window.side == side:
             cv2.rectangle(region, *_window_corners(window, scale), 255, -1)
