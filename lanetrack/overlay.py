@@ -26,6 +26,7 @@ STRAIGHT_RADIUS_M = 5000  # the HUD (and the Rerun radius plot's range) calls an
 HUD_PANEL_DIM = 0.45  # the panel behind the HUD keeps this much of the frame's brightness
 SUBPIXEL_BITS = 4  # antialiased outlines are filled at 1/16 px
 SUBPIXEL_SCALE = 1 << SUBPIXEL_BITS
+FILL_BANDS = 6  # blended separately: 0.50 -> 0.36 ms a frame at 1280x720 (4 or 12 bands: slower)
 MINIMAP_CURVE_SAMPLES = 16  # a 180-px-high mini-map needs no more points per curve
 WHITE = (255, 255, 255)
 LEFT_COLOR, RIGHT_COLOR = (255, 80, 0), (0, 80, 255)  # BGR: blue left, red right
@@ -54,7 +55,9 @@ def _solid(shape: tuple[int, ...], dtype: str, color: tuple[int, int, int]) -> n
 
 
 def fill_lane(image: np.ndarray, polygon: np.ndarray, color: tuple[int, int, int], alpha: float) -> None:
-    """Blend a filled polygon into `image` in place, touching only its bounding box."""
+    """Blend a filled polygon into `image` in place. The polygon's bounding box is cut into
+    FILL_BANDS horizontal bands and each band is blended only over the polygon's extent in it:
+    a lane seen in perspective is a trapezoid, about half of its bounding box."""
     height, width = image.shape[:2]
     x0, y0 = np.floor(polygon.min(axis=0)).astype(int)
     x1, y1 = np.ceil(polygon.max(axis=0)).astype(int)
@@ -64,9 +67,15 @@ def fill_lane(image: np.ndarray, polygon: np.ndarray, color: tuple[int, int, int
     roi = image[y0:y1, x0:x1]
     stencil = np.zeros(roi.shape[:2], np.uint8)
     cv2.fillPoly(stencil, [np.round(polygon - (x0, y0)).astype(np.int32)], 255)
-    solid = _solid(image.shape, image.dtype.str, color)[y0:y1, x0:x1]
-    tinted = cv2.addWeighted(roi, 1 - alpha, solid, alpha, 0)
-    cv2.copyTo(tinted, stencil, roi)
+    solid = _solid(image.shape, image.dtype.str, color)
+    band_rows = -(-roi.shape[0] // FILL_BANDS)
+    for top in range(0, roi.shape[0], band_rows):
+        band = stencil[top : top + band_rows]
+        x, y, w, h = cv2.boundingRect(band)
+        if w:
+            part = roi[top + y : top + y + h, x : x + w]
+            tinted = cv2.addWeighted(part, 1 - alpha, solid[:h, :w], alpha, 0)
+            cv2.copyTo(tinted, band[y : y + h, x : x + w], part)
 
 
 def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, cfg: OverlayConfig) -> None:
