@@ -68,6 +68,7 @@ class Line:
         self.history = deque(maxlen=self.cfg.history)
         self._to_pivot = pivot_transform(self.vehicle[1])
         self._from_pivot = np.linalg.inv(self._to_pivot)
+        self._base_noise = np.diag(np.square(self.cfg.measurement_noise))
 
     @property
     def curvature_1pm(self) -> float | None:
@@ -100,8 +101,7 @@ class Line:
         the fit rests on less mask area or its pixels scatter around the curve."""
         support = max(1.0, self.cfg.well_supported_pixels / max(fit.support_px, 1.0))
         scatter = 1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2
-        inflation = float(np.clip(support * scatter, 1.0, MAX_NOISE_INFLATION))
-        return np.diag(np.square(self.cfg.measurement_noise)) * inflation
+        return self._base_noise * min(max(support * scatter, 1.0), MAX_NOISE_INFLATION)
 
     def _fold_in(self, coeffs: np.ndarray, r: np.ndarray) -> None:
         z = self._to_pivot @ coeffs

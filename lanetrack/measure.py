@@ -9,23 +9,21 @@ curvature 0 and its radius is reported as MAX_RADIUS_M.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 MAX_RADIUS_M = 100_000.0
 
 
-def fit_to_meters(coeffs: np.ndarray, xm_per_px: float, ym_per_px: float) -> np.ndarray:
-    """(A, B, C) of x(y) in canvas px -> the same curve with x and y in meters."""
-    a, b, c = np.asarray(coeffs, dtype=np.float64)
-    return np.array([a * xm_per_px / ym_per_px**2, b * xm_per_px / ym_per_px, c * xm_per_px])
-
-
 def signed_curvature(coeffs: np.ndarray, y_px: float, xm_per_px: float, ym_per_px: float) -> float:
-    """Signed curvature (1/m) of x = f(y) at canvas row y_px; positive bends right."""
-    a, b, _ = fit_to_meters(coeffs, xm_per_px, ym_per_px)
+    """Signed curvature (1/m) of x = f(y) at canvas row y_px; positive bends right. The fit is
+    rescaled to meters (x and y) first; plain float arithmetic, as the tracker calls it several
+    times a frame."""
+    a = float(coeffs[0]) * xm_per_px / ym_per_px**2
+    b = float(coeffs[1]) * xm_per_px / ym_per_px
     slope = 2 * a * (y_px * ym_per_px) + b
-    return float(2 * a / (1 + slope**2) ** 1.5)
+    return 2 * a / (1 + slope * slope) ** 1.5
 
 
 def radius_from_curvature(curvature_1pm: float) -> float:
@@ -45,8 +43,14 @@ WIDTH_SAMPLE_ROWS = 9  # canvas rows, top to bottom, at which the lane width is 
 
 def lane_widths_m(left: np.ndarray, right: np.ndarray, canvas_height: int, xm_per_px: float) -> np.ndarray:
     """Lane width (m) at WIDTH_SAMPLE_ROWS rows from the canvas top to its bottom row."""
+    return evaluate(np.subtract(right, left), _width_rows(canvas_height)) * xm_per_px
+
+
+@lru_cache(maxsize=8)
+def _width_rows(canvas_height: int) -> np.ndarray:
     rows = np.linspace(0, canvas_height, WIDTH_SAMPLE_ROWS)
-    return (evaluate(right, rows) - evaluate(left, rows)) * xm_per_px
+    rows.flags.writeable = False
+    return rows
 
 
 @dataclass(frozen=True)
