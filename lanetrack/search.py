@@ -7,6 +7,7 @@ are). Both return canvas-pixel fits, whatever the mask's work resolution.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -95,23 +96,24 @@ def fit_line(pixels: LinePixels, scale: float, min_support_px: float) -> LineFit
     window), those farther than OUTLIER_SIGMAS rms from the curve are dropped and the curve is
     fitted again once: a trimmed least squares that keeps one blob from bending the line.
     """
-    y, x = pixels.y.astype(np.float64), pixels.x.astype(np.float64)
+    t, x = pixels.y / np.float64(FIT_Y_UNIT), pixels.x.astype(np.float64)
     for attempt in range(2):
-        support = len(y) / scale**2
-        if len(y) < 3 or support < min_support_px or y[-1] - y[0] < 1.0:
+        support = len(t) / scale**2
+        if len(t) < 3 or support < min_support_px or (t[-1] - t[0]) * FIT_Y_UNIT < 1.0:
             return None
-        coeffs = _least_squares_quadratic(y, x)
-        residual = x - evaluate(coeffs, y)
-        rms = float(np.sqrt(np.mean(np.square(residual))))
+        (a, b, c), rms = _least_squares_quadratic(t, x)
         if rms <= OUTLIER_TRIGGER_PX or attempt == 1:
-            return LineFit(coeffs, support, rms, float(y[-1] - y[0]))
-        inliers = np.abs(residual) <= OUTLIER_SIGMAS * rms
-        y, x = y[inliers], x[inliers]
+            coeffs = np.array([a / FIT_Y_UNIT**2, b / FIT_Y_UNIT, c])
+            return LineFit(coeffs, support, rms, float((t[-1] - t[0]) * FIT_Y_UNIT))
+        inliers = np.abs(x - ((a * t + b) * t + c)) <= OUTLIER_SIGMAS * rms
+        t, x = t[inliers], x[inliers]
     raise AssertionError("unreachable")
 
 
 OUTLIER_TRIGGER_PX = 12.0  # fits scattering more than this (canvas px rms) are refitted on inliers
 OUTLIER_SIGMAS = 1.5
+
+
 def fit_pair(left: LinePixels, right: LinePixels, scale: float,
              cfg: SearchConfig) -> tuple[LineFit | None, LineFit | None]:
     """Fit both lines; a line whose pixels span fewer than `min_fit_span` rows (one dash, say)
@@ -139,17 +141,18 @@ def fit_offset(pixels: LinePixels, shape: np.ndarray, support_px: float) -> Line
 FIT_Y_UNIT = 720.0  # rows are divided by this before forming the normal equations (conditioning)
 
 
-def _least_squares_quadratic(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """(A, B, C) minimizing sum (A y^2 + B y + C - x)^2: the 3x3 normal equations, which cost a
-    few dot products instead of an SVD (np.polyfit), on rows scaled to about 0..1."""
-    t = y / FIT_Y_UNIT
+def _least_squares_quadratic(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float]:
+    """(a, b, c) minimizing sum (a t^2 + b t + c - x)^2, and the rms of that residual: the 3x3
+    normal equations, which cost a few dot products instead of an SVD (np.polyfit), on rows
+    scaled to about 0..1 (t = y / FIT_Y_UNIT). The residual's sum of squares follows from them
+    too (x.x - coeffs.rhs), without evaluating the curve at every pixel."""
     t2 = t * t
     n, s1, s2 = float(len(t)), t.sum(), t2.sum()
     s3, s4 = t2 @ t, t2 @ t2
     normal = np.array([[s4, s3, s2], [s3, s2, s1], [s2, s1, n]])
     rhs = np.array([t2 @ x, t @ x, x.sum()])
-    a, b, c = np.linalg.solve(normal, rhs)
-    return np.array([a / FIT_Y_UNIT**2, b / FIT_Y_UNIT, c])
+    coeffs = np.linalg.solve(normal, rhs)
+    return coeffs, math.sqrt(max(float(x @ x - coeffs @ rhs), 0.0) / n)
 
 
 def line_bases(mask: np.ndarray, scale: float, cfg: SearchConfig, lane_center_x: float) -> tuple[float, float]:

@@ -9,7 +9,13 @@ import pytest
 
 from lanetrack.config import SearchConfig, ThresholdConfig, TrackingConfig
 from lanetrack.measure import measure_lane, radius_from_curvature, signed_curvature
-from lanetrack.search import look_ahead_search, sliding_window_search
+from lanetrack.search import (
+    OUTLIER_TRIGGER_PX,
+    LinePixels,
+    fit_line,
+    look_ahead_search,
+    sliding_window_search,
+)
 from lanetrack.threshold import lane_mask
 from tests.conftest import draw_lane_mask
 
@@ -39,6 +45,24 @@ def test_look_ahead_follows_the_given_fits_and_ignores_far_pixels():
     assert abs(result.left.coeffs[2] - LEFT[2]) < 8 and abs(result.right.coeffs[2] - RIGHT[2]) < 8
     margin = SearchConfig().look_ahead_margin
     assert np.all(np.abs(result.left_pixels.x - np.polyval(shifted[0], result.left_pixels.y)) < margin)
+
+
+def test_fit_reports_its_rms_and_trims_a_blob():
+    rng = np.random.default_rng(4)
+    y = np.sort(rng.uniform(0, CANVAS_H, 4000)).astype(np.float32)
+    x = (np.polyval(LEFT, y) + rng.normal(0, 3.0, len(y))).astype(np.float32)
+    fit = fit_line(LinePixels(x, y), 1.0, 10)
+    direct = np.sqrt(np.mean(np.square(x - np.polyval(fit.coeffs, y.astype(np.float64)))))
+    assert fit.residual_px == pytest.approx(direct, rel=1e-6)
+    assert 2.5 < fit.residual_px < 3.5
+    blob = (y > 500) & (y < 560)  # a shadow fragment 80 px beside the line
+    x_blob = np.where(blob, x + 80, x).astype(np.float32)
+    untrimmed = np.polyfit(y, x_blob, 2)
+    trimmed = fit_line(LinePixels(x_blob, y), 1.0, 10)
+    assert np.sqrt(np.mean(np.square(x_blob - np.polyval(untrimmed, y)))) > OUTLIER_TRIGGER_PX
+    rows = np.linspace(0, CANVAS_H, 50)
+    assert np.max(np.abs(np.polyval(trimmed.coeffs, rows) - np.polyval(LEFT, rows))) < 3.0
+    assert np.max(np.abs(np.polyval(untrimmed, rows) - np.polyval(LEFT, rows))) > 6.0
 
 
 def test_empty_mask_gives_no_fits():
