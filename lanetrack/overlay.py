@@ -54,6 +54,15 @@ def _solid(shape: tuple[int, ...], dtype: str, color: tuple[int, int, int]) -> n
     return solid
 
 
+@lru_cache(maxsize=4)
+def _tint(color: tuple[int, int, int], alpha: float) -> np.ndarray:
+    """The blend toward `color` as a per-pixel affine color map (3x4) for `cv2.transform`: the
+    same result as `addWeighted` with a solid image, without reading one."""
+    tint = np.hstack([np.eye(3) * (1 - alpha), np.multiply(color, alpha)[:, None]]).astype(np.float32)
+    tint.flags.writeable = False
+    return tint
+
+
 def fill_lane(image: np.ndarray, polygon: np.ndarray, color: tuple[int, int, int], alpha: float) -> None:
     """Blend a filled polygon into `image` in place. The polygon's bounding box is cut into
     FILL_BANDS horizontal bands and each band is blended only over the polygon's extent in it:
@@ -67,15 +76,14 @@ def fill_lane(image: np.ndarray, polygon: np.ndarray, color: tuple[int, int, int
     roi = image[y0:y1, x0:x1]
     stencil = np.zeros(roi.shape[:2], np.uint8)
     cv2.fillPoly(stencil, [np.round(polygon - (x0, y0)).astype(np.int32)], 255)
-    solid = _solid(image.shape, image.dtype.str, color)
+    tint = _tint(color, alpha)
     band_rows = -(-roi.shape[0] // FILL_BANDS)
     for top in range(0, roi.shape[0], band_rows):
         band = stencil[top : top + band_rows]
         x, y, w, h = cv2.boundingRect(band)
         if w:
             part = roi[top + y : top + y + h, x : x + w]
-            tinted = cv2.addWeighted(part, 1 - alpha, solid[:h, :w], alpha, 0)
-            cv2.copyTo(tinted, band[y : y + h, x : x + w], part)
+            cv2.copyTo(cv2.transform(part, tint), band[y : y + h, x : x + w], part)
 
 
 def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, cfg: OverlayConfig) -> None:
