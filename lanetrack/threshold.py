@@ -20,17 +20,18 @@ from lanetrack.config import ThresholdConfig
 MASK_ON = 255
 RIDGE_ALONE_SMOOTHING_PX = 24  # canvas rows: worn paint persists along the line, speckle does not
 FULL_LAB_FRACTION = 0.3  # above this share of candidates, converting the whole image is cheaper
-# Generated exhaustively over all 2^24 colors with OpenCV's 8-bit BGR->LAB (the test
-# tests/test_threshold.py::test_yellow_chroma_floor_is_exact regenerates and checks it): a color
-# whose LAB b is at least 128 + i has max(R, G) - B of at least YELLOW_CHROMA_FLOOR[i], so
-# pixels below the floor cannot pass the yellow test and are never converted to LAB.
-YELLOW_CHROMA_FLOOR = (  # LAB b lower bound 128 + i -> least max(R, G) - B of any such color
-    0, 1, 1, 4, 5, 7, 8, 9, 11, 12, 13, 15, 17, 19, 20, 22,
-    23, 26, 27, 28, 31, 33, 34, 36, 38, 40, 42, 44, 46, 48, 51, 53,
-    55, 57, 60, 62, 64, 66, 69, 71, 73, 76, 78, 80, 83, 85, 88, 90,
-    93, 95, 98, 100, 102, 105, 107, 110, 112, 115, 118, 120, 123, 125, 128, 131,
-    133, 136, 138, 141, 144, 146, 149, 152, 154, 157, 160, 163, 165, 168, 171, 174,
-    177, 180, 183, 186, 189, 193, 196, 201, 205, 209, 214, 219, 225, 232, 241, 255,
+# Generated exhaustively over all 2^24 colors with OpenCV's 8-bit BGR->LAB and BGR->HLS (the test
+# tests/test_threshold.py::test_yellow_saturation_floor_is_exact regenerates and checks it): a
+# color whose LAB b is at least 128 + i has an HLS saturation of at least
+# YELLOW_SATURATION_FLOOR[i], so pixels below the floor cannot pass the yellow test and are never
+# converted to LAB. The saturation plane is made for the other tests anyway.
+YELLOW_SATURATION_FLOOR = (  # LAB b lower bound 128 + i -> least HLS S of any such color
+    0, 1, 3, 5, 7, 9, 11, 12, 14, 16, 18, 20, 22, 24, 25, 27,
+    29, 31, 33, 35, 37, 39, 41, 43, 45, 47, 49, 51, 53, 55, 57, 59,
+    61, 63, 65, 67, 69, 71, 73, 75, 77, 79, 81, 84, 86, 88, 90, 92,
+    95, 97, 99, 101, 103, 106, 108, 111, 113, 116, 118, 120, 123, 126, 129, 131,
+    133, 137, 139, 142, 145, 147, 151, 153, 157, 159, 163, 167, 169, 173, 177, 180,
+    183, 187, 191, 195, 200, 205, 209, 213, 217, 223, 229, 233, 239, 245, 251, 255,
     255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255,
     255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255,
 )
@@ -41,21 +42,20 @@ def _in_range(channel: np.ndarray, bounds: tuple[int, int]) -> np.ndarray:
 
 
 def yellow_floor(lab_b_low: int) -> int:
-    """Least max(R, G) - B of any color whose LAB b is at least `lab_b_low` (0: no bound)."""
-    return YELLOW_CHROMA_FLOOR[lab_b_low - 128] if lab_b_low >= 128 else 0
+    """Least HLS saturation of any color whose LAB b is at least `lab_b_low` (0: no bound)."""
+    return YELLOW_SATURATION_FLOOR[lab_b_low - 128] if lab_b_low >= 128 else 0
 
 
-def yellow_pixels(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+def yellow_pixels(bgr: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     """Flat indices (ascending) of yellow paint by LAB b; it stays yellow on pale concrete, where
-    its lightness does not stand out.
+    its lightness does not stand out. `saturation` is the image's HLS S plane.
 
-    LAB is computed only for pixels that can be yellow enough (max(R, G) - B at the exact floor
-    of YELLOW_CHROMA_FLOOR), which on a road is a few percent of the image; the result is the
+    LAB is computed only for pixels saturated enough to be yellow enough (the exact floor of
+    YELLOW_SATURATION_FLOOR), which on a road is a few percent of the image; the result is the
     same as converting every pixel.
     """
     floor = yellow_floor(cfg.lab_b[0])
-    blue, green, red = cv2.split(bgr)
-    candidates = cv2.compare(cv2.subtract(cv2.max(green, red), blue), floor, cv2.CMP_GE)
+    candidates = cv2.compare(saturation, floor, cv2.CMP_GE)
     if floor == 0 or cv2.countNonZero(candidates) > FULL_LAB_FRACTION * candidates.size:
         return _nonzero(_in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b))
     flat = _nonzero(candidates)
@@ -69,7 +69,8 @@ def yellow_pixels(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
 def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     """`yellow_pixels` as a 0/255 mask."""
     mask = np.zeros(bgr.shape[:2], np.uint8)
-    mask.ravel()[yellow_pixels(bgr, cfg)] = MASK_ON
+    saturation = cv2.extractChannel(cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS), 2)
+    mask.ravel()[yellow_pixels(bgr, saturation, cfg)] = MASK_ON
     return mask
 
 
@@ -157,16 +158,15 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
         raise ValueError(f"expected a BGR uint8 image, got shape {bgr.shape} dtype {bgr.dtype}")
     hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
-    lightness = cv2.extractChannel(hls, 1)
+    lightness, saturation = cv2.extractChannel(hls, 1), cv2.extractChannel(hls, 2)
     mask = np.zeros(bgr.shape[:2], np.uint8)
-    mask.ravel()[narrow_runs(yellow_pixels(bgr, cfg), bgr.shape[1], cfg, scale)] = MASK_ON
+    mask.ravel()[narrow_runs(yellow_pixels(bgr, saturation, cfg), bgr.shape[1], cfg, scale)] = MASK_ON
     flat = _nonzero(ridge_mask(lightness, cfg, scale))
     if not len(flat):
         return mask
     lit = lightness.ravel().take(flat)
     gx, gy, per_level = _sobel(lightness, cfg)
-    saturation = hls.ravel().take(flat * 3 + 2)  # HLS is interleaved: S of pixel i is element 3i + 2
-    keep = bright_test(lit, saturation, cfg) | edge_test(
+    keep = bright_test(lit, saturation.ravel().take(flat), cfg) | edge_test(
         gx.ravel().take(flat), gy.ravel().take(flat), lit, cfg, per_level)
     if cfg.ridge_alone_contrast is not None:
         along = max(1, round(RIDGE_ALONE_SMOOTHING_PX * scale))

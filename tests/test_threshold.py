@@ -77,20 +77,20 @@ def test_real_frames_give_a_sparse_mask_with_both_sides(udacity_images, udacity_
         assert mask.mean() / 255 < 0.15, path.name
 
 
-def test_yellow_chroma_floor_is_exact():
+def test_yellow_saturation_floor_is_exact():
     """The prefilter table must hold for every 8-bit color with this OpenCV."""
-    from lanetrack.threshold import YELLOW_CHROMA_FLOOR
+    from lanetrack.threshold import YELLOW_SATURATION_FLOOR
 
     codes = np.arange(2**24, dtype=np.uint32)
     bgr = np.stack([(codes >> 16) & 255, (codes >> 8) & 255, codes & 255], -1).astype(np.uint8)
     bgr = bgr.reshape(4096, 4096, 3)
     lab_b = cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2].ravel()
-    chroma = cv2.subtract(cv2.max(bgr[..., 1], bgr[..., 2]), bgr[..., 0]).ravel()
+    saturation = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)[..., 2].ravel()
     least = np.full(256, 255, np.int32)
-    np.minimum.at(least, lab_b, chroma)
+    np.minimum.at(least, lab_b, saturation)
     floor = np.minimum.accumulate(least[::-1])[::-1]
     assert not floor[:128].any()
-    assert tuple(int(v) for v in floor[128:]) == YELLOW_CHROMA_FLOOR
+    assert tuple(int(v) for v in floor[128:]) == YELLOW_SATURATION_FLOOR
 
 
 def test_yellow_prefilter_matches_full_conversion(udacity_images, udacity_birdseye):
