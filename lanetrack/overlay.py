@@ -1,8 +1,8 @@
 """Drawing: the lane area reprojected onto the frame, a HUD, and a bird's-eye mini-map.
 
 The lane polygon is built in the bird's-eye canvas and its points are projected back (inverse
-homography, then the lens model when drawing on the input frame); only the polygon's bounding
-box is blended, so the cost does not grow with the frame size.
+homography, then the lens model when drawing on the input frame); only the polygon's extent is
+blended (band by band), so the cost does not grow with the frame size.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def boundary_curves(birdseye: Birdseye, left: np.ndarray, right: np.ndarray,
 
 @lru_cache(maxsize=4)
 def _solid(shape: tuple[int, ...], dtype: str, color: tuple[int, int, int]) -> np.ndarray:
-    """A read-only image of one color, made once per frame size (blending reads slices of it)."""
+    """A read-only image of one color, made once per size (the mini-map copies it through masks)."""
     solid = np.empty(shape, np.dtype(dtype))
     solid[:] = color
     solid.flags.writeable = False
