@@ -99,13 +99,15 @@ def fit_line(pixels: LinePixels, scale: float, min_support_px: float) -> LineFit
     t, x = pixels.y / np.float64(FIT_Y_UNIT), pixels.x.astype(np.float64)
     for attempt in range(2):
         support = len(t) / scale**2
-        if len(t) < 3 or support < min_support_px or (t[-1] - t[0]) * FIT_Y_UNIT < 1.0:
+        if len(t) < 3 or support < min_support_px:
             return None
-        (a, b, c), rms = _least_squares_quadratic(t, x)
+        y_span = float((t[-1] - t[0]) * FIT_Y_UNIT)
+        if y_span < 1.0:
+            return None
+        scaled, rms = _least_squares_quadratic(t, x)
         if rms <= OUTLIER_TRIGGER_PX or attempt == 1:
-            coeffs = np.array([a / FIT_Y_UNIT**2, b / FIT_Y_UNIT, c])
-            return LineFit(coeffs, support, rms, float((t[-1] - t[0]) * FIT_Y_UNIT))
-        inliers = np.abs(x - ((a * t + b) * t + c)) <= OUTLIER_SIGMAS * rms
+            return LineFit(scaled / FIT_POWERS, support, rms, y_span)
+        inliers = np.abs(x - evaluate(scaled, t)) <= OUTLIER_SIGMAS * rms
         t, x = t[inliers], x[inliers]
     raise AssertionError("unreachable")
 
@@ -139,6 +141,7 @@ def fit_offset(pixels: LinePixels, shape: np.ndarray, support_px: float) -> Line
 
 
 FIT_Y_UNIT = 720.0  # rows are divided by this before forming the normal equations (conditioning)
+FIT_POWERS = np.array([FIT_Y_UNIT**2, FIT_Y_UNIT, 1.0])  # (a, b, c) in t = y / FIT_Y_UNIT -> (A, B, C) in y
 
 
 def _least_squares_quadratic(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float]:
