@@ -1,30 +1,34 @@
-"""`lanetrack` command: one subcommand per module in app.commands."""
+"""`lanetrack` command: one subcommand per module in app.commands.
+
+The subcommands (and the library behind them) are imported when the parser is built, not with
+this module: a prepare worker process imports the main module again, and needs none of it.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from app.commands import bench, calibrate, config_cmd, eval, live, process, synth
-from app.errors import USER_ERRORS
-
-COMMANDS = (process, live, bench, synth, eval, calibrate, config_cmd)
 EXIT_ERROR = 1
 EXIT_INTERRUPTED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from app.commands import bench, calibrate, config_cmd, eval, live, process, synth
+
     parser = argparse.ArgumentParser(
         prog="lanetrack",
         description="Real-time dashcam lane tracking: annotated MP4, telemetry and a live Rerun view.",
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for command in COMMANDS:
+    for command in (process, live, bench, synth, eval, calibrate, config_cmd):
         command.add_parser(subparsers)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    from app.errors import USER_ERRORS
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args) or 0)
