@@ -32,6 +32,7 @@ from lanetrack.config import LanetrackConfig
 from lanetrack.engine import STAGES, FrameResult, LaneEngine, usable_cores
 from lanetrack.telemetry import frame_record
 from lanetrack.video import VideoError, VideoInfo, VideoSink, read_frames
+from lanetrack.workers import SharedFrames, memory_mb
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
 DEFAULT_REPEAT = 5
@@ -60,7 +61,9 @@ class StageStats:
 
 @dataclass(frozen=True)
 class Memory:
-    """Resident memory (MiB). The decoded frames are most of it; flat `after_repeat` means no leak."""
+    """Resident memory (MiB) of this process plus its prepare workers (a worker's counts the shared
+    frames it has read, which this process's holds too). The decoded frames are most of it; a flat
+    `after_repeat` means no leak."""
 
     after_decode_mb: float | None
     peak_mb: float
@@ -127,15 +130,15 @@ class BenchResult:
     height: int
     frames: int
     repeat: int
-    setup_ms: float  # median time to build an engine (camera maps, tracker); not in the FPS
-    threads: int  # the engine's threads (stages overlapped when more than 1)
+    setup_ms: float  # time to build the engine (camera maps, tracker) and start its workers; not in the FPS
+    threads: int  # cores the engine ran on: this thread, plus threads - 1 prepare worker processes
     stages: dict[str, StageStats]
     frame: StageStats  # the sum of the stages, per frame: one frame's latency
     seconds_per_repeat: tuple[float, ...]  # wall time of the engine over all frames, per repeat
     fps_per_repeat: tuple[float, ...]  # frames / seconds_per_repeat
     fps: float  # median of fps_per_repeat: the processing-only figure
     latency_fps: float  # 1000 / mean frame latency: what one frame at a time, no overlap, would give
-    cpu_ms: float  # CPU (user + system, all threads) per frame over the repeats
+    cpu_ms: float  # CPU (user + system, all threads and worker processes) per frame over the repeats
     memory: Memory
     machine: Machine
     end_to_end: EndToEnd | None = None
@@ -150,15 +153,9 @@ class BenchResult:
 
 
 def rss_mb() -> float | None:
-    """Current resident set size, from /proc (Linux); None where there is no /proc."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as status:
-            for line in status:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) * MIB_PER_KIB
-    except OSError:
-        pass
-    return None
+    """Current resident set size (Linux; None where there is no /proc)."""
+    memory = memory_mb()
+    return None if memory is None else memory[0]
 
 
 def peak_rss_mb() -> float:
@@ -272,39 +269,42 @@ def memory_trend_mb(after_repeat: list[float]) -> float | None:
 def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
                        repeat: int = DEFAULT_REPEAT, threads: int | None = None) -> BenchResult:
     """Run the whole per-frame pipeline (`LaneEngine.run`, as `process` does) `repeat` times over
-    the first `frames` frames of `path`, decoded into memory first."""
+    the first `frames` frames of `path`, decoded into (shared) memory first. One engine serves
+    all repeats, reset before each, so its prepare workers start once, outside the timing."""
     clock = time.perf_counter
     info, decoded = decode_frames(path, limit=frames)
-    gc.collect()
-    after_decode = rss_mb()
-    jpeg_ms_before = jpeg_reference_ms(decoded[0])
-    ticks_before = cpu_ticks()
-    setup_s, wall_s, after_repeat, timings = [], [], [], []
-    engine_threads, loop_cpu_s = 1, 0.0
-    for _ in range(repeat):
-        started = clock()
-        engine = LaneEngine(config, info, threads=threads)
-        looping, cpu_before = clock(), cpu_s()
-        rows = [_stage_ms(result) for result in engine.run(decoded)]
-        done = clock()
-        loop_cpu_s += cpu_s() - cpu_before
-        setup_s.append(looping - started)
-        wall_s.append(done - looping)
-        timings += rows
-        engine_threads = engine.threads
-        del engine
+    with SharedFrames(decoded) as shared:
+        del decoded
         gc.collect()
-        after_repeat.append(rss_mb())
+        after_decode = rss_mb()
+        jpeg_ms_before = jpeg_reference_ms(shared[0])
+        ticks_before = cpu_ticks()
+        wall_s, after_repeat, timings = [], [], []
+        loop_cpu_s = 0.0
+        started = clock()
+        with LaneEngine(config, info, threads=threads) as engine:
+            setup_s = clock() - started
+            for _ in range(repeat):
+                engine.reset()
+                looping, cpu_before = clock(), cpu_s() + _workers_cpu_s(engine)
+                rows = [_stage_ms(result) for result in engine.run(shared)]
+                wall_s.append(clock() - looping)
+                loop_cpu_s += cpu_s() + _workers_cpu_s(engine) - cpu_before
+                timings += rows
+                gc.collect()
+                after_repeat.append(_total_rss_mb(engine))
+            peak_mb = peak_rss_mb() + sum(usage.memory_mb[1] for usage in engine.worker_usage() if usage.memory_mb)
+        count = len(shared)
+        machine = machine_info(jpeg_ms_before, jpeg_reference_ms(shared[0]), steal_percent(ticks_before, cpu_ticks()))
     per_stage = np.asarray(timings, dtype=np.float64)
     per_frame = per_stage.sum(axis=1)
     total = float(per_frame.sum())
-    count = len(decoded)
     fps_per_repeat = tuple(count / seconds for seconds in wall_s)
     known = [mb for mb in after_repeat if mb is not None]
     return BenchResult(
         input=str(path), config=config.name, width=info.width, height=info.height,
-        frames=count, repeat=repeat, threads=engine_threads,
-        setup_ms=statistics.median(setup_s) * 1e3,
+        frames=count, repeat=repeat, threads=engine.threads,
+        setup_ms=setup_s * 1e3,
         stages={stage: _stats(per_stage[:, column], total) for column, stage in enumerate(STAGES)},
         frame=_stats(per_frame, total),
         seconds_per_repeat=tuple(wall_s),
@@ -312,10 +312,20 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         fps=statistics.median(fps_per_repeat),
         latency_fps=1e3 / float(per_frame.mean()),
         cpu_ms=loop_cpu_s / (count * repeat) * 1e3,
-        memory=Memory(after_decode_mb=after_decode, peak_mb=peak_rss_mb(), after_repeat_mb=tuple(after_repeat),
+        memory=Memory(after_decode_mb=after_decode, peak_mb=peak_mb, after_repeat_mb=tuple(after_repeat),
                       growth_mb=memory_trend_mb(known)),
-        machine=machine_info(jpeg_ms_before, jpeg_reference_ms(decoded[0]), steal_percent(ticks_before, cpu_ticks())),
+        machine=machine,
     )
+
+
+def _workers_cpu_s(engine: LaneEngine) -> float:
+    return sum(usage.cpu_s for usage in engine.worker_usage())
+
+
+def _total_rss_mb(engine: LaneEngine) -> float | None:
+    """This process's resident memory plus its prepare workers'."""
+    own = rss_mb()
+    return None if own is None else own + sum(usage.memory_mb[0] for usage in engine.worker_usage() if usage.memory_mb)
 
 
 def _decode_only(path: Path | str, limit: int | None) -> None:
@@ -410,8 +420,8 @@ def format_table(result: BenchResult) -> str:
     libraries = ", ".join(f"{name} {version or 'missing'}" for name, version in m.libraries.items())
     lines = [
         f"lanetrack bench: {result.input} ({result.width}x{result.height}, config {result.config})",
-        (f"  {result.frames} frames in memory x {result.repeat} repeats, fresh engine each"
-         f" (setup {result.setup_ms:.0f} ms, not timed)"),
+        (f"  {result.frames} frames in shared memory x {result.repeat} repeats, one engine reset before each"
+         f" (setup {result.setup_ms:.0f} ms with its workers, not timed)"),
         f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {m.opencv_threads} threads",
         f"  python {m.python}, opencv {m.opencv}, ffmpeg {m.ffmpeg}, {libraries}",
         (f"  speed: a quality-{JPEG_REFERENCE_QUALITY} JPEG of the first frame took {m.jpeg_ms_before:.2f} ms before the"
@@ -427,7 +437,7 @@ def format_table(result: BenchResult) -> str:
     growth = "n/a" if mem.growth_mb is None else f"{mem.growth_mb:+.1f}"
     lines += [
         "",
-        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {result.threads} threads;"
+        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {result.threads} cores;"
          f" one frame at a time {result.latency_fps:.1f}"),
         (f"CPU {result.cpu_ms:.2f} ms a frame over {wall_ms:.2f} ms of wall time"
          f" ({result.cpu_ms / wall_ms:.2f} cores busy)"),

@@ -12,9 +12,13 @@ import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from lanetrack.config import LanetrackConfig
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 SUBPIX_WINDOW = (11, 11)
@@ -201,3 +205,17 @@ def calibrate(files: list[Path], board: tuple[int, int]) -> CalibrationResult:
         per_image[name] = float(np.sqrt(np.mean(np.sum((projected - img) ** 2, axis=2))))
     camera = CameraModel(matrix, dist.reshape(-1)[:5], size, float(rms))
     return CalibrationResult(camera, board, names, rejected, per_image)
+
+
+def camera_for(config: LanetrackConfig, size: tuple[int, int]) -> CameraModel:
+    """The configured camera at this video's size (ideal when uncalibrated)."""
+    cfg = config.camera
+    if cfg.calibration is None:
+        return CameraModel.ideal(size)
+    camera = CameraModel.load(cfg.calibration)
+    if tuple(camera.size) != tuple(size) and cfg.on_size_mismatch == "error":
+        raise CalibrationError(
+            f"video is {size[0]}x{size[1]} but the camera was calibrated at {camera.size[0]}x{camera.size[1]}"
+            " (set camera.on_size_mismatch = \"scale\" to scale the intrinsics)"
+        )
+    return camera.scaled_to(size)

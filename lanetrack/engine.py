@@ -1,8 +1,9 @@
 """The frame loop: owns one video's state (camera maps, tracker) and turns each input frame into
 a typed `FrameResult` that sinks (MP4 writer, telemetry, Rerun, benchmark) consume.
 
-Stages are timed individually and hold no state themselves; `LaneEngine.run` overlaps them on
-worker threads, in frame order (see the class).
+Stages are timed individually and hold no state themselves; `LaneEngine.run` overlaps them,
+preparing frames in worker processes while this thread tracks and draws, in frame order (see the
+class).
 """
 
 from __future__ import annotations
@@ -12,26 +13,26 @@ import sys
 import time
 from collections import deque
 from collections.abc import Iterable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Self
 
 import cv2
 import numpy as np
 
 from lanetrack.birdseye import TELEMETRY_ROW_STEP, Birdseye, build_birdseye, quad_rows, x_at_rows
-from lanetrack.camera import CalibrationError, CameraModel
+from lanetrack.camera import camera_for
 from lanetrack.config import LanetrackConfig
 from lanetrack.line import LaneEstimate, LaneTracker
 from lanetrack.overlay import Hud, boundary_curves, draw_lane, minimap, place_minimap
 from lanetrack.search import SearchResult
-from lanetrack.threshold import lane_mask
 from lanetrack.video import VideoInfo, read_frames
+from lanetrack.workers import Job, PrepareWorkers, SharedFrames, WorkerUsage, prepare_mask
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the HUD's FPS
 PREPARE_AHEAD = 3  # frames warped and thresholded ahead of the tracker (bounds memory and latency)
-# A thread back from an OpenCV call or a pipe waits for the GIL until the running one yields it;
-# Python's 5 ms default serializes stages of 1-5 ms and stalls the video reader and writer.
+# A thread back from a pipe or an OpenCV call waits for the GIL until the running one yields it;
+# Python's 5 ms default stalls the video reader and writer threads behind 1-5 ms stages.
 GIL_SWITCH_INTERVAL_S = 0.0002
 STAGES = ("warp", "threshold", "search", "track", "overlay")
 
@@ -53,20 +54,6 @@ class FrameResult:
     minimap: np.ndarray | None
     timings_ms: dict[str, float]
     fps: float | None
-
-
-def camera_for(config: LanetrackConfig, size: tuple[int, int]) -> CameraModel:
-    """The configured camera at this video's size (ideal when uncalibrated)."""
-    cfg = config.camera
-    if cfg.calibration is None:
-        return CameraModel.ideal(size)
-    camera = CameraModel.load(cfg.calibration)
-    if tuple(camera.size) != tuple(size) and cfg.on_size_mismatch == "error":
-        raise CalibrationError(
-            f"video is {size[0]}x{size[1]} but the camera was calibrated at {camera.size[0]}x{camera.size[1]}"
-            " (set camera.on_size_mismatch = \"scale\" to scale the intrinsics)"
-        )
-    return camera.scaled_to(size)
 
 
 def usable_cores() -> int:
@@ -100,13 +87,13 @@ class LaneEngine:
     """Runs the pipeline on the frames of one video (call `reset()` before reusing it).
 
     Three steps per frame: prepare (warp + threshold; no state, so frames can be prepared ahead
-    and in parallel), track (search + tracker; in frame order, it carries the lane from frame to
+    and elsewhere), track (search + tracker; in frame order, it carries the lane from frame to
     frame) and draw (overlay; skipped with `draw=False` when only the telemetry is wanted).
-    `process` runs them on the calling thread; `run` overlaps them on `threads` threads (default:
-    the usable cores), since OpenCV and numpy release the GIL: `threads - 1` workers prepare
-    while the calling thread tracks and draws, and prepares too whenever it would otherwise
-    wait for a worker (a thread of its own for drawing only competed with the tracker for the
-    GIL: 320-347 FPS against 341-353 without, in paired runs).
+    `process` runs them on the calling thread. `run` spreads them over `threads` cores (default:
+    the usable cores): `threads - 1` worker processes prepare (`lanetrack.workers`; processes,
+    not threads, so that prepare does not wait for the GIL), while the calling thread tracks and
+    draws, and prepares the frames that find every worker busy. Use the engine as a context
+    manager to start the workers once for several runs; otherwise each run starts and stops them.
     """
 
     def __init__(self, config: LanetrackConfig, info: VideoInfo, *, threads: int | None = None,
@@ -121,25 +108,48 @@ class LaneEngine:
         self.hud = Hud(config.overlay.hud_refresh_frames)
         self._fps: float | None = None
         self._last_tracked: float | None = None
+        self._workers: PrepareWorkers | None = None
 
     def reset(self) -> None:
         self.tracker.reset()
         self.hud.reset()
         self._fps = self._last_tracked = None
 
+    def __enter__(self) -> Self:
+        """Start the prepare workers now (when `threads` > 1), for every run until `close`."""
+        if self.threads > 1 and self._workers is None:
+            self._workers = self._start_workers()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the prepare workers, if any are running."""
+        if self._workers is not None:
+            self._workers.close()
+            self._workers = None
+
+    def worker_usage(self) -> list[WorkerUsage]:
+        """CPU and memory of the running prepare workers (none outside a `with` block)."""
+        return self._workers.usage() if self._workers is not None else []
+
+    def _start_workers(self) -> PrepareWorkers:
+        return PrepareWorkers(self.config, self.info.size, self.birdseye.work_size, self.threads - 1,
+                              slots=PREPARE_AHEAD + 1)
+
     def process(self, frame: np.ndarray, index: int, time_s: float | None = None) -> FrameResult:
         """One frame through all stages on this thread (frames must come in order)."""
         return self._draw(self._track(self._prepare(frame, index, time_s)))
 
     def run(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
-        """Results of `frames` in order, the stages overlapped when `threads` > 1: frames are
-        prepared up to PREPARE_AHEAD ahead on worker threads while this thread tracks and draws
-        (and prepares the queued frames no worker has started, rather than wait; `_next_prepared`).
+        """Results of `frames` in order, prepared up to PREPARE_AHEAD ahead by the workers when
+        `threads` > 1. Frames of a `SharedFrames` block reach the workers without a copy.
 
         Meanwhile Python switches threads every GIL_SWITCH_INTERVAL_S (the video reader and
-        writer threads, and the stages, get the GIL back promptly after their I/O and OpenCV
-        calls), and an overlapped run gives OpenCV one thread per call (its own splitting of
-        small images costs more than it saves once the stages use the cores)."""
+        writer threads get the GIL back promptly after their pipe I/O), and OpenCV runs one
+        thread per call (its own splitting of small images costs more than it saves once the
+        stages use the cores)."""
         switch_interval, opencv_threads = sys.getswitchinterval(), cv2.getNumThreads()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         try:
@@ -154,54 +164,41 @@ class LaneEngine:
             cv2.setNumThreads(opencv_threads)
 
     def _run_overlapped(self, frames: Iterable[np.ndarray]) -> Iterator[FrameResult]:
-        preparing = ThreadPoolExecutor(self.threads - 1)
-        queued: deque[tuple[Future[_Frame], np.ndarray, int]] = deque()
+        own_workers = self._workers is None
+        workers = self._start_workers() if own_workers else self._workers
+        shared = frames if isinstance(frames, SharedFrames) else None
+        expected = (self.info.height, self.info.width, 3)
+        queued: deque[tuple[np.ndarray, int, Job | None]] = deque()
         try:
             for index, frame in enumerate(frames):
-                queued.append((preparing.submit(self._prepare, frame, index), frame, index))
+                # a frame of the wrong shape stays here: `_prepare` raises for it in its turn
+                job = workers.submit(frame, shared, index) if frame.shape == expected else None
+                queued.append((frame, index, job))
                 if len(queued) > PREPARE_AHEAD:
-                    yield self._draw(self._track(self._next_prepared(queued)))
+                    yield self._finish(queued.popleft(), workers)
             while queued:
-                yield self._draw(self._track(self._next_prepared(queued)))
+                yield self._finish(queued.popleft(), workers)
         finally:
-            preparing.shutdown(cancel_futures=True)
-
-    def _next_prepared(self, queued: deque[tuple[Future[_Frame], np.ndarray, int]]) -> _Frame:
-        """The oldest queued frame, prepared. Rather than wait for a worker, this thread prepares
-        frames that no worker has started yet (taking them back with `Future.cancel`): the oldest
-        one itself, or later ones while a worker finishes it, so the two sides share the
-        stateless work whatever its balance with tracking and drawing."""
-        head, frame, index = queued.popleft()
-        if head.cancel():
-            return self._prepare(frame, index)
-        while not head.done():
-            for position, (future, later, later_index) in enumerate(queued):
-                if future.cancel():
-                    queued[position] = (self._prepared_here(later, later_index), later, later_index)
-                    break
+            if own_workers:
+                workers.close()
             else:
-                break
-        return head.result()
+                workers.drain()
 
-    def _prepared_here(self, frame: np.ndarray, index: int) -> Future[_Frame]:
-        """`_prepare` on this thread, as a done future: like a worker's, it holds the frame's error
-        until its turn comes, so earlier frames still come out first."""
-        future: Future[_Frame] = Future()
-        try:
-            future.set_result(self._prepare(frame, index))
-        except Exception as error:  # noqa: BLE001 - re-raised in frame order by `result()`
-            future.set_exception(error)
-        return future
+    def _finish(self, queued: tuple[np.ndarray, int, Job | None], workers: PrepareWorkers) -> FrameResult:
+        """Track and draw a queued frame, prepared by a worker or (job None) here, now."""
+        frame, index, job = queued
+        if job is None:
+            work = self._prepare(frame, index)
+        else:
+            work = _Frame(index, index / self.info.fps, frame)
+            work.mask = workers.collect(job, work.timings_ms)
+        return self._draw(self._track(work))
 
     def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
         if frame.shape != (self.info.height, self.info.width, 3):
             raise ValueError(f"frame {index} has shape {frame.shape}, expected {self.info.height}x{self.info.width}x3")
         work = _Frame(index, index / self.info.fps if time_s is None else time_s, frame)
-        started = time.perf_counter()
-        warped = self.birdseye.warp(frame)
-        started = work.timed("warp", started)
-        work.mask = lane_mask(warped, self.config.threshold, scale=self.birdseye.work_scale)
-        work.timed("threshold", started)
+        work.mask = prepare_mask(self.birdseye, self.config.threshold, frame, work.timings_ms)
         return work
 
     def _track(self, work: _Frame) -> _Frame:

@@ -31,9 +31,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from lanetrack.birdseye import build_birdseye, quad_rows, road_pose, x_at_rows
-from lanetrack.camera import CameraModel
+from lanetrack.camera import CameraModel, camera_for
 from lanetrack.config import LanetrackConfig, PerspectiveConfig
-from lanetrack.engine import camera_for
 from lanetrack.measure import radius_from_curvature
 from lanetrack.telemetry import TelemetryWriter
 from lanetrack.video import VideoInfo, VideoSink

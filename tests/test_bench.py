@@ -96,20 +96,22 @@ def test_processing_figures_are_consistent(result) -> None:
     assert (result.width, result.height) == SYNTHETIC_CONFIG.perspective.reference_size
 
 
-def test_each_repeat_runs_every_frame_once_through_a_fresh_engine(clip, monkeypatch) -> None:
-    engines, calls = set(), []
+def test_each_repeat_runs_every_frame_once_through_one_reset_engine(clip, monkeypatch) -> None:
+    engines, calls, boundaries = set(), [], []
     original = LaneEngine.run
 
     def counting(engine, frames):
         engines.add(id(engine))
         for result in original(engine, frames):
             calls.append(result.index)
+            boundaries.append((result.left_x, result.right_x))
             yield result
 
     monkeypatch.setattr(LaneEngine, "run", counting)
     measure_processing(clip, SYNTHETIC_CONFIG, frames=BENCH_FRAMES, repeat=BENCH_REPEAT)
     assert calls == list(range(BENCH_FRAMES)) * BENCH_REPEAT
-    assert len(engines) == BENCH_REPEAT
+    assert len(engines) == 1  # its workers start once, outside the timing
+    assert boundaries[:BENCH_FRAMES] * BENCH_REPEAT == boundaries  # reset: every repeat is the first
 
 
 def test_json_round_trip_and_table(result) -> None:

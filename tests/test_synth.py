@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from lanetrack.birdseye import build_birdseye, quad_rows
+from lanetrack.camera import camera_for
 from lanetrack.config import load_config
-from lanetrack.engine import camera_for
 from lanetrack.synth import SCENARIOS, Renderer, Scene, render_clip, renderer_for, scenario
 from lanetrack.telemetry import read_records
 from lanetrack.video import read_frames

@@ -39,5 +39,5 @@ def _thread_count(text: str) -> int:
 def add_threads_option(parser: argparse.ArgumentParser, *, default: int | None = None, why: str = "") -> None:
     shown = "the usable cores" if default is None else str(default)
     parser.add_argument("--threads", type=_thread_count, default=default, metavar="N",
-                        help=f"threads the pipeline's stages overlap on (default {shown}{why};"
-                             " 1 runs one frame at a time)")
+                        help=f"cores the pipeline runs on: this thread tracks and draws, N-1 worker"
+                             f" processes prepare frames (default {shown}{why}; 1 runs one frame at a time)")

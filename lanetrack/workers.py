@@ -1,0 +1,319 @@
+"""Prepare (warp + threshold) in worker processes, so that it shares no GIL with tracking and
+drawing.
+
+Prepare is stateless and about 60% of a frame's work. On threads, every return from one of its
+OpenCV calls waited for the GIL while the tracker ran Python, and two threads gave 1.55-1.7x one
+thread; a worker process has its own interpreter (README, "Benchmark", has the measurements).
+Frames reach a worker through shared memory: a frame of a `SharedFrames` block by its index, any
+other frame copied into a slot of the workers' own ring. Masks come back through shared slots.
+The worker imports only the stages it runs (not the tracker), so it starts in under a second.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import pickle
+import resource
+import signal
+import time
+import weakref
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+from multiprocessing import shared_memory
+from multiprocessing.connection import Connection
+from typing import Self
+
+import cv2
+import numpy as np
+
+from lanetrack.birdseye import Birdseye, build_birdseye
+from lanetrack.camera import camera_for
+from lanetrack.config import LanetrackConfig, ThresholdConfig
+from lanetrack.threshold import lane_mask
+
+QUEUED_PER_WORKER = 3  # frames waiting on each worker; the calling thread prepares any beyond
+STOP_TIMEOUT_S = 5.0
+KIB = 1024
+
+
+def prepare_mask(birdseye: Birdseye, cfg: ThresholdConfig, frame: np.ndarray,
+                 timings_ms: dict[str, float]) -> np.ndarray:
+    """Warp and threshold one frame (the stateless part of a frame's work), recording the ms of
+    both stages in `timings_ms`."""
+    started = time.perf_counter()
+    warped = birdseye.warp(frame)
+    warped_at = time.perf_counter()
+    mask = lane_mask(warped, cfg, scale=birdseye.work_scale)
+    timings_ms["warp"] = (warped_at - started) * 1e3
+    timings_ms["threshold"] = (time.perf_counter() - warped_at) * 1e3
+    return mask
+
+
+class SharedBlock:
+    """`count` uint8 arrays of one shape in one shared-memory block (owned: `close` frees it)."""
+
+    def __init__(self, count: int, shape: tuple[int, ...]) -> None:
+        self.count, self.shape = count, tuple(shape)
+        self._memory = shared_memory.SharedMemory(create=True, size=max(1, count * int(np.prod(shape))))
+        self.array = np.ndarray((count, *self.shape), np.uint8, self._memory.buf)
+
+    @property
+    def name(self) -> str:
+        return self._memory.name
+
+    def close(self) -> None:
+        """Free the block (arrays taken from it must not be used afterwards)."""
+        self.array = np.empty((0, *self.shape), np.uint8)
+        self._memory.close()
+        self._memory.unlink()
+
+
+class SharedFrames(Sequence[np.ndarray]):
+    """Video frames in shared memory: an engine's prepare workers read them by index, without
+    the copy each other frame costs (0.3-0.4 ms at 1280x720). Close it, or use it as a context
+    manager, to free the memory."""
+
+    def __init__(self, frames: Sequence[np.ndarray]) -> None:
+        if not len(frames):
+            raise ValueError("no frames to share")
+        self._block = SharedBlock(len(frames), frames[0].shape)
+        for target, frame in zip(self._block.array, frames, strict=True):
+            target[...] = frame
+        self._block.array.flags.writeable = False
+
+    def __len__(self) -> int:
+        return self._block.count
+
+    def __getitem__(self, index):  # type: ignore[override]
+        return self._block.array[index]
+
+    @property
+    def name(self) -> str:
+        return self._block.name
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self._block.shape
+
+    def close(self) -> None:
+        self._block.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class WorkerUsage:
+    """What one worker process has used so far (the bench adds it to the caller's own)."""
+
+    cpu_s: float
+    memory_mb: tuple[float, float] | None  # resident and peak resident MiB (None: unknown here)
+
+
+@dataclass(frozen=True)
+class Job:
+    """A frame queued on a worker: its mask comes back in `slot`."""
+
+    worker: int
+    slot: int
+
+
+def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], ring: tuple[str, int, tuple],
+           masks: tuple[str, int, tuple]) -> None:
+    """A worker's loop: prepare the frames it is sent, in order, until told to stop (None)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the caller stops us
+    cv2.setNumThreads(1)
+    attached = {}
+    try:
+        birdseye = build_birdseye(camera_for(config, size), config.perspective)
+        ring_frames, mask_slots = (_attach(attached, *block) for block in (ring, masks))
+        shared = None
+        conn.send(("ready", None))
+        while (message := conn.recv()) is not None:
+            kind, *args = message
+            if kind == "frames":
+                shared = _attach(attached, *args)
+            elif kind == "prepare":
+                slot, shared_index = args
+                timings: dict[str, float] = {}
+                try:
+                    frame = ring_frames[slot] if shared_index is None else shared[shared_index]
+                    mask_slots[slot] = prepare_mask(birdseye, config.threshold, frame, timings)
+                    conn.send(("done", timings))
+                except Exception as error:  # noqa: BLE001 - raised by the caller, in frame order
+                    conn.send(("error", _portable(error)))
+            elif kind == "usage":
+                usage = resource.getrusage(resource.RUSAGE_SELF)
+                conn.send(("usage", WorkerUsage(usage.ru_utime + usage.ru_stime, memory_mb())))
+    except Exception as error:  # noqa: BLE001 - a worker that cannot start says why
+        conn.send(("failed", f"{type(error).__name__}: {error}"))
+    finally:
+        for memory in attached.values():
+            memory.close()
+
+
+def _attach(attached: dict, name: str, count: int, shape: tuple) -> np.ndarray:
+    """Arrays of a caller's SharedBlock, in this process (the caller owns and frees the block)."""
+    if name not in attached:  # registered again with the caller's resource tracker: a no-op
+        attached[name] = shared_memory.SharedMemory(name)
+    return np.ndarray((count, *shape), np.uint8, attached[name].buf)
+
+
+def _portable(error: Exception) -> Exception:
+    """`error` if it survives pickling (to be raised in the caller), else a RuntimeError saying it."""
+    try:
+        pickle.dumps(error)
+    except Exception:  # noqa: BLE001 - any pickling failure
+        return RuntimeError(f"{type(error).__name__}: {error}")
+    return error
+
+
+def memory_mb() -> tuple[float, float] | None:
+    """(resident, peak resident) MiB of this process, from /proc (Linux; None elsewhere). Not
+    getrusage's peak: Linux carries that across fork and exec, so a worker would report its
+    caller's."""
+    fields = {}
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                name, _, value = line.partition(":")
+                fields[name] = value
+    except OSError:
+        return None
+    return int(fields["VmRSS"].split()[0]) / KIB, int(fields["VmHWM"].split()[0]) / KIB
+
+
+class WorkerError(RuntimeError):
+    """A prepare worker process failed to start or exited."""
+
+
+class PrepareWorkers:
+    """`count` worker processes that prepare frames of one video for an engine, with at most
+    `slots` frames between `submit` and `collect`.
+
+    `submit` queues a frame on the least busy worker, or returns None when each has
+    QUEUED_PER_WORKER frames not yet done (or no slot is free), so that the caller prepares it
+    itself; `collect` returns a job's mask and timings, or raises the error its frame gave.
+    Close it to stop the processes and free the shared memory (a dropped one is closed when
+    collected).
+    """
+
+    def __init__(self, config: LanetrackConfig, size: tuple[int, int], work_size: tuple[int, int],
+                 count: int, slots: int) -> None:
+        self._ring = SharedBlock(slots, (size[1], size[0], 3))
+        self._masks = SharedBlock(slots, (work_size[1], work_size[0]))
+        self._free = deque(range(slots))
+        self._pending: list[deque[int]] = [deque() for _ in range(count)]  # sent, not yet done
+        self._replies: dict[int, tuple] = {}  # done, not yet collected
+        self._shared_name: str | None = None
+        context = multiprocessing.get_context("spawn")  # fork is unsafe beside the reader threads
+        self._conns, self._processes = [], []
+        self._closer = weakref.finalize(self, _shut_down, self._conns, self._processes, [self._ring, self._masks])
+        blocks = [(block.name, block.count, block.shape) for block in (self._ring, self._masks)]
+        for _ in range(count):
+            conn, child = context.Pipe()
+            process = context.Process(target=_serve, args=(child, config, size, *blocks), daemon=True,
+                                      name="lanetrack-prepare")
+            process.start()
+            child.close()
+            self._conns.append(conn)
+            self._processes.append(process)
+        for worker in range(count):
+            self._reply(worker, "ready")
+
+    def submit(self, frame: np.ndarray, shared: SharedFrames | None, index: int) -> Job | None:
+        """Queue `frame` (item `index` of `shared`, or copied into the ring when `shared` is None)."""
+        for worker, pending in enumerate(self._pending):  # take in what is done, without waiting
+            while pending and self._conns[worker].poll():
+                self._take_reply(worker)
+        worker = min(range(len(self._pending)), key=lambda w: len(self._pending[w]))
+        if len(self._pending[worker]) >= QUEUED_PER_WORKER or not self._free:
+            return None
+        if shared is not None and shared.name != self._shared_name:
+            for each in range(len(self._conns)):
+                self._send(each, ("frames", shared.name, len(shared), shared.shape))
+            self._shared_name = shared.name
+        slot = self._free.popleft()
+        if shared is None:
+            self._ring.array[slot] = frame
+        self._send(worker, ("prepare", slot, None if shared is None else index))
+        self._pending[worker].append(slot)
+        return Job(worker, slot)
+
+    def collect(self, job: Job, timings_ms: dict[str, float]) -> np.ndarray:
+        """The mask of `job` (a copy: the slot is reused), its stage times put in `timings_ms`."""
+        while job.slot not in self._replies:
+            self._take_reply(job.worker)
+        kind, value = self._replies.pop(job.slot)
+        mask = self._masks.array[job.slot].copy()
+        self._free.append(job.slot)
+        if kind == "error":
+            raise value
+        timings_ms.update(value)
+        return mask
+
+    def drain(self) -> None:
+        """Wait out the jobs nobody collected (a run stopped early), so the next run starts clean."""
+        for worker, pending in enumerate(self._pending):
+            while pending:
+                self._take_reply(worker)
+        self._free.extend(self._replies)
+        self._replies.clear()
+
+    def _take_reply(self, worker: int) -> None:
+        """Read the worker's next reply: its oldest pending frame is done."""
+        self._replies[self._pending[worker][0]] = self._reply(worker, "done", "error")
+        self._pending[worker].popleft()
+
+    def usage(self) -> list[WorkerUsage]:
+        """CPU and memory each worker has used (call between runs, with no job queued)."""
+        for worker in range(len(self._conns)):
+            self._send(worker, ("usage",))
+        return [self._reply(worker, "usage")[1] for worker in range(len(self._conns))]
+
+    def close(self) -> None:
+        self._closer()
+
+    def _send(self, worker: int, message: tuple) -> None:
+        try:
+            self._conns[worker].send(message)
+        except OSError:
+            raise self._exited(worker) from None
+
+    def _reply(self, worker: int, *expected: str) -> tuple:
+        try:
+            reply = self._conns[worker].recv()
+        except (EOFError, OSError):
+            raise self._exited(worker) from None
+        if reply[0] not in expected:
+            raise WorkerError(f"prepare worker could not start: {reply[1]}") if reply[0] == "failed" else \
+                WorkerError(f"prepare worker sent {reply[0]!r}, expected {' or '.join(expected)}")
+        return reply
+
+
+    def _exited(self, worker: int) -> WorkerError:
+        process = self._processes[worker]
+        process.join(STOP_TIMEOUT_S)
+        return WorkerError(f"prepare worker {process.pid} exited (code {process.exitcode})")
+
+
+def _shut_down(conns: list[Connection], processes: list, blocks: list[SharedBlock]) -> None:
+    """Stop the workers (they finish the frame in hand) and free the shared memory."""
+    for conn in conns:
+        try:
+            conn.send(None)
+        except OSError:
+            pass  # already gone
+    for process in processes:
+        process.join(STOP_TIMEOUT_S)
+        if process.is_alive():
+            process.terminate()
+            process.join(STOP_TIMEOUT_S)
+    for conn in conns:
+        conn.close()
+    for block in blocks:
+        block.close()
