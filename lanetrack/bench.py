@@ -32,7 +32,7 @@ from lanetrack.config import LanetrackConfig
 from lanetrack.engine import STAGES, FrameResult, LaneEngine, usable_cores
 from lanetrack.telemetry import frame_record
 from lanetrack.video import VideoError, VideoInfo, VideoSink, read_frames
-from lanetrack.workers import SharedFrames, memory_mb
+from lanetrack.workers import SharedFrames, proc_memory_mb
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
 DEFAULT_REPEAT = 5
@@ -61,8 +61,9 @@ class StageStats:
 
 @dataclass(frozen=True)
 class Memory:
-    """Resident memory (MiB) of this process plus its prepare workers (a worker's counts the shared
-    frames it has read, which this process's holds too). The decoded frames are most of it; a flat
+    """Resident memory (MiB) of this process plus what its prepare workers hold privately (the
+    shared frames they read are in this process's), after each repeat; `peak_mb` adds the largest
+    of those worker figures to this process's peak. The decoded frames are most of it; a flat
     `after_repeat` means no leak."""
 
     after_decode_mb: float | None
@@ -154,8 +155,7 @@ class BenchResult:
 
 def rss_mb() -> float | None:
     """Current resident set size (Linux; None where there is no /proc)."""
-    memory = memory_mb()
-    return None if memory is None else memory[0]
+    return proc_memory_mb("/proc/self/status", "VmRSS")
 
 
 def peak_rss_mb() -> float:
@@ -235,16 +235,18 @@ def machine_info(jpeg_ms_before: float, jpeg_ms_after: float, steal: float | Non
     )
 
 
-def decode_frames(path: Path | str, *, limit: int | None) -> tuple[VideoInfo, list[np.ndarray]]:
-    """The first `limit` frames of a video, in memory (so processing is timed without the decoder)."""
+def decode_shared(path: Path | str, *, limit: int) -> tuple[VideoInfo, SharedFrames]:
+    """The first `limit` frames of a video, in memory (so processing is timed without the decoder):
+    shared memory, where the engine's prepare workers read them without a copy."""
     info, frames = read_frames(path, limit=limit)
     try:
-        decoded = list(frames)
+        shared = SharedFrames(frames, (info.height, info.width, 3), limit)
     finally:
         frames.close()
-    if not decoded:
+    if not len(shared):
+        shared.close()
         raise VideoError(f"no frames decoded from {path}")
-    return info, decoded
+    return info, shared
 
 
 def _stage_ms(result: FrameResult) -> list[float]:
@@ -272,15 +274,14 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     the first `frames` frames of `path`, decoded into (shared) memory first. One engine serves
     all repeats, reset before each, so its prepare workers start once, outside the timing."""
     clock = time.perf_counter
-    info, decoded = decode_frames(path, limit=frames)
-    with SharedFrames(decoded) as shared:
-        del decoded
+    info, shared = decode_shared(path, limit=frames)
+    with shared:
         gc.collect()
         after_decode = rss_mb()
         jpeg_ms_before = jpeg_reference_ms(shared[0])
         ticks_before = cpu_ticks()
         wall_s, after_repeat, timings = [], [], []
-        loop_cpu_s = 0.0
+        loop_cpu_s = workers_peak_mb = 0.0
         started = clock()
         with LaneEngine(config, info, threads=threads) as engine:
             setup_s = clock() - started
@@ -292,8 +293,10 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
                 loop_cpu_s += cpu_s() + _workers_cpu_s(engine) - cpu_before
                 timings += rows
                 gc.collect()
-                after_repeat.append(_total_rss_mb(engine))
-            peak_mb = peak_rss_mb() + sum(usage.memory_mb[1] for usage in engine.worker_usage() if usage.memory_mb)
+                own, workers = rss_mb(), _workers_private_mb(engine)
+                after_repeat.append(None if own is None else own + workers)
+                workers_peak_mb = max(workers_peak_mb, workers)
+            peak_mb = peak_rss_mb() + workers_peak_mb
         count = len(shared)
         machine = machine_info(jpeg_ms_before, jpeg_reference_ms(shared[0]), steal_percent(ticks_before, cpu_ticks()))
     per_stage = np.asarray(timings, dtype=np.float64)
@@ -322,10 +325,8 @@ def _workers_cpu_s(engine: LaneEngine) -> float:
     return sum(usage.cpu_s for usage in engine.worker_usage())
 
 
-def _total_rss_mb(engine: LaneEngine) -> float | None:
-    """This process's resident memory plus its prepare workers'."""
-    own = rss_mb()
-    return None if own is None else own + sum(usage.memory_mb[0] for usage in engine.worker_usage() if usage.memory_mb)
+def _workers_private_mb(engine: LaneEngine) -> float:
+    return sum(usage.private_mb or 0.0 for usage in engine.worker_usage())
 
 
 def _decode_only(path: Path | str, limit: int | None) -> None:
@@ -379,12 +380,12 @@ def measure_rerun(path: Path | str, config: LanetrackConfig, *, frames: int) -> 
     the default image settings, and report the sink's per-frame CPU and the size per frame."""
     from lanetrack.rerun_sink import RerunSink  # the only module that imports rerun; optional here
 
-    info, decoded = decode_frames(path, limit=frames)
+    info, shared = decode_shared(path, limit=frames)
     engine = LaneEngine(config, info)
-    with tempfile.TemporaryDirectory(prefix="lanetrack-bench-") as scratch:
+    with shared, tempfile.TemporaryDirectory(prefix="lanetrack-bench-") as scratch:
         target = Path(scratch, "bench.rrd")
         with RerunSink(engine, save=target) as sink:
-            for result in engine.run(decoded):
+            for result in engine.run(shared):
                 sink.log(result, frame_record(result))
         size = target.stat().st_size
     cpu = np.asarray(sink.log_cpu_ms)

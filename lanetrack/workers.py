@@ -18,7 +18,7 @@ import signal
 import time
 import weakref
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 from multiprocessing.connection import Connection
@@ -35,6 +35,7 @@ from lanetrack.threshold import lane_mask
 QUEUED_PER_WORKER = 3  # frames waiting on each worker; the calling thread prepares any beyond
 STOP_TIMEOUT_S = 5.0
 KIB = 1024
+PRIVATE_MEMORY = "/proc/self/smaps_rollup"  # Linux 4.14+
 
 
 def prepare_mask(birdseye: Birdseye, cfg: ThresholdConfig, frame: np.ndarray,
@@ -56,17 +57,22 @@ class SharedBlock:
     def __init__(self, count: int, shape: tuple[int, ...]) -> None:
         self.count, self.shape = count, tuple(shape)
         self._memory = shared_memory.SharedMemory(create=True, size=max(1, count * int(np.prod(shape))))
-        self.array = np.ndarray((count, *self.shape), np.uint8, self._memory.buf)
+        # frombuffer holds the buffer: the mapping cannot be unmapped under an array taken from it
+        self.array = np.frombuffer(self._memory.buf, np.uint8, count * int(np.prod(shape))).reshape(count, *shape)
 
     @property
     def name(self) -> str:
         return self._memory.name
 
     def close(self) -> None:
-        """Free the block (arrays taken from it must not be used afterwards)."""
+        """Free the block: now, or when the last array taken from it goes (a result keeps its
+        frame); its name is removed at once either way."""
         self.array = np.empty((0, *self.shape), np.uint8)
-        self._memory.close()
         self._memory.unlink()
+        try:
+            self._memory.close()
+        except BufferError:  # arrays from it are alive: they keep the mapping, SharedMemory must let go
+            self._memory._buf = self._memory._mmap = None  # or its __del__ retries, and complains
 
 
 class SharedFrames(Sequence[np.ndarray]):
@@ -74,19 +80,22 @@ class SharedFrames(Sequence[np.ndarray]):
     the copy each other frame costs (0.3-0.4 ms at 1280x720). Close it, or use it as a context
     manager, to free the memory."""
 
-    def __init__(self, frames: Sequence[np.ndarray]) -> None:
-        if not len(frames):
-            raise ValueError("no frames to share")
-        self._block = SharedBlock(len(frames), frames[0].shape)
-        for target, frame in zip(self._block.array, frames, strict=True):
+    def __init__(self, frames: Iterable[np.ndarray], shape: tuple[int, int, int], capacity: int) -> None:
+        """The first `capacity` of `frames` (each of `shape`), copied in as they come: room for
+        `capacity` frames is reserved, but only the pages filled take memory."""
+        self._block = SharedBlock(capacity, shape)
+        count = 0
+        for target, frame in zip(self._block.array, frames, strict=False):
             target[...] = frame
+            count += 1
+        self._count = count
         self._block.array.flags.writeable = False
 
     def __len__(self) -> int:
-        return self._block.count
+        return self._count
 
     def __getitem__(self, index):  # type: ignore[override]
-        return self._block.array[index]
+        return self._block.array[: self._count][index]
 
     @property
     def name(self) -> str:
@@ -111,7 +120,9 @@ class WorkerUsage:
     """What one worker process has used so far (the bench adds it to the caller's own)."""
 
     cpu_s: float
-    memory_mb: tuple[float, float] | None  # resident and peak resident MiB (None: unknown here)
+    # resident MiB not shared with other processes (the shared frames it reads are counted in the
+    # caller's own); None where unknown
+    private_mb: float | None
 
 
 @dataclass(frozen=True)
@@ -148,7 +159,8 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
                     conn.send(("error", _portable(error)))
             elif kind == "usage":
                 usage = resource.getrusage(resource.RUSAGE_SELF)
-                conn.send(("usage", WorkerUsage(usage.ru_utime + usage.ru_stime, memory_mb())))
+                private = proc_memory_mb(PRIVATE_MEMORY, "Private_Clean", "Private_Dirty")
+                conn.send(("usage", WorkerUsage(usage.ru_utime + usage.ru_stime, private)))
     except Exception as error:  # noqa: BLE001 - a worker that cannot start says why
         conn.send(("failed", f"{type(error).__name__}: {error}"))
     finally:
@@ -172,19 +184,19 @@ def _portable(error: Exception) -> Exception:
     return error
 
 
-def memory_mb() -> tuple[float, float] | None:
-    """(resident, peak resident) MiB of this process, from /proc (Linux; None elsewhere). Not
-    getrusage's peak: Linux carries that across fork and exec, so a worker would report its
-    caller's."""
-    fields = {}
+def proc_memory_mb(path: str, *fields: str) -> float | None:
+    """The sum, in MiB, of the named kB fields of a /proc memory file such as /proc/self/status
+    (Linux; None elsewhere)."""
+    total = 0
     try:
-        with open("/proc/self/status", encoding="ascii") as status:
-            for line in status:
+        with open(path, encoding="ascii") as lines:
+            for line in lines:
                 name, _, value = line.partition(":")
-                fields[name] = value
+                if name in fields:
+                    total += int(value.split()[0])
     except OSError:
         return None
-    return int(fields["VmRSS"].split()[0]) / KIB, int(fields["VmHWM"].split()[0]) / KIB
+    return total / KIB
 
 
 class WorkerError(RuntimeError):

@@ -79,7 +79,7 @@ def test_shared_frames_and_frames_prepared_here_give_the_same(clip, expected, mo
     original = LaneEngine._prepare
     monkeypatch.setattr(workers, "QUEUED_PER_WORKER", 1)
     monkeypatch.setattr(LaneEngine, "_prepare", lambda self, *a: prepared_here.append(a[1]) or original(self, *a))
-    with SharedFrames(frames) as shared, LaneEngine(CONFIG, info, threads=2) as engine:
+    with SharedFrames(frames, frames[0].shape, len(frames)) as shared, LaneEngine(CONFIG, info, threads=2) as engine:
         first = list(engine.run(shared))
         pid = {process.pid for process in multiprocessing.active_children()}
         engine.reset()
@@ -89,14 +89,14 @@ def test_shared_frames_and_frames_prepared_here_give_the_same(clip, expected, mo
     _same_as(expected, first)
     _same_as(expected, second)
     assert 0 < len(prepared_here) < 2 * len(frames)
-    assert len(usage) == 1 and usage[0].cpu_s > 0 and 0 < usage[0].memory_mb[0] <= usage[0].memory_mb[1]
+    assert len(usage) == 1 and usage[0].cpu_s > 0 and usage[0].private_mb > 10  # numpy, OpenCV, masks
     assert _leftovers(threads, blocks) == (set(), [], set())
 
 
 def test_a_worker_error_is_raised_for_its_frame_and_the_worker_goes_on(clip):
     info, frames = clip
     work_size = LaneEngine(CONFIG, info, threads=1).birdseye.work_size
-    with SharedFrames(frames[:2]) as shared:
+    with SharedFrames(frames, frames[0].shape, 2) as shared:
         pool = PrepareWorkers(CONFIG, info.size, work_size, 1, slots=3)
         try:
             bad = pool.submit(shared[0], shared, 7)  # no frame 7: the worker's IndexError
