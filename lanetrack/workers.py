@@ -33,6 +33,7 @@ from lanetrack.config import LanetrackConfig, ThresholdConfig
 from lanetrack.threshold import lane_mask
 
 QUEUED_PER_WORKER = 3  # frames waiting on each worker; the calling thread prepares any beyond
+START_TIMEOUT_S = 60.0  # importing numpy and OpenCV takes 0.5 s here; a loaded machine, longer
 STOP_TIMEOUT_S = 5.0
 KIB = 1024
 PRIVATE_MEMORY = "/proc/self/smaps_rollup"  # Linux 4.14+
@@ -161,6 +162,8 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
                 usage = resource.getrusage(resource.RUSAGE_SELF)
                 private = proc_memory_mb(PRIVATE_MEMORY, "Private_Clean", "Private_Dirty")
                 conn.send(("usage", WorkerUsage(usage.ru_utime + usage.ru_stime, private)))
+    except EOFError:
+        pass  # the caller is gone (killed): nothing to prepare for
     except Exception as error:  # noqa: BLE001 - a worker that cannot start says why
         conn.send(("failed", f"{type(error).__name__}: {error}"))
     finally:
@@ -226,16 +229,23 @@ class PrepareWorkers:
         self._conns, self._processes = [], []
         self._closer = weakref.finalize(self, _shut_down, self._conns, self._processes, [self._ring, self._masks])
         blocks = [(block.name, block.count, block.shape) for block in (self._ring, self._masks)]
-        for _ in range(count):
-            conn, child = context.Pipe()
-            process = context.Process(target=_serve, args=(child, config, size, *blocks), daemon=True,
-                                      name="lanetrack-prepare")
-            process.start()
-            child.close()
-            self._conns.append(conn)
-            self._processes.append(process)
-        for worker in range(count):
-            self._reply(worker, "ready")
+        try:
+            for _ in range(count):
+                conn, child = context.Pipe()
+                process = context.Process(target=_serve, args=(child, config, size, *blocks), daemon=True,
+                                          name="lanetrack-prepare")
+                process.start()
+                child.close()
+                self._conns.append(conn)
+                self._processes.append(process)
+            for worker in range(count):
+                if not self._conns[worker].poll(START_TIMEOUT_S):
+                    raise WorkerError(f"prepare worker {self._processes[worker].pid} did not start within"
+                                      f" {START_TIMEOUT_S:.0f} s")
+                self._reply(worker, "ready")
+        except BaseException:
+            self.close()  # the workers already started, and the shared memory
+            raise
 
     def submit(self, frame: np.ndarray, shared: SharedFrames | None, index: int) -> Job | None:
         """Queue `frame` (item `index` of `shared`, or copied into the ring when `shared` is None)."""

@@ -148,3 +148,18 @@ def test_stopping_early_and_errors_leave_nothing_behind(clip, monkeypatch):
         assert done == [0, 1, 2, 3, 4]
     assert _leftovers(threads, blocks) == (set(), [], set())
     assert cv2.getNumThreads() == opencv_threads
+
+
+def test_a_worker_that_cannot_start_is_a_clear_error(clip, tmp_path):
+    """Its calibration file vanished after the engine was built: the worker says why, and
+    nothing is left running or allocated."""
+    info, _ = clip
+    calibration = tmp_path / "camera.json"
+    calibration.write_bytes(CONFIG.camera.calibration.read_bytes())
+    config = CONFIG.model_copy(update={"camera": CONFIG.camera.model_copy(update={"calibration": calibration})})
+    engine = LaneEngine(config, info, threads=2)
+    calibration.unlink()
+    blocks = _shared_blocks()
+    with pytest.raises(WorkerError, match="could not start: CalibrationError: .*camera.json"), engine:
+        pass
+    assert multiprocessing.active_children() == [] and _shared_blocks() == blocks
