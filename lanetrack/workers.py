@@ -57,9 +57,10 @@ class SharedBlock:
 
     def __init__(self, count: int, shape: tuple[int, ...]) -> None:
         self.count, self.shape = count, tuple(shape)
-        self._memory = shared_memory.SharedMemory(create=True, size=max(1, count * int(np.prod(shape))))
+        size = count * int(np.prod(shape))
+        self._memory = shared_memory.SharedMemory(create=True, size=max(1, size))
         # frombuffer holds the buffer: the mapping cannot be unmapped under an array taken from it
-        self.array = np.frombuffer(self._memory.buf, np.uint8, count * int(np.prod(shape))).reshape(count, *shape)
+        self.array = np.frombuffer(self._memory.buf, np.uint8, size).reshape(count, *shape)
 
     @property
     def name(self) -> str:
