@@ -1,7 +1,7 @@
 """Benchmark harness behind `lanetrack bench`: how fast the pipeline runs here, and what the codec allows.
 
-Frames are decoded into memory first, so the processing figures hold nothing but the pipeline;
-each repeat runs a fresh engine (tracking and overlay included) over all of them. The optional
+Frames are decoded into (shared) memory first, so the processing figures hold nothing but the
+pipeline; each repeat runs one engine, reset, over all of them (tracking and overlay included). The optional
 end-to-end figures time, in the same run, decoding alone, a decode-to-encode copy with no
 processing and `lanetrack process` itself: ratios taken in one run survive the drift of absolute
 times on a shared machine, absolute numbers do not.
