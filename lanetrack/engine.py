@@ -13,6 +13,7 @@ import sys
 import time
 from collections import deque
 from collections.abc import Iterable, Iterator
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Self
@@ -81,6 +82,17 @@ class _Frame:
         now = time.perf_counter()
         self.timings_ms[stage] = (now - started) * 1e3
         return now
+
+
+@dataclass
+class _Queued:
+    """A frame waiting for its turn: on a worker (`job`), or here, perhaps prepared early
+    (`ready`) while this thread waited for a worker."""
+
+    frame: np.ndarray
+    index: int
+    job: Job | None
+    ready: Future[_Frame] | None = None
 
 
 class LaneEngine:
@@ -168,31 +180,46 @@ class LaneEngine:
         workers = self._start_workers() if own_workers else self._workers
         shared = frames if isinstance(frames, SharedFrames) else None
         expected = (self.info.height, self.info.width, 3)
-        queued: deque[tuple[np.ndarray, int, Job | None]] = deque()
+        queued: deque[_Queued] = deque()
         try:
             for index, frame in enumerate(frames):
                 # a frame of the wrong shape stays here: `_prepare` raises for it in its turn
                 job = workers.submit(frame, shared, index) if frame.shape == expected else None
-                queued.append((frame, index, job))
+                queued.append(_Queued(frame, index, job))
                 if len(queued) > PREPARE_AHEAD:
-                    yield self._finish(queued.popleft(), workers)
+                    yield self._finish(queued, workers)
             while queued:
-                yield self._finish(queued.popleft(), workers)
+                yield self._finish(queued, workers)
         finally:
             if own_workers:
                 workers.close()
             else:
                 workers.drain()
 
-    def _finish(self, queued: tuple[np.ndarray, int, Job | None], workers: PrepareWorkers) -> FrameResult:
-        """Track and draw a queued frame, prepared by a worker or (job None) here, now."""
-        frame, index, job = queued
-        if job is None:
-            work = self._prepare(frame, index)
+    def _finish(self, queued: deque[_Queued], workers: PrepareWorkers) -> FrameResult:
+        """Track and draw the oldest queued frame. While its worker is not done with it, this
+        thread prepares the later frames that are left to it, instead of waiting."""
+        head = queued.popleft()
+        if head.job is None:
+            work = head.ready.result() if head.ready is not None else self._prepare(head.frame, head.index)
         else:
-            work = _Frame(index, index / self.info.fps, frame)
-            work.mask = workers.collect(job, work.timings_ms)
+            while not workers.done(head.job):
+                later = next((entry for entry in queued if entry.job is None and entry.ready is None), None)
+                if later is None:
+                    break
+                later.ready = self._prepared_early(later)
+            work = _Frame(head.index, head.index / self.info.fps, head.frame)
+            work.mask = workers.collect(head.job, work.timings_ms)
         return self._draw(self._track(work))
+
+    def _prepared_early(self, entry: _Queued) -> Future[_Frame]:
+        """`_prepare` before the frame's turn, as a done future: its error waits for that turn."""
+        future: Future[_Frame] = Future()
+        try:
+            future.set_result(self._prepare(entry.frame, entry.index))
+        except Exception as error:  # noqa: BLE001 - re-raised in frame order by `result()`
+            future.set_exception(error)
+        return future
 
     def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
         if frame.shape != (self.info.height, self.info.width, 3):

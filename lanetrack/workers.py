@@ -267,6 +267,13 @@ class PrepareWorkers:
         self._pending[worker].append(slot)
         return Job(worker, slot)
 
+    def done(self, job: Job) -> bool:
+        """Whether the worker has finished `job` (without waiting)."""
+        pending = self._pending[job.worker]
+        while job.slot not in self._replies and pending and self._conns[job.worker].poll():
+            self._take_reply(job.worker)
+        return job.slot in self._replies
+
     def collect(self, job: Job, timings_ms: dict[str, float]) -> np.ndarray:
         """The mask of `job` (a copy: the slot is reused), its stage times put in `timings_ms`."""
         while job.slot not in self._replies:
