@@ -121,6 +121,7 @@ class LaneEngine:
         self._fps: float | None = None
         self._last_tracked: float | None = None
         self._workers: PrepareWorkers | None = None
+        self.frame_shape = (info.height, info.width, 3)  # what every input frame must be
 
     def reset(self) -> None:
         self.tracker.reset()
@@ -179,12 +180,11 @@ class LaneEngine:
         own_workers = self._workers is None
         workers = self._start_workers() if own_workers else self._workers
         shared = frames if isinstance(frames, SharedFrames) else None
-        expected = (self.info.height, self.info.width, 3)
         queued: deque[_Queued] = deque()
         try:
             for index, frame in enumerate(frames):
                 # a frame of the wrong shape stays here: `_prepare` raises for it in its turn
-                job = workers.submit(frame, shared, index) if frame.shape == expected else None
+                job = workers.submit(frame, shared, index) if frame.shape == self.frame_shape else None
                 queued.append(_Queued(frame, index, job))
                 if len(queued) > PREPARE_AHEAD:
                     yield self._finish(queued, workers)
@@ -222,7 +222,7 @@ class LaneEngine:
         return future
 
     def _prepare(self, frame: np.ndarray, index: int, time_s: float | None = None) -> _Frame:
-        if frame.shape != (self.info.height, self.info.width, 3):
+        if frame.shape != self.frame_shape:
             raise ValueError(f"frame {index} has shape {frame.shape}, expected {self.info.height}x{self.info.width}x3")
         work = _Frame(index, index / self.info.fps if time_s is None else time_s, frame)
         work.mask = prepare_mask(self.birdseye, self.config.threshold, frame, work.timings_ms)

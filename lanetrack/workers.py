@@ -90,14 +90,14 @@ class SharedFrames(Sequence[np.ndarray]):
         for target, frame in zip(self._block.array, frames, strict=False):
             target[...] = frame
             count += 1
-        self._count = count
         self._block.array.flags.writeable = False
+        self._frames = self._block.array[:count]  # the filled part, sliced once
 
     def __len__(self) -> int:
-        return self._count
+        return len(self._frames)
 
     def __getitem__(self, index):  # type: ignore[override]
-        return self._block.array[: self._count][index]
+        return self._frames[index]
 
     @property
     def name(self) -> str:
@@ -108,6 +108,7 @@ class SharedFrames(Sequence[np.ndarray]):
         return self._block.shape
 
     def close(self) -> None:
+        self._frames = np.empty((0, *self.shape), np.uint8)
         self._block.close()
 
     def __enter__(self) -> Self:
@@ -319,11 +320,11 @@ class PrepareWorkers:
             reply = self._conns[worker].recv()
         except (EOFError, OSError):
             raise self._exited(worker) from None
+        if reply[0] == "failed":
+            raise WorkerError(f"prepare worker could not start: {reply[1]}")
         if reply[0] not in expected:
-            raise WorkerError(f"prepare worker could not start: {reply[1]}") if reply[0] == "failed" else \
-                WorkerError(f"prepare worker sent {reply[0]!r}, expected {' or '.join(expected)}")
+            raise WorkerError(f"prepare worker sent {reply[0]!r}, expected {' or '.join(expected)}")
         return reply
-
 
     def _exited(self, worker: int) -> WorkerError:
         process = self._processes[worker]
