@@ -24,6 +24,7 @@ import numpy as np
 from lanetrack.birdseye import TELEMETRY_ROW_STEP, Birdseye, build_birdseye, quad_rows, x_at_rows
 from lanetrack.camera import camera_for
 from lanetrack.config import LanetrackConfig
+from lanetrack.heap import keep_frame_buffers_in_heap
 from lanetrack.line import LaneEstimate, LaneTracker
 from lanetrack.overlay import Hud, boundary_curves, draw_lane, minimap, place_minimap
 from lanetrack.search import SearchResult
@@ -111,6 +112,7 @@ class LaneEngine:
     def __init__(self, config: LanetrackConfig, info: VideoInfo, *, threads: int | None = None,
                  draw: bool = True) -> None:
         self.config, self.info, self.draw = config, info, draw
+        keep_frame_buffers_in_heap()  # this process's frames are reused, not faulted in anew
         self.threads = max(1, threads if threads is not None else usable_cores())
         self.camera = camera_for(config, info.size)
         self.birdseye: Birdseye = build_birdseye(self.camera, config.perspective)

@@ -30,6 +30,7 @@ import numpy as np
 from lanetrack.birdseye import Birdseye, build_birdseye
 from lanetrack.camera import camera_for
 from lanetrack.config import LanetrackConfig, ThresholdConfig
+from lanetrack.heap import keep_frame_buffers_in_heap
 from lanetrack.threshold import lane_mask
 
 QUEUED_PER_WORKER = 3  # frames waiting on each worker; the calling thread prepares any beyond
@@ -141,6 +142,7 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
     """A worker's loop: prepare the frames it is sent, in order, until told to stop (None)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the caller stops us
     cv2.setNumThreads(1)
+    keep_frame_buffers_in_heap()
     attached = {}
     try:
         birdseye = build_birdseye(camera_for(config, size), config.perspective)
