@@ -27,7 +27,7 @@ def keep_frame_buffers_in_heap() -> bool:
     (another C library), which changes only the speed."""
     try:
         mallopt = ctypes.CDLL(None).mallopt  # the C library this interpreter runs on
-    except (OSError, AttributeError):
+    except (OSError, AttributeError, TypeError):  # no such C function; Windows has no CDLL(None)
         return False
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(
