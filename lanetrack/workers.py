@@ -253,9 +253,8 @@ class PrepareWorkers:
 
     def submit(self, frame: np.ndarray, shared: SharedFrames | None, index: int) -> Job | None:
         """Queue `frame` (item `index` of `shared`, or copied into the ring when `shared` is None)."""
-        for worker, pending in enumerate(self._pending):  # take in what is done, without waiting
-            while pending and self._conns[worker].poll():
-                self._take_reply(worker)
+        for worker in range(len(self._pending)):
+            self._take_arrived(worker)
         worker = min(range(len(self._pending)), key=lambda w: len(self._pending[w]))
         if len(self._pending[worker]) >= QUEUED_PER_WORKER or not self._free:
             return None
@@ -272,9 +271,7 @@ class PrepareWorkers:
 
     def done(self, job: Job) -> bool:
         """Whether the worker has finished `job` (without waiting)."""
-        pending = self._pending[job.worker]
-        while job.slot not in self._replies and pending and self._conns[job.worker].poll():
-            self._take_reply(job.worker)
+        self._take_arrived(job.worker)
         return job.slot in self._replies
 
     def collect(self, job: Job, timings_ms: dict[str, float]) -> np.ndarray:
@@ -296,6 +293,11 @@ class PrepareWorkers:
                 self._take_reply(worker)
         self._free.extend(self._replies)
         self._replies.clear()
+
+    def _take_arrived(self, worker: int) -> None:
+        """Read the replies the worker has already sent, without waiting."""
+        while self._pending[worker] and self._conns[worker].poll():
+            self._take_reply(worker)
 
     def _take_reply(self, worker: int) -> None:
         """Read the worker's next reply: its oldest pending frame is done."""
