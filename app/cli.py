@@ -1,4 +1,4 @@
-"""`lanetrack` command: one subcommand per module in app.commands.
+"""`lanetrack` command: one subcommand per module in app/commands (installed as lanetrack_cli).
 
 The subcommands (and the library behind them) are imported when the parser is built, not with
 this module: a prepare worker process imports the main module again, and needs none of it.
@@ -14,7 +14,7 @@ EXIT_INTERRUPTED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from app.commands import bench, calibrate, config_cmd, eval, live, process, synth
+    from .commands import bench, calibrate, config_cmd, eval, live, process, synth
 
     parser = argparse.ArgumentParser(
         prog="lanetrack",
@@ -27,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from app.errors import USER_ERRORS
+    from .errors import USER_ERRORS
 
     args = build_parser().parse_args(argv)
     try:
@@ -38,7 +38,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"lanetrack {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-
-
-if __name__ == "__main__":
-    sys.exit(main())

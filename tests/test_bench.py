@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from make_reference import SYNTHETIC_CONFIG, synthetic_frames
 
-from app.commands import bench as bench_command
-from app.errors import USER_ERRORS, UserError
+from lanetrack_cli.commands import bench as bench_command
+from lanetrack_cli.errors import USER_ERRORS, UserError
 from lanetrack.bench import (
     BenchResult,
     cpu_ticks,

@@ -13,7 +13,7 @@ from pathlib import Path
 import imageio_ffmpeg
 import pytest
 
-from app.cli import main
+from lanetrack_cli.cli import main
 from lanetrack.config import PROJECT_ROOT
 from lanetrack.video import probe
 from tests.conftest import P1, require

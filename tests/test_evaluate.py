@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from app.commands import eval as eval_cmd
-from app.errors import UserError
+from lanetrack_cli.commands import eval as eval_cmd
+from lanetrack_cli.errors import UserError
 from lanetrack.evaluate import evaluate, format_report, tusimple_record
 from lanetrack.measure import radius_from_curvature
 

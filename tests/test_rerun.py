@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from app.commands.common import add_input_argument
-from app.commands.live import paced
-from app.commands.rerun_options import add_rerun_options, open_rerun_sink
-from app.errors import USER_ERRORS, UserError
+from lanetrack_cli.commands.common import add_input_argument
+from lanetrack_cli.commands.live import paced
+from lanetrack_cli.commands.rerun_options import add_rerun_options, open_rerun_sink
+from lanetrack_cli.errors import USER_ERRORS, UserError
 from lanetrack.config import DEFAULT_CONFIG, PROJECT_ROOT, load_config
 from lanetrack.engine import LaneEngine
 from lanetrack.rerun_settings import RerunError, web_viewer_url
@@ -267,7 +267,7 @@ def test_live_serve_answers_on_loopback_and_stops_cleanly(engine, tmp_path):
             sink.write(road(engine, i))
     grpc_port, web_port = free_port(), free_port()
     live = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "live", str(clip), "--fast", "--serve",
+        [sys.executable, "-m", "lanetrack", "live", str(clip), "--fast", "--serve",
          "--port", str(grpc_port), "--web-port", str(web_port)],
         cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )

@@ -8,14 +8,14 @@ import io
 import sys
 from pathlib import Path
 
-from app.commands import process
-from app.commands.common import (
+from . import process
+from .common import (
     add_config_options,
     add_input_argument,
     add_threads_option,
     config_from_args,
 )
-from app.errors import UserError
+from ..errors import UserError
 from lanetrack.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
 from lanetrack.outputs import write_text_output
 

@@ -6,7 +6,7 @@ import argparse
 import re
 from pathlib import Path
 
-from app.errors import UserError
+from ..errors import UserError
 from lanetrack.camera import calibrate, calibration_images
 from lanetrack.outputs import check_target, write_text_output
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from app.commands.common import add_config_options, config_from_args
+from .common import add_config_options, config_from_args
 from lanetrack.config import config_to_toml
 
 

@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from app.commands.common import add_config_options, config_from_args
-from app.errors import UserError
+from .common import add_config_options, config_from_args
+from ..errors import UserError
 from lanetrack.engine import run_video
 from lanetrack.evaluate import evaluate, format_report
 from lanetrack.outputs import write_text_output

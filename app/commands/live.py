@@ -8,8 +8,8 @@ from collections.abc import Iterable, Iterator
 from contextlib import ExitStack
 from typing import TypeVar
 
-from app.commands.common import add_config_options, add_input_argument, config_from_args
-from app.commands.rerun_options import add_rerun_options, keep_serving, open_rerun_sink
+from .common import add_config_options, add_input_argument, config_from_args
+from .rerun_options import add_rerun_options, keep_serving, open_rerun_sink
 from lanetrack.engine import LaneEngine
 from lanetrack.telemetry import frame_record
 from lanetrack.video import read_frames

@@ -10,8 +10,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from app.commands.common import add_config_options, add_input_argument, add_threads_option, config_from_args
-from app.commands.rerun_options import add_rerun_options, keep_serving, open_rerun_sink
+from .common import add_config_options, add_input_argument, add_threads_option, config_from_args
+from .rerun_options import add_rerun_options, keep_serving, open_rerun_sink
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine import LaneEngine
 from lanetrack.evaluate import tusimple_record

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from app.errors import UserError
+from ..errors import UserError
 from lanetrack.engine import LaneEngine
 from lanetrack.rerun_settings import (
     DEFAULT_GRPC_PORT,

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from app.commands.common import add_config_options, config_from_args
-from app.errors import UserError
+from .common import add_config_options, config_from_args
+from ..errors import UserError
 from lanetrack.synth import SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
 
 
