@@ -2,15 +2,21 @@
 
 The subcommands (and the library behind them) are imported when the parser is built, not with
 this module: a prepare worker process imports the main module again, and needs none of it.
+
+Signal policy (every command): SIGINT, SIGTERM and SIGHUP stop the run the same way, from the
+first line of `main` on (imports included): the sinks keep what they wrote as `NAME.partial.*`,
+one line says so, and the exit status is 128 + the signal (130, 143, 129).
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
+from lanetrack.signals import describe, exit_status, stop_on_signals
+
 EXIT_ERROR = 1
-EXIT_INTERRUPTED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,14 +33,42 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    with stop_on_signals():
+        name = "lanetrack"
+        try:
+            args = build_parser().parse_args(argv)
+            name = f"lanetrack {args.command}"
+            return _run(args, name)
+        except KeyboardInterrupt as exc:  # start-up, or a command without its own summary
+            _say(f"{name}: {describe(exc)}")
+            return exit_status(exc)
+        except BrokenPipeError:  # the reader of our output went away (`| head`)
+            return EXIT_ERROR
+
+
+def _run(args: argparse.Namespace, name: str) -> int:
     from .errors import USER_ERRORS
 
-    args = build_parser().parse_args(argv)
+    # the library's warnings (e.g. a killed run's leftovers removed) are lines like the errors
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"{name}: warning: %(message)s"))
+    library = logging.getLogger("lanetrack")
+    library.addHandler(handler)
     try:
         return int(args.run(args) or 0)
     except USER_ERRORS as exc:
-        print(f"lanetrack {args.command}: error: {exc}", file=sys.stderr)
+        _say(f"{name}: error: {exc}")
         return EXIT_ERROR
-    except KeyboardInterrupt:
-        print(f"lanetrack {args.command}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    finally:
+        library.removeHandler(handler)
+
+
+def _say(line: str) -> None:
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except OSError:
+        pass  # the terminal is gone (SIGHUP)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

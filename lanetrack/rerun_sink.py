@@ -28,7 +28,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from lanetrack.engine import STAGES, FrameResult, LaneEngine
-from lanetrack.outputs import WriteBehind, check_target, finish, temporary_path
+from lanetrack.outputs import OutputFile, WriteBehind
+from lanetrack.signals import finalizing
 from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M
 from lanetrack.rerun_settings import (
     DEFAULT_GRPC_PORT,
@@ -201,9 +202,8 @@ class RerunSink:
             raise ValueError("no Rerun output: give save, spawn, serve or connect")
         self.engine = engine
         self.save_path = Path(save) if save else None
-        if self.save_path:
-            check_target(self.save_path, overwrite)
-        self._tmp = temporary_path(self.save_path) if self.save_path else None
+        self._output = OutputFile(self.save_path, overwrite=overwrite) if self.save_path else None
+        self._tmp = self._output.tmp if self._output else None
         self.final_path: Path | None = None
         self.spawn, self.serve, self.connect = spawn, serve, connect
         self.port, self.web_port, self.memory_limit = port, web_port, memory_limit
@@ -229,8 +229,6 @@ class RerunSink:
         return sinks
 
     def __enter__(self) -> Self:
-        if self.save_path:
-            self.save_path.parent.mkdir(parents=True, exist_ok=True)
         rec = rr.RecordingStream(APPLICATION_ID)
         try:
             rec.set_sinks(*self._sinks())
@@ -243,8 +241,8 @@ class RerunSink:
             self._log_static()
         except BaseException as exc:  # nothing half-started stays behind: no stream, no temporary .rrd
             rec.disconnect()
-            if self._tmp:
-                self._tmp.unlink(missing_ok=True)
+            if self._output:
+                self._output.finish(type(exc), 0)
             if isinstance(exc, Exception):
                 raise RerunError(f"could not start the Rerun output: {exc}") from exc
             raise
@@ -348,14 +346,15 @@ class RerunSink:
         return _encoded_image(bilevel_png(mask), PNG)
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self._writer.close()
-        error = self._writer.error
-        if error is None:
-            self._flush_series()
-        self.recording.flush()
-        self.recording.disconnect()
-        failure = exc_type or (type(error) if error is not None else None)
-        if self.save_path:
-            self.final_path = finish(self._tmp, self.save_path, failure, self.frames_logged)
+        with finalizing():
+            self._writer.close()
+            error = self._writer.error
+            if error is None:
+                self._flush_series()
+            self.recording.flush()
+            self.recording.disconnect()
+            failure = exc_type or (type(error) if error is not None else None)
+            if self._output:
+                self.final_path = self._output.finish(failure, self.frames_logged)
         if error is not None and exc_type is None:
             raise RerunError(f"Rerun logging failed: {error}") from error

@@ -12,7 +12,8 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, Self
 
-from lanetrack.outputs import check_target, finish, temporary_path
+from lanetrack.outputs import OutputFile, write_error
+from lanetrack.signals import finalizing
 
 TELEMETRY_DECIMALS = 6
 
@@ -53,28 +54,41 @@ def dumps(record: dict[str, Any]) -> str:
 
 
 class TelemetryWriter:
-    """JSONL writer with the same temp-then-rename behaviour as the video sink."""
+    """JSONL writer with the same temp-then-rename behaviour as the video sink; its target is
+    claimed (checked and locked) when it is built."""
 
     def __init__(self, path: Path | str, *, overwrite: bool = False) -> None:
         self.path = Path(path)
-        check_target(self.path, overwrite)
-        self._tmp = temporary_path(self.path)
+        self._output = OutputFile(self.path, overwrite=overwrite)
         self._file = None
         self.records_written = 0
         self.final_path: Path | None = None
 
     def __enter__(self) -> Self:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self._tmp, "w", encoding="utf-8")
+        try:
+            self._file = open(self._output.tmp, "w", encoding="utf-8")
+        except OSError as exc:
+            self._output.release()
+            raise write_error(self.path, exc) from None
         return self
 
     def write(self, record: dict[str, Any]) -> None:
-        self._file.write(dumps(record) + "\n")
+        try:
+            self._file.write(dumps(record) + "\n")
+        except OSError as exc:
+            raise write_error(self.path, exc) from None
         self.records_written += 1
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self._file.close()
-        self.final_path = finish(self._tmp, self.path, exc_type, self.records_written)
+        with finalizing():
+            try:
+                self._file.close()
+            except OSError as error:  # the last buffered lines did not fit
+                self._output.finish(type(error), 0)
+                if exc_type is None:
+                    raise write_error(self.path, error) from None
+                return
+            self.final_path = self._output.finish(exc_type, self.records_written)
 
 
 def read_records(path: Path | str) -> list[dict[str, Any]]:

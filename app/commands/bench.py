@@ -17,7 +17,7 @@ from .common import (
 )
 from ..errors import UserError
 from lanetrack.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
-from lanetrack.outputs import write_text_output
+from lanetrack.outputs import check_target, write_text_output
 
 
 def add_parser(subparsers) -> None:
@@ -62,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
         if value < 1:
             raise UserError(f"{option} must be at least 1, got {value}")
     config = config_from_args(args)
+    if args.json:
+        check_target(args.json, overwrite=True)  # before minutes of benchmarking, not after
     print(f"benchmarking {args.input}: up to {args.frames} frames x {args.repeat} repeats"
           + (", then end to end" if args.end_to_end else "") + (", then Rerun logging" if args.rerun else ""),
           file=sys.stderr)

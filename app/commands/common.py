@@ -26,7 +26,8 @@ def config_from_args(args: argparse.Namespace, extra: list[str] | None = None) -
     return load_config(args.config, [*args.overrides, *(extra or [])])
 
 
-def _thread_count(text: str) -> int:
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number of at least 1 (a count of frames, cores, repeats)."""
     try:
         value = int(text)
     except ValueError:
@@ -38,6 +39,6 @@ def _thread_count(text: str) -> int:
 
 def add_threads_option(parser: argparse.ArgumentParser, *, default: int | None = None, why: str = "") -> None:
     shown = "the usable cores" if default is None else str(default)
-    parser.add_argument("--threads", type=_thread_count, default=default, metavar="N",
+    parser.add_argument("--threads", type=positive_int, default=default, metavar="N",
                         help=f"cores the pipeline runs on: this thread tracks and draws, N-1 worker"
                              f" processes prepare frames (default {shown}{why}; 1 runs one frame at a time)")

@@ -10,7 +10,7 @@ from .common import add_config_options, config_from_args
 from ..errors import UserError
 from lanetrack.engine import run_video
 from lanetrack.evaluate import evaluate, format_report
-from lanetrack.outputs import write_text_output
+from lanetrack.outputs import check_target, write_text_output
 from lanetrack.telemetry import iter_records, read_records
 
 
@@ -37,6 +37,8 @@ def _records(path: Path) -> list[dict]:
 def run(args: argparse.Namespace) -> int:
     if (args.video is None) == (args.telemetry is None):
         raise UserError("give either a VIDEO to track or --telemetry FILE (not both)")
+    if args.json is not None:
+        check_target(args.json, overwrite=True)
     truth = _records(args.truth)
     if not truth:
         raise UserError(f"{args.truth}: no records")

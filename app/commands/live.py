@@ -8,9 +8,10 @@ from collections.abc import Iterable, Iterator
 from contextlib import ExitStack
 from typing import TypeVar
 
-from .common import add_config_options, add_input_argument, config_from_args
+from .common import add_config_options, add_input_argument, config_from_args, positive_int
 from .rerun_options import add_rerun_options, keep_serving, open_rerun_sink
 from lanetrack.engine import LaneEngine
+from lanetrack.outputs import check_distinct
 from lanetrack.telemetry import frame_record
 from lanetrack.video import read_frames
 
@@ -26,7 +27,7 @@ def add_parser(subparsers) -> None:
     add_input_argument(parser)
     add_config_options(parser)
     parser.add_argument("--fast", action="store_true", help="as fast as possible, not at the video's frame rate")
-    parser.add_argument("--frames", type=int, default=None, help="play only the first N frames")
+    parser.add_argument("--frames", type=positive_int, default=None, metavar="N", help="play only the first N frames")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --save file")
     add_rerun_options(parser)
     parser.set_defaults(run=run)
@@ -46,6 +47,7 @@ def paced(items: Iterable[T], fps: float) -> Iterator[T]:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    check_distinct({"--save": args.save}, {"the input": args.input})
     info, frames = read_frames(args.input, limit=args.frames)
     engine = LaneEngine(config, info)
     started = time.perf_counter()

@@ -10,11 +10,19 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .common import add_config_options, add_input_argument, add_threads_option, config_from_args
+from .common import (
+    add_config_options,
+    add_input_argument,
+    add_threads_option,
+    config_from_args,
+    positive_int,
+)
 from .rerun_options import add_rerun_options, keep_serving, open_rerun_sink
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine import LaneEngine
 from lanetrack.evaluate import tusimple_record
+from lanetrack.outputs import check_distinct
+from lanetrack.signals import describe, exit_status
 from lanetrack.telemetry import TelemetryWriter, frame_record
 from lanetrack.video import VideoSink, read_frames
 
@@ -40,7 +48,8 @@ def add_parser(subparsers) -> None:
                         help="raw per-frame detector: no Kalman filter, look-ahead or sanity checks")
     parser.add_argument("--preset", choices=PRESETS, default=None, help="x264 preset (default from config)")
     parser.add_argument("--crf", type=int, default=None, help="x264 quality, 0-51 (default from config)")
-    parser.add_argument("--frames", type=int, default=None, help="process only the first N frames")
+    parser.add_argument("--frames", type=positive_int, default=None, metavar="N",
+                        help="process only the first N frames")
     parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_threads_option(parser, default=PROCESS_THREADS, why=": the encoder keeps the cores busy")
@@ -60,6 +69,8 @@ def effective_config(args: argparse.Namespace) -> LanetrackConfig:
 def run(args: argparse.Namespace) -> int:
     config = effective_config(args)
     output = args.output or config.output.directory / f"{args.input.stem}_lanes.mp4"
+    check_distinct({"-o": output, "--telemetry": args.telemetry, "--tusimple": args.tusimple, "--save": args.save},
+                   {"the input": args.input})
     info, frames = read_frames(args.input, limit=args.frames)
     engine = LaneEngine(config, info, threads=args.threads)
     total = info.frame_count if args.frames is None else min(args.frames, info.frame_count or args.frames)
@@ -71,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     telemetry = TelemetryWriter(args.telemetry, overwrite=args.overwrite) if args.telemetry else None
     tusimple = TelemetryWriter(args.tusimple, overwrite=args.overwrite) if args.tusimple else None
     started = time.perf_counter()
+    rerun = None
     try:
         with ExitStack() as streaming:
             rerun = streaming.enter_context(open_rerun_sink(args, engine) or nullcontext())
@@ -100,14 +112,17 @@ def run(args: argparse.Namespace) -> int:
             wall = time.perf_counter() - started
             if rerun is not None:
                 keep_serving(rerun)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         # the sinks have seen the interrupt: each kept what it had under a .partial name
-        where = sink.final_path or "nothing"
-        print(f"interrupted: {sink.frames_written} frames written to {where}", file=sys.stderr)
-        return 130
+        kept = [str(w.final_path) for w in (sink, telemetry, tusimple, rerun) if w is not None and w.final_path]
+        where = f"{sink.frames_written} frames kept in {', '.join(kept)}" if kept else "nothing written"
+        print(f"lanetrack process: {describe(exc)}: {where}", file=sys.stderr)
+        return exit_status(exc)
     print(f"{processed} frames, lanes found on {detected} ({100 * detected / max(processed, 1):.1f}%),"
           f" {processed / wall:.1f} FPS end-to-end, {work_ms / max(processed, 1):.1f} ms of pipeline work"
           " a frame")
+    if (loss := frames.loss_report()) is not None:
+        print(f"lanetrack process: warning: {loss}", file=sys.stderr)
     written = [sink.final_path] + [w.final_path for w in (telemetry, tusimple, rerun) if w is not None]
     print("wrote " + ", ".join(str(path) for path in written))
     return 0

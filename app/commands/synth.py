@@ -9,6 +9,7 @@ from pydantic import ValidationError
 
 from .common import add_config_options, config_from_args
 from ..errors import UserError
+from lanetrack.outputs import check_distinct
 from lanetrack.synth import SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
 
 
@@ -49,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     video = args.output or config.output.directory / f"{args.scenario}.mp4"
     truth = args.truth or video.with_name(f"{video.stem}.truth.jsonl")
+    check_distinct({"-o": video, "--truth": truth}, {})
     summary = render_clip(scene, config, video, truth, overwrite=args.overwrite)
     rate = summary.frames / scene.fps / summary.seconds
     print(f"wrote {summary.video} and {summary.truth}: {summary.frames} frames in {summary.seconds:.1f} s"
