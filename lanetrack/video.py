@@ -2,26 +2,44 @@
 H.264 MP4 sink that writes to a temporary file and only takes the final name when complete.
 
 Decoding and encoding run in ffmpeg subprocesses; a thread on each side keeps the pipes full
-while the Python side processes a frame, so the three overlap.
+while the Python side processes a frame, so the three overlap. Both run in their own session, so
+a Ctrl+C in the terminal reaches only lanetrack, which stops them itself: the decoder is killed,
+the encoder is given the end of its input, so a partial video is finished (playable).
+
+ffmpeg's own messages are kept, not printed: a video that cannot be read or written fails with
+ffmpeg's reason line (`moov atom not found`, `No space left on device`), and the reader counts
+the decoder's errors and the frames it decoded, so a damaged input can be reported
+(`FrameReader.loss_report`). x264's 4:2:0 needs even sizes: an odd-sized video (1281x721) is
+encoded padded by one black column or row (1282x722), its pixels unmoved.
 """
 
 from __future__ import annotations
 
 import queue
+import re
+import subprocess
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Self
+from typing import IO, Self
 
 import imageio_ffmpeg
 import numpy as np
 
-from lanetrack.outputs import WriteBehind, check_target, finish, temporary_path
+from lanetrack.outputs import OutputFile, WriteBehind, check_target
+from lanetrack.signals import finalizing
 
 READ_AHEAD_FRAMES = 8
 WRITE_BEHIND_FRAMES = 8
+ENCODER_FINISH_TIMEOUT_S = 60.0  # a healthy encoder finishes its last frames in seconds
+LOST_FRAMES_TOLERANCE = 1  # the container's count is duration x fps, rounded: off by one is not a loss
+H264_CONTAINERS = (".mp4", ".m4v", ".mov", ".mkv")
+PAD_TO_EVEN = "pad=ceil(iw/2)*2:ceil(ih/2)*2"
 _END = object()
+# a line of ffmpeg's log with `-loglevel level+...`: "[h264 @ 0x55..] [error] text"
+_LOG_LINE = re.compile(r"((?:\[[^\]]*\] )*)\[(trace|debug|verbose|info|warning|error|fatal|panic)\] (.*)")
+_ERROR_LEVELS = ("error", "fatal", "panic")
 
 
 class VideoError(RuntimeError):
@@ -55,71 +73,260 @@ def _check_readable(path: Path) -> None:
         raise VideoError(f"input is empty (0 bytes): {path}")
 
 
-def _open(path: Path) -> tuple[Iterator[bytes], VideoInfo]:
-    _check_readable(path)
-    reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="bgr24")
-    try:
-        meta = next(reader)
-    except (OSError, RuntimeError, StopIteration) as exc:
-        reader.close()
-        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else "no video stream"
-        raise VideoError(f"cannot read video {path}: {reason}") from None
-    width, height = (int(v) for v in meta["size"])
-    fps = float(meta.get("fps") or 0) or 25.0
-    duration = meta.get("duration")
-    count = round(float(duration) * fps) if duration else None
-    return reader, VideoInfo(width, height, fps, count)
+def _without_context(prefix: str) -> str:
+    """`h264` from a log line's "[h264 @ 0x55..] " prefix (the innermost component named)."""
+    names = re.findall(r"\[(?:[a-z]+:)?([^\]@/#]+)[^\]]*\]", prefix)
+    return names[-1].strip() if names else ""
+
+
+class _DecoderLog:
+    """Reads a decoder's log on a thread: the header up to the output stream (what the video
+    is), then the number of error lines and the first one."""
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self.header: list[str] = []
+        self.errors = 0
+        self.first_error: str | None = None
+        self.header_done = threading.Event()
+        self._output_section = False
+        self._thread = threading.Thread(target=self._read, args=(stream,), name="lanetrack-decode-log", daemon=True)
+        self._thread.start()
+
+    def _read(self, stream: IO[bytes]) -> None:
+        try:
+            for raw in stream:
+                self._line(raw.decode(errors="replace").rstrip())
+        finally:
+            stream.close()
+            self.header_done.set()
+
+    def _line(self, line: str) -> None:
+        match = _LOG_LINE.fullmatch(line)
+        if match is None:
+            return
+        prefix, level, text = match.groups()
+        if level in _ERROR_LEVELS:
+            self.errors += 1
+            if self.first_error is None:
+                component = _without_context(prefix)
+                self.first_error = f"{component}: {text}" if component else text
+        elif not prefix and not self.header_done.is_set():
+            self.header.append(text)
+            self._output_section |= text.startswith("Output #")
+            if self._output_section and " Video: " in text:
+                self.header_done.set()
+
+    def join(self) -> None:
+        self._thread.join()
+
+
+def _info_from_header(path: Path, header: list[str], log: _DecoderLog) -> VideoInfo:
+    split = next((i for i, line in enumerate(header) if line.startswith("Output #")), len(header))
+    inputs = [line for line in header[:split] if line.lstrip().startswith("Stream #") and " Video: " in line]
+    outputs = [line for line in header[split:] if " Video: " in line]
+    if not inputs or not outputs:
+        if not inputs and any(" Audio: " in line for line in header[:split]):
+            raise VideoError(f"{path} has no video stream (audio only)")
+        reason = log.first_error or "no video stream"
+        if "moov atom not found" in reason:
+            reason = "the file is unfinished or truncated (no index: moov atom not found)"
+        raise VideoError(f"cannot read video {path}: {reason}")
+    size = re.search(r" (\d+)x(\d+)[, ]", outputs[0])
+    rate = re.search(r" (\d+(?:\.\d+)?) fps", inputs[0]) or re.search(r" (\d+(?:\.\d+)?)k? tbr", inputs[0])
+    fps = float(rate[1]) if rate else 0.0
+    fps = fps or 25.0
+    duration = next((re.search(r"Duration: (\d+):(\d+):(\d+(?:\.\d+)?)", line) for line in header
+                     if "Duration: " in line), None)
+    count = None
+    if duration:
+        seconds = int(duration[1]) * 3600 + int(duration[2]) * 60 + float(duration[3])
+        count = round(seconds * fps) if seconds > 0 else None
+    return VideoInfo(int(size[1]), int(size[2]), fps, count)
+
+
+class FrameReader(Iterator[np.ndarray]):
+    """Read-only BGR frames (H, W, 3) uint8 of a video file, decoded by ffmpeg ahead of use.
+
+    A background thread decodes up to READ_AHEAD_FRAMES ahead. `close()` (or leaving a `for` loop
+    over it early, then dropping it) stops the thread and ffmpeg. After the last frame,
+    `loss_report()` says whether the input lost frames or had decoder errors.
+    """
+
+    def __init__(self, path: Path | str, limit: int | None = None) -> None:
+        self.path = Path(path)
+        _check_readable(self.path)
+        self.limit = limit
+        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-nostats",
+                   "-loglevel", "level+info", "-i", str(self.path),
+                   *(["-frames:v", str(limit)] if limit is not None else []),
+                   "-f", "rawvideo", "-pix_fmt", "bgr24", "-vcodec", "rawvideo", "-"]
+        self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                         stderr=subprocess.PIPE, start_new_session=True)
+        self._log = _DecoderLog(self._process.stderr)
+        self._log.header_done.wait()
+        try:
+            self.info = _info_from_header(self.path, self._log.header, self._log)
+        except VideoError:
+            self._stop()
+            raise
+        self.decoded = 0
+        self.finished = False  # every frame was read (not stopped early)
+        self._frames: queue.Queue = queue.Queue(maxsize=READ_AHEAD_FRAMES)
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._decode, name="lanetrack-decode", daemon=True)
+        self._thread.start()
+
+    def _decode(self) -> None:
+        shape = (self.info.height, self.info.width, 3)
+        size = shape[0] * shape[1] * 3
+        try:
+            while not self._stopping.is_set():
+                raw = self._process.stdout.read(size)
+                if len(raw) < size:
+                    break
+                self._frames.put(np.frombuffer(raw, np.uint8).reshape(shape))
+        except Exception as exc:  # noqa: BLE001 - handed to the consumer
+            self._frames.put(exc)
+        finally:
+            self._frames.put(_END)
+
+    def __next__(self) -> np.ndarray:
+        if self.finished or self._stopping.is_set():
+            raise StopIteration
+        item = self._frames.get()
+        if item is _END:
+            self._finish()
+            raise StopIteration
+        if isinstance(item, Exception):
+            self.close()
+            raise VideoError(f"decoding {self.path} failed: {item}") from None
+        self.decoded += 1
+        return item
+
+    def _finish(self) -> None:
+        self.finished = True
+        self._process.wait()
+        self._log.join()
+        self._thread.join()
+        if self.decoded == 0 and self.limit != 0:
+            reason = f": {self._log.first_error}" if self._log.first_error else ""
+            raise VideoError(f"{self.path} has no frame that can be decoded{reason}")
+
+    def expected_frames(self) -> int | None:
+        """How many frames the container lists (up to the limit)."""
+        count = self.info.frame_count
+        if count is None or self.limit is None:
+            return count
+        return min(count, self.limit)
+
+    def loss_report(self) -> str | None:
+        """After the last frame: frames missing against the container's count and the decoder's
+        errors, in a line, or None for a clean read."""
+        if not self.finished:
+            return None
+        parts = []
+        expected = self.expected_frames()
+        if expected is not None and self.decoded < expected - LOST_FRAMES_TOLERANCE:
+            parts.append(f"decoded {self.decoded} of the {expected} frames its container lists"
+                         " (truncated or damaged?)")
+        if self._log.errors:
+            parts.append(f"{self._log.errors} decoder error{'s' * (self._log.errors > 1)},"
+                         f" the first: {self._log.first_error}")
+        return f"{self.path}: " + "; ".join(parts) if parts else None
+
+    def close(self) -> None:
+        """Stop decoding (safe to call twice); ffmpeg is killed, it has nothing to save."""
+        if self._stopping.is_set():
+            return
+        self._stopping.set()
+        self._stop()
+        while self._thread.is_alive():
+            try:
+                self._frames.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        self._thread.join()
+
+    def _stop(self) -> None:
+        if self._process.poll() is None:
+            self._process.kill()
+        self._process.wait()
+        self._process.stdout.close()
+        self._log.join()
+
+    def __del__(self) -> None:
+        if getattr(self, "_thread", None) is not None:
+            self.close()
 
 
 def probe(path: Path | str) -> VideoInfo:
     """Size, frame rate and estimated frame count of a video file."""
-    reader, info = _open(Path(path))
+    reader = FrameReader(path, limit=0)
     reader.close()
-    return info
+    return reader.info
 
 
-def read_frames(path: Path | str, limit: int | None = None) -> tuple[VideoInfo, Iterator[np.ndarray]]:
-    """Open a video; return its info and a generator of read-only BGR frames (H, W, 3) uint8.
+def read_frames(path: Path | str, limit: int | None = None) -> tuple[VideoInfo, FrameReader]:
+    """Open a video; return its info and a `FrameReader` of its frames (the first `limit`)."""
+    reader = FrameReader(path, limit)
+    return reader.info, reader
 
-    A background thread decodes up to READ_AHEAD_FRAMES ahead. Closing the generator (or
-    leaving a `for` loop early) stops the thread and the ffmpeg process.
-    """
-    reader, info = _open(Path(path))
-    shape = (info.height, info.width, 3)
-    frames: queue.Queue = queue.Queue(maxsize=READ_AHEAD_FRAMES)
-    stop = threading.Event()
 
-    def decode() -> None:
+class _Encoder:
+    """An ffmpeg x264 process fed raw BGR frames on its stdin; its log is kept for the reason
+    of a failure."""
+
+    def __init__(self, target: Path, info: VideoInfo, codec: str, preset: str, crf: int, *, name: Path) -> None:
+        self.name = name  # what messages call the file (the final name, not the temporary one)
+        pad = ["-vf", PAD_TO_EVEN] if info.width % 2 or info.height % 2 else []
+        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "error", "-y",
+                   "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{info.width}x{info.height}",
+                   "-pix_fmt", "bgr24", "-r", f"{info.fps}", "-i", "-", "-an", "-vcodec", codec,
+                   "-pix_fmt", "yuv420p", *pad, "-preset", preset, "-crf", str(crf), str(target)]
+        self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                         stderr=subprocess.PIPE, start_new_session=True)
+        self._log: list[str] = []
+        self._log_thread = threading.Thread(target=self._read_log, name="lanetrack-encode-log", daemon=True)
+        self._log_thread.start()
+
+    def _read_log(self) -> None:
+        for raw in self._process.stderr:
+            if len(self._log) < 100:
+                self._log.append(raw.decode(errors="replace").strip())
+        self._process.stderr.close()
+
+    def send(self, frame: np.ndarray) -> None:
+        self._process.stdin.write(frame.data)
+
+    def finish(self) -> None:
+        """End the input and wait for the file to be finished; VideoError with ffmpeg's reason."""
         try:
-            for index, raw in enumerate(reader):
-                if stop.is_set() or (limit is not None and index >= limit):
-                    break
-                frames.put(np.frombuffer(raw, np.uint8).reshape(shape))
-        except Exception as exc:  # noqa: BLE001 - handed to the consumer below
-            frames.put(exc)
-        finally:
-            reader.close()
-            frames.put(_END)
+            self._process.stdin.close()
+        except OSError:
+            pass  # it had already stopped reading: the reason is in its log
+        if self._wait() != 0:
+            raise VideoError(f"encoding {self.name} failed: {self.reason()}")
 
-    thread = threading.Thread(target=decode, name="lanetrack-decode", daemon=True)
-    thread.start()
+    def failure(self) -> str:
+        """Why the encoder stopped, once it has (its stdin broke)."""
+        self._wait()
+        return self.reason()
 
-    def generate() -> Iterator[np.ndarray]:
+    def _wait(self) -> int:
         try:
-            while (item := frames.get()) is not _END:
-                if isinstance(item, Exception):
-                    raise VideoError(f"decoding {path} failed: {item}") from None
-                yield item
-        finally:
-            stop.set()
-            while thread.is_alive():
-                try:
-                    frames.get(timeout=0.05)
-                except queue.Empty:
-                    pass
-            thread.join()
+            self._process.wait(timeout=ENCODER_FINISH_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+        self._log_thread.join()
+        return self._process.returncode
 
-    return info, generate()
+    def reason(self) -> str:
+        """ffmpeg's first message without its "[libx264 @ 0x55..]" prefix."""
+        lines = [line for line in self._log if line]
+        if not lines:
+            return f"ffmpeg stopped with status {self._process.returncode}"
+        return re.sub(r"^(\[[^\]]*\] )+", "", lines[0])
 
 
 class VideoSink:
@@ -133,39 +340,48 @@ class VideoSink:
     def __init__(self, path: Path | str, info: VideoInfo, *, codec: str = "libx264",
                  preset: str = "veryfast", crf: int = 23, overwrite: bool = False) -> None:
         self.path = Path(path)
-        check_target(self.path, overwrite)
+        check_target(self.path, overwrite)  # a folder or a read-only place is said before the extension
+        if self.path.suffix.lower() not in H264_CONTAINERS:
+            raise VideoError(f"cannot write H.264 video to {self.path}: use one of {', '.join(H264_CONTAINERS)}")
+        self._output = OutputFile(self.path, overwrite=overwrite)
         self.info = info
         self.codec, self.preset, self.crf = codec, preset, crf
         self.frames_written = 0
         self.final_path: Path | None = None
-        self._tmp = temporary_path(self.path)
         self._encoder: WriteBehind | None = None
+        self._ffmpeg: _Encoder | None = None
 
     def __enter__(self) -> Self:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        writer = imageio_ffmpeg.write_frames(
-            str(self._tmp), self.info.size, fps=self.info.fps, codec=self.codec, quality=None,
-            pix_fmt_in="bgr24", macro_block_size=1, ffmpeg_log_level="error",
-            output_params=["-preset", self.preset, "-crf", str(self.crf)],
-        )
-        writer.send(None)
-        self._encoder = WriteBehind(writer.send, name="lanetrack-encode", maxsize=WRITE_BEHIND_FRAMES,
-                                    finish=writer.close)
+        try:
+            self._ffmpeg = _Encoder(self._output.tmp, self.info, self.codec, self.preset, self.crf, name=self.path)
+        except OSError as exc:
+            self._output.release()
+            raise VideoError(f"cannot start the encoder for {self.path}: {exc}") from None
+        self._encoder = WriteBehind(self._ffmpeg.send, name="lanetrack-encode", maxsize=WRITE_BEHIND_FRAMES,
+                                    finish=self._ffmpeg.finish)
         return self
 
     def write(self, frame: np.ndarray) -> None:
         """Queue one BGR frame of the sink's size for encoding."""
         if self._encoder.error is not None:
-            raise VideoError(f"encoding {self.path} failed: {self._encoder.error}")
+            raise self._failure()
         if frame.shape != (self.info.height, self.info.width, 3):
             raise ValueError(f"frame shape {frame.shape} does not match {self.info.width}x{self.info.height}")
         self._encoder.put(np.ascontiguousarray(frame))
         self.frames_written += 1
 
-    def __exit__(self, exc_type, exc, tb) -> None:
-        self._encoder.close()
+    def _failure(self) -> VideoError:
+        """The encoder's failure in ffmpeg's words (a broken pipe only says that ffmpeg stopped)."""
         error = self._encoder.error
-        failed = exc_type or (VideoError if error is not None else None)
-        self.final_path = finish(self._tmp, self.path, failed, self.frames_written)
+        if isinstance(error, VideoError):
+            return error
+        return VideoError(f"encoding {self.path} failed: {self._ffmpeg.failure()}")
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        with finalizing():
+            self._encoder.close()
+            error = self._encoder.error
+            failed = exc_type or (VideoError if error is not None else None)
+            self.final_path = self._output.finish(failed, self.frames_written)
         if exc_type is None and error is not None:
-            raise VideoError(f"encoding {self.path} failed: {error}")
+            raise self._failure()
