@@ -1,7 +1,8 @@
 """Benchmark harness behind `lanetrack bench`: how fast the pipeline runs here, and what the codec allows.
 
 Frames are decoded into (shared) memory first, so the processing figures hold nothing but the
-pipeline; each repeat runs one engine, reset, over all of them (tracking and overlay included). The optional
+pipeline; each repeat runs one parallel runner, reset, over all of them through the run loop
+(tracking and overlay included, no sinks). The optional
 end-to-end figures time, in the same run, decoding alone, a decode-to-encode copy with no
 processing and `lanetrack process` itself: ratios taken in one run survive the drift of absolute
 times on a shared machine, absolute numbers do not.
@@ -29,8 +30,11 @@ import imageio_ffmpeg
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine import STAGES, FrameResult, LaneEngine, usable_cores
-from lanetrack.telemetry import frame_record
+from lanetrack.loop import results, run
+from lanetrack.overlay import LaneAnnotator
+from lanetrack.pipeline import STAGES, FrameResult, Pipeline
+from lanetrack.runner import ParallelRunner, usable_cores
+from lanetrack.sources import frames_in_memory
 from lanetrack.video import VideoError, VideoInfo, VideoSink, read_frames
 from lanetrack.workers import SharedFrames, proc_memory_mb
 
@@ -79,7 +83,7 @@ class Machine:
     cpu: str
     cores: int | None
     usable_cores: int
-    opencv_threads: int  # OpenCV's own default; an overlapped engine runs it at 1 meanwhile
+    opencv_threads: int  # OpenCV's own default; a parallel runner sets it to 1 meanwhile
     python: str
     platform: str
     opencv: str
@@ -131,11 +135,11 @@ class BenchResult:
     height: int
     frames: int
     repeat: int
-    setup_ms: float  # time to build the engine (camera maps, tracker) and start its workers; not in the FPS
-    threads: int  # cores the engine ran on: this thread, plus threads - 1 prepare worker processes
+    setup_ms: float  # time to build the pipeline (camera maps, tracker) and start the workers; not in the FPS
+    threads: int  # cores the runner ran on: this thread, plus threads - 1 prepare worker processes
     stages: dict[str, StageStats]
     frame: StageStats  # the sum of the stages, per frame: one frame's latency
-    seconds_per_repeat: tuple[float, ...]  # wall time of the engine over all frames, per repeat
+    seconds_per_repeat: tuple[float, ...]  # wall time of the run over all frames, per repeat
     fps_per_repeat: tuple[float, ...]  # frames / seconds_per_repeat
     fps: float  # median of fps_per_repeat: the processing-only figure
     latency_fps: float  # 1000 / mean frame latency: what one frame at a time, no overlap, would give
@@ -237,7 +241,7 @@ def machine_info(jpeg_ms_before: float, jpeg_ms_after: float, steal: float | Non
 
 def decode_shared(path: Path | str, *, limit: int) -> tuple[VideoInfo, SharedFrames]:
     """The first `limit` frames of a video, in memory (so processing is timed without the decoder):
-    shared memory, where the engine's prepare workers read them without a copy."""
+    shared memory, where a runner's prepare workers read them without a copy."""
     info, frames = read_frames(path, limit=limit)
     try:
         shared = SharedFrames(frames, (info.height, info.width, 3), limit)
@@ -270,9 +274,10 @@ def memory_trend_mb(after_repeat: list[float]) -> float | None:
 
 def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int = DEFAULT_FRAMES,
                        repeat: int = DEFAULT_REPEAT, threads: int | None = None) -> BenchResult:
-    """Run the whole per-frame pipeline (`LaneEngine.run`, as `process` does) `repeat` times over
-    the first `frames` frames of `path`, decoded into (shared) memory first. One engine serves
-    all repeats, reset before each, so its prepare workers start once, outside the timing."""
+    """Run the whole per-frame work (the run loop's results with their drawing, as `process`
+    computes them) `repeat` times over the first `frames` frames of `path`, decoded into (shared)
+    memory first. One runner serves all repeats, reset before each, so its prepare workers start
+    once, outside the timing."""
     clock = time.perf_counter
     info, shared = decode_shared(path, limit=frames)
     with shared:
@@ -283,17 +288,20 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         wall_s, after_repeat, timings = [], [], []
         loop_cpu_s = workers_peak_mb = 0.0
         started = clock()
-        with LaneEngine(config, info, threads=threads) as engine:
+        pipeline = Pipeline(config, info)
+        annotator = LaneAnnotator(config, pipeline.birdseye)
+        with ParallelRunner(pipeline, threads, shared=shared) as runner:
             setup_s = clock() - started
             for _ in range(repeat):
-                engine.reset()
-                looping, cpu_before = clock(), cpu_s() + _workers_cpu_s(engine)
-                rows = [_stage_ms(result) for result in engine.run(shared)]
+                runner.reset()
+                annotator.reset()
+                looping, cpu_before = clock(), cpu_s() + _workers_cpu_s(runner)
+                rows = [_stage_ms(result) for result in results(frames_in_memory(shared, info.fps), runner, annotator)]
                 wall_s.append(clock() - looping)
-                loop_cpu_s += cpu_s() + _workers_cpu_s(engine) - cpu_before
+                loop_cpu_s += cpu_s() + _workers_cpu_s(runner) - cpu_before
                 timings += rows
                 gc.collect()
-                own, workers = rss_mb(), _workers_private_mb(engine)
+                own, workers = rss_mb(), _workers_private_mb(runner)
                 after_repeat.append(None if own is None else own + workers)
                 workers_peak_mb = max(workers_peak_mb, workers)
             peak_mb = peak_rss_mb() + workers_peak_mb
@@ -306,7 +314,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     known = [mb for mb in after_repeat if mb is not None]
     return BenchResult(
         input=str(path), config=config.name, width=info.width, height=info.height,
-        frames=count, repeat=repeat, threads=engine.threads,
+        frames=count, repeat=repeat, threads=runner.threads,
         setup_ms=setup_s * 1e3,
         stages={stage: _stats(per_stage[:, column], total) for column, stage in enumerate(STAGES)},
         frame=_stats(per_frame, total),
@@ -321,12 +329,12 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     )
 
 
-def _workers_cpu_s(engine: LaneEngine) -> float:
-    return sum(usage.cpu_s for usage in engine.worker_usage())
+def _workers_cpu_s(runner: ParallelRunner) -> float:
+    return sum(usage.cpu_s for usage in runner.worker_usage())
 
 
-def _workers_private_mb(engine: LaneEngine) -> float:
-    return sum(usage.private_mb or 0.0 for usage in engine.worker_usage())
+def _workers_private_mb(runner: ParallelRunner) -> float:
+    return sum(usage.private_mb or 0.0 for usage in runner.worker_usage())
 
 
 def _decode_only(path: Path | str, limit: int | None) -> None:
@@ -381,12 +389,13 @@ def measure_rerun(path: Path | str, config: LanetrackConfig, *, frames: int) -> 
     from lanetrack.rerun_sink import RerunSink  # the only module that imports rerun; optional here
 
     info, shared = decode_shared(path, limit=frames)
-    engine = LaneEngine(config, info)
+    pipeline = Pipeline(config, info)
+    annotator = LaneAnnotator(config, pipeline.birdseye)
     with shared, tempfile.TemporaryDirectory(prefix="lanetrack-bench-") as scratch:
         target = Path(scratch, "bench.rrd")
-        with RerunSink(engine, save=target) as sink:
-            for result in engine.run(shared):
-                sink.log(result, frame_record(result))
+        sink = RerunSink(config, annotator, save=target)
+        with ParallelRunner(pipeline, shared=shared) as runner:
+            run(frames_in_memory(shared, info.fps), runner, [sink], annotator=annotator)
         size = target.stat().st_size
     cpu = np.asarray(sink.log_cpu_ms)
     return RerunCost(frames=len(cpu), cpu_median_ms=float(np.median(cpu)),
@@ -421,7 +430,7 @@ def format_table(result: BenchResult) -> str:
     libraries = ", ".join(f"{name} {version or 'missing'}" for name, version in m.libraries.items())
     lines = [
         f"lanetrack bench: {result.input} ({result.width}x{result.height}, config {result.config})",
-        (f"  {result.frames} frames in shared memory x {result.repeat} repeats, one engine reset before each"
+        (f"  {result.frames} frames in shared memory x {result.repeat} repeats, one runner reset before each"
          f" (setup {result.setup_ms:.0f} ms with its workers, not timed)"),
         f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {m.opencv_threads} threads",
         f"  python {m.python}, opencv {m.opencv}, ffmpeg {m.ffmpeg}, {libraries}",

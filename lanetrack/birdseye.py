@@ -209,6 +209,16 @@ def curves_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURV
     return points
 
 
+def boundary_curves(birdseye: Birdseye, left: np.ndarray, right: np.ndarray,
+                    canvas: str) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right boundary polylines in `canvas` ("input" or "undistorted") pixels, both
+    projected in one call."""
+    points = curves_in_canvas(birdseye, np.array([left, right]))
+    project = birdseye.canvas_to_input if canvas == "input" else birdseye.canvas_to_undistorted
+    left_pts, right_pts = project(points.reshape(-1, 2)).reshape(2, -1, 2)
+    return left_pts, right_pts
+
+
 def x_at_rows(polyline: np.ndarray, rows: np.ndarray) -> list[float | None]:
     """x of a polyline (y increasing) at the given rows; None outside its y range."""
     y, x = polyline[:, 1], polyline[:, 0]

@@ -1,4 +1,5 @@
-"""Drawing: the lane area reprojected onto the frame, a HUD, and a bird's-eye mini-map.
+"""Drawing: the lane area reprojected onto the frame, a HUD, and a bird's-eye mini-map, put
+together by `LaneAnnotator` (supervision style: `annotate(frame, result) -> image`).
 
 The lane polygon is built in the bird's-eye canvas and its points are projected back (inverse
 homography, then the lens model when drawing on the input frame); only the polygon's extent is
@@ -8,14 +9,18 @@ blended (band by band), so the cost does not grow with the frame size.
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-from lanetrack.birdseye import Birdseye, curves_in_canvas
-from lanetrack.config import OverlayConfig
+from lanetrack.birdseye import Birdseye, boundary_curves, curves_in_canvas
+from lanetrack.config import LanetrackConfig, OverlayConfig
 from lanetrack.line import LaneEstimate
 from lanetrack.search import SearchResult, Side, Window
+
+if TYPE_CHECKING:
+    from lanetrack.pipeline import FrameResult
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 HUD_SCALE = 0.8
@@ -33,16 +38,6 @@ LEFT_COLOR, RIGHT_COLOR = (255, 80, 0), (0, 80, 255)  # BGR: blue left, red righ
 WINDOW_COLOR, BAND_COLOR, FIT_COLOR = (0, 255, 0), (0, 120, 0), (0, 255, 255)
 HISTORY_COLOR = (0, 110, 110)  # recent filtered fits, dim, under the current one
 STATUS_COLORS = {"predicted": (0, 200, 255), "none": (0, 0, 255)}
-
-
-def boundary_curves(birdseye: Birdseye, left: np.ndarray, right: np.ndarray,
-                    canvas: str) -> tuple[np.ndarray, np.ndarray]:
-    """Left and right boundary polylines in `canvas` ("input" or "undistorted") pixels, both
-    projected in one call."""
-    points = curves_in_canvas(birdseye, np.array([left, right]))
-    project = birdseye.canvas_to_input if canvas == "input" else birdseye.canvas_to_undistorted
-    left_pts, right_pts = project(points.reshape(-1, 2)).reshape(2, -1, 2)
-    return left_pts, right_pts
 
 
 @lru_cache(maxsize=4)
@@ -246,3 +241,45 @@ def place_minimap(image: np.ndarray, view: np.ndarray) -> None:
     x0 = image.shape[1] - width - HUD_MARGIN
     image[HUD_MARGIN : HUD_MARGIN + height, x0 : x0 + width] = view
     cv2.rectangle(image, (x0 - 1, HUD_MARGIN - 1), (x0 + width, HUD_MARGIN + height), WHITE, 1)
+
+
+class LaneAnnotator:
+    """Draws a frame's result onto its image, as `config.overlay` says: the lane area and
+    boundaries, the HUD (a `Hud`, which keeps its text between refreshes) and the mini-map
+    inset. Use one annotator per video, on its frames in order (`reset()` to start again)."""
+
+    def __init__(self, config: LanetrackConfig, birdseye: Birdseye) -> None:
+        self.config, self.birdseye = config.overlay, birdseye
+        self.hud = Hud(self.config.hud_refresh_frames)
+        # drawing on the undistorted frame costs a full-frame remap; on the input frame, nothing
+        undistorted = self.config.canvas == "undistorted"
+        self._undistort_maps = birdseye.camera.undistort_maps() if undistorted else None
+
+    def reset(self) -> None:
+        self.hud.reset()
+
+    def draw_minimap(self, result: FrameResult) -> np.ndarray:
+        """The bird's-eye search view of `result`, `minimap_width` wide (the inset; the Rerun
+        view shows it even when the overlay has it off)."""
+        return minimap(result.mask, self.birdseye, result.search, result.lane, self.config.minimap_width)
+
+    def annotate(self, frame: np.ndarray, result: FrameResult, *, inset: np.ndarray | None = None) -> np.ndarray:
+        """A copy of `frame` (the input image of `result`) with the overlay drawn on it. Give
+        the mini-map as `inset` when it is drawn already (`draw_minimap`), so it is not drawn
+        twice."""
+        cfg, lane, curves = self.config, result.lane, result.boundaries
+        if self._undistort_maps is not None:
+            image = cv2.remap(frame, *self._undistort_maps, cv2.INTER_LINEAR)
+            if curves is not None:
+                curves = boundary_curves(self.birdseye, lane.left, lane.right, "undistorted")
+        else:
+            image = frame.copy()
+        if curves is not None:
+            draw_lane(image, *curves, cfg)
+        if cfg.minimap and inset is None:
+            inset = self.draw_minimap(result)
+        if cfg.hud:
+            self.hud.draw(image, lane, result.fps)
+        if inset is not None and cfg.minimap:
+            place_minimap(image, inset)
+        return image

@@ -1,4 +1,4 @@
-"""Stream each `FrameResult` to the Rerun viewer: the images of every stage, the lane as geometry,
+"""Stream each `FrameResult` to the Rerun viewer (a `lanetrack.sinks.Sink`): the images of every stage, the lane as geometry,
 the telemetry as time series and the tracker's events as a text log. The only module that
 imports `rerun`.
 
@@ -18,8 +18,9 @@ from __future__ import annotations
 import struct
 import time
 import zlib
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Self
+from typing import Any
 
 import cv2
 import numpy as np
@@ -27,10 +28,14 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from lanetrack.engine import STAGES, FrameResult, LaneEngine
+from lanetrack.birdseye import Birdseye
+from lanetrack.config import LanetrackConfig, PerspectiveConfig
 from lanetrack.outputs import OutputFile, WriteBehind
+from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M, LaneAnnotator
+from lanetrack.pipeline import STAGES, FrameResult
 from lanetrack.signals import finalizing
-from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M
+from lanetrack.sinks import Sink
+from lanetrack.telemetry import FrameRecord
 from lanetrack.rerun_settings import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
@@ -108,13 +113,13 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def perspective_quad(engine: LaneEngine) -> np.ndarray:
+def perspective_quad(birdseye: Birdseye, perspective: PerspectiveConfig) -> np.ndarray:
     """The perspective quad as a closed polyline in input pixels (through the lens)."""
-    corners = np.float64(engine.config.perspective.dst)
+    corners = np.float64(perspective.dst)
     edges = [np.linspace(a, b, QUAD_EDGE_SAMPLES, endpoint=False)
              for a, b in zip(corners, np.roll(corners, -1, axis=0))]
     canvas = np.vstack([*edges, corners[:1]])
-    return engine.birdseye.canvas_to_input(canvas)
+    return birdseye.canvas_to_input(canvas)
 
 
 def _shrink(image: np.ndarray, scale: float) -> np.ndarray:
@@ -181,26 +186,29 @@ def _line_strips(strips: list[np.ndarray]) -> rr.DescribedComponentBatch:
 LANE_STYLES = {present: _lane_style(present) for present in ((), (0,), (1,), (0, 1))}
 
 
-class RerunSink:
-    """Send a video's frame results to Rerun, as a context manager.
+class RerunSink(Sink):
+    """Send a video's frame results to Rerun (the overlay image when the run loop draws it; the
+    mini-map drawn here by `annotator` when the overlay has it off).
 
     Outputs can be combined: `save` an .rrd (written like the other outputs: a temporary file
     renamed when complete, `.partial.rrd` after Ctrl+C) and at most one live target, `spawn` a desktop
     viewer (its memory capped by `memory_limit`), `serve` a gRPC stream plus the web viewer
     (`url` is then the page to open; the stream's buffer is capped by `memory_limit` too), or
-    `connect` to a running viewer. Leaving the context flushes everything and disconnects.
+    `connect` to a running viewer. Closing flushes everything and disconnects; after a clean run
+    it first calls `linger(self)` (the command line keeps a --serve stream up there until Ctrl+C).
     """
 
-    def __init__(self, engine: LaneEngine, *, save: Path | str | None = None, spawn: bool = False,
-                 serve: bool = False, connect: str | None = None, port: int = DEFAULT_GRPC_PORT,
-                 web_port: int = DEFAULT_WEB_PORT, memory_limit: str = VIEWER_MEMORY_LIMIT,
-                 jpeg_quality: int = JPEG_QUALITY, raw_images: bool = False,
-                 recording_name: str | None = None, overwrite: bool = False) -> None:
+    def __init__(self, config: LanetrackConfig, annotator: LaneAnnotator, *, save: Path | str | None = None,
+                 spawn: bool = False, serve: bool = False, connect: str | None = None,
+                 port: int = DEFAULT_GRPC_PORT, web_port: int = DEFAULT_WEB_PORT,
+                 memory_limit: str = VIEWER_MEMORY_LIMIT, jpeg_quality: int = JPEG_QUALITY,
+                 raw_images: bool = False, recording_name: str | None = None, overwrite: bool = False,
+                 linger: Callable[[RerunSink], None] | None = None) -> None:
         if spawn + serve + (connect is not None) > 1:
             raise ValueError("choose one of spawn, serve and connect")
         if not (save or spawn or serve or connect):
             raise ValueError("no Rerun output: give save, spawn, serve or connect")
-        self.engine = engine
+        self.config, self.annotator, self.linger = config, annotator, linger
         self.save_path = Path(save) if save else None
         self._output = OutputFile(self.save_path, overwrite=overwrite) if self.save_path else None
         self._tmp = self._output.tmp if self._output else None
@@ -228,7 +236,7 @@ class RerunSink:
             sinks.append(rr.GrpcServerSink(port=self.port, server_memory_limit=self.memory_limit))
         return sinks
 
-    def __enter__(self) -> Self:
+    def open(self) -> None:
         rec = rr.RecordingStream(APPLICATION_ID)
         try:
             rec.set_sinks(*self._sinks())
@@ -247,60 +255,60 @@ class RerunSink:
                 raise RerunError(f"could not start the Rerun output: {exc}") from exc
             raise
         self._writer = WriteBehind(self._log_timed, name="lanetrack-rerun", maxsize=WRITE_BEHIND_FRAMES)
-        return self
 
     def _log_static(self) -> None:
         rec = self.recording
         for path, scale in ((INPUT, INPUT_IMAGE_SCALE), (OVERLAY, OVERLAY_IMAGE_SCALE)):
             shown = 1.0 if self.raw_images else scale
             rec.log(path, rr.Transform3D(scale=[1 / shown, 1 / shown, 1]), static=True)
-        rec.log(QUAD, rr.LineStrips2D([perspective_quad(self.engine)], colors=[QUAD_COLOR],
+        rec.log(QUAD, rr.LineStrips2D([perspective_quad(self.annotator.birdseye, self.config.perspective)], colors=[QUAD_COLOR],
                                       labels=["perspective quad"], radii=LINE_RADIUS_PX / 2), static=True)
         rec.log(RADIUS, rr.SeriesLines(names=list(RADIUS_SERIES)), static=True)
         rec.log(TIMINGS, rr.SeriesLines(names=list(STAGES)), static=True)
         for name, path in METRIC_PATHS.items():
             rec.log(path, rr.SeriesLines(names=name), static=True)
 
-    def log(self, result: FrameResult, record: dict[str, Any]) -> None:
-        """Queue one frame (`record` is its telemetry, so the series equal the telemetry)."""
+    def write(self, result: FrameResult) -> None:
+        """Queue one frame (its series are its telemetry record's values)."""
         if (error := self._writer.error) is not None:
             raise RerunError(f"Rerun logging failed: {error}") from error
-        self._writer.put((result, record))
+        self._writer.put(result)
 
-    def _log_timed(self, item: tuple[FrameResult, dict[str, Any]]) -> None:
+    def _log_timed(self, result: FrameResult) -> None:
         """Log one queued frame on the write-behind thread, keeping the CPU it took."""
         started = time.thread_time()
         try:
-            self._log_now(*item)
+            self._log_now(result, result.record)
         finally:
             self.log_cpu_ms.append((time.thread_time() - started) * 1e3)
 
-    def _log_now(self, result: FrameResult, record: dict[str, Any]) -> None:
+    def _log_now(self, result: FrameResult, record: FrameRecord) -> None:
         rec = self.recording
         rec.set_time("frame", sequence=result.index)
         rec.set_time("video_time", duration=result.time_s)
         rec.log(INPUT, self._color(result.frame, INPUT_IMAGE_SCALE))
-        rec.log(OVERLAY, self._color(result.annotated, OVERLAY_IMAGE_SCALE))
+        if result.annotated is not None:
+            rec.log(OVERLAY, self._color(result.annotated, OVERLAY_IMAGE_SCALE))
         rec.log(MASK, self._mask(result.mask))
         view = result.minimap
         if view is None:  # the overlay has it switched off; the viewer still shows it
-            view = self.engine.draw_minimap(result.mask, result.search, result.lane)
+            view = self.annotator.draw_minimap(result)
         rec.log(MINIMAP, self._color(view))
         strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
         present = tuple(i for i, strip in enumerate(strips) if len(strip) > 1)
         rec.log(LANE, [_line_strips([strips[i] for i in present])], LANE_STYLES[present])
         series = {
-            RADIUS: [record["radius_m"], record["left_radius_m"], record["right_radius_m"]],
-            TIMINGS: [record["timings_ms"].get(stage) for stage in STAGES],
+            RADIUS: [record.radius_m, record.left_radius_m, record.right_radius_m],
+            TIMINGS: [record.timings_ms.get(stage) for stage in STAGES],
             FPS: [result.fps],
-            **{path: [record[name]] for name, path in METRIC_PATHS.items()},
+            **{path: [getattr(record, name)] for name, path in METRIC_PATHS.items()},
         }
         for path, values in series.items():
             self._add_scalars(path, result.index, result.time_s, values)
         self._buffered_frames += 1
         if self._buffered_frames >= SERIES_BATCH_FRAMES:
             self._flush_series()
-        for event in record["events"]:
+        for event in record.events:
             level = rr.TextLogLevel.WARN if any(w in event for w in WARN_WORDS) else rr.TextLogLevel.INFO
             rec.log(EVENTS, rr.TextLog(event, level=level))
         self.frames_logged += 1
@@ -345,7 +353,9 @@ class RerunSink:
             return rr.Image(mask, color_model="L")
         return _encoded_image(bilevel_png(mask), PNG)
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def close(self, failure: type[BaseException] | None = None) -> None:
+        if failure is None and self.linger is not None and self._writer.error is None:
+            self.linger(self)
         with finalizing():
             self._writer.close()
             error = self._writer.error
@@ -353,8 +363,8 @@ class RerunSink:
                 self._flush_series()
             self.recording.flush()
             self.recording.disconnect()
-            failure = exc_type or (type(error) if error is not None else None)
+            ended_by = failure or (type(error) if error is not None else None)
             if self._output:
-                self.final_path = self._output.finish(failure, self.frames_logged)
-        if error is not None and exc_type is None:
+                self.final_path = self._output.finish(ended_by, self.frames_logged)
+        if error is not None and failure is None:
             raise RerunError(f"Rerun logging failed: {error}") from error

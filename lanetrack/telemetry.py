@@ -1,4 +1,5 @@
-"""Per-frame telemetry: one JSON object per frame (JSON Lines), nulls where a value is unknown.
+"""Per-frame telemetry: the typed per-frame record, written as one JSON object per frame (JSON
+Lines), nulls where a value is unknown.
 
 The record format is shared with the synthetic ground truth, so `lanetrack eval` can compare
 the two directly. See the README for the field list and conventions.
@@ -8,12 +9,16 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self
 
 from lanetrack.outputs import OutputFile, write_error
 from lanetrack.signals import finalizing
+
+if TYPE_CHECKING:
+    from lanetrack.pipeline import FrameResult
 
 TELEMETRY_DECIMALS = 6
 
@@ -24,29 +29,69 @@ def _finite(value: float | None, decimals: int = TELEMETRY_DECIMALS) -> float | 
     return round(float(value), decimals)
 
 
-def frame_record(result) -> dict[str, Any]:
-    """The telemetry object of one `engine.FrameResult`."""
+@dataclass(frozen=True)
+class FrameRecord:
+    """One frame's telemetry, the fields of the README's table in its order: built from a
+    `FrameResult` by `frame_record` (the one place), written by `to_dict` / `to_json`. Unknown
+    values are None (never NaN); values are rounded as they are written."""
+
+    frame: int
+    time_s: float | None
+    detected: bool
+    source: str
+    curvature_1pm: float | None
+    radius_m: float | None
+    left_radius_m: float | None
+    right_radius_m: float | None
+    offset_m: float | None
+    lane_width_m: float | None
+    left_base_m: float | None
+    right_base_m: float | None
+    confidence: float
+    events: tuple[str, ...]
+    timings_ms: dict[str, float]
+    rows: tuple[int, ...]
+    left_x: tuple[float | None, ...]
+    right_x: tuple[float | None, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object (lists where the record has tuples)."""
+        record = {name: getattr(self, name) for name in RECORD_FIELDS}
+        for name in LIST_FIELDS:
+            record[name] = list(record[name])
+        return record
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+RECORD_FIELDS = tuple(field.name for field in fields(FrameRecord))
+LIST_FIELDS = ("events", "rows", "left_x", "right_x")
+
+
+def frame_record(result: FrameResult) -> FrameRecord:
+    """The telemetry of one frame's result."""
     lane, m = result.lane, result.lane.measurement
-    return {
-        "frame": result.index,
-        "time_s": _finite(result.time_s),
-        "detected": lane.detected,
-        "source": lane.source,
-        "curvature_1pm": _finite(m.curvature_1pm, 8) if m else None,
-        "radius_m": _finite(m.radius_m, 2) if m else None,
-        "left_radius_m": _finite(m.left_radius_m, 2) if m else None,
-        "right_radius_m": _finite(m.right_radius_m, 2) if m else None,
-        "offset_m": _finite(m.offset_m, 4) if m else None,
-        "lane_width_m": _finite(m.lane_width_m, 4) if m else None,
-        "left_base_m": _finite(m.left_base_m, 4) if m else None,
-        "right_base_m": _finite(m.right_base_m, 4) if m else None,
-        "confidence": _finite(lane.confidence, 4) or 0.0,
-        "events": list(lane.events),
-        "timings_ms": {stage: round(ms, 3) for stage, ms in result.timings_ms.items()},
-        "rows": [int(r) for r in result.rows],
-        "left_x": result.left_x,
-        "right_x": result.right_x,
-    }
+    return FrameRecord(
+        frame=result.index,
+        time_s=_finite(result.time_s),
+        detected=lane.detected,
+        source=lane.source,
+        curvature_1pm=_finite(m.curvature_1pm, 8) if m else None,
+        radius_m=_finite(m.radius_m, 2) if m else None,
+        left_radius_m=_finite(m.left_radius_m, 2) if m else None,
+        right_radius_m=_finite(m.right_radius_m, 2) if m else None,
+        offset_m=_finite(m.offset_m, 4) if m else None,
+        lane_width_m=_finite(m.lane_width_m, 4) if m else None,
+        left_base_m=_finite(m.left_base_m, 4) if m else None,
+        right_base_m=_finite(m.right_base_m, 4) if m else None,
+        confidence=_finite(lane.confidence, 4) or 0.0,
+        events=tuple(lane.events),
+        timings_ms={stage: round(ms, 3) for stage, ms in result.timings_ms.items()},
+        rows=tuple(result.rows.tolist()),
+        left_x=tuple(result.left_x),
+        right_x=tuple(result.right_x),
+    )
 
 
 def dumps(record: dict[str, Any]) -> str:
@@ -109,7 +154,3 @@ def write_records(path: Path | str, records: Iterable[dict[str, Any]], *, overwr
         for record in records:
             writer.write(record)
 
-
-def iter_records(results: Iterable) -> Iterator[dict[str, Any]]:
-    for result in results:
-        yield frame_record(result)

@@ -12,10 +12,16 @@ at the few percent of pixels it passes. All tests run on uint8/int16/int32 array
 
 from __future__ import annotations
 
+import time
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
 
 from lanetrack.config import ThresholdConfig
+
+if TYPE_CHECKING:
+    from lanetrack.birdseye import Birdseye
 
 MASK_ON = 255
 RIDGE_ALONE_SMOOTHING_PX = 24  # canvas rows: worn paint persists along the line, speckle does not
@@ -196,3 +202,16 @@ def narrow_runs(flat: np.ndarray, image_width: int, cfg: ThresholdConfig, scale:
     cut = (first_col == 0) | (first_col + lengths == image_width)
     wide = lengths >= np.where(cut, width // 2 + 1, width)
     return flat[np.repeat(~wide, lengths)]
+
+
+def prepare_mask(birdseye: Birdseye, cfg: ThresholdConfig, frame: np.ndarray,
+                 timings_ms: dict[str, float]) -> np.ndarray:
+    """Warp and threshold one input frame (the stateless half of a frame's work, so frames can be
+    prepared ahead and elsewhere), recording the ms of both stages in `timings_ms`."""
+    started = time.perf_counter()
+    warped = birdseye.warp(frame)
+    warped_at = time.perf_counter()
+    mask = lane_mask(warped, cfg, scale=birdseye.work_scale)
+    timings_ms["warp"] = (warped_at - started) * 1e3
+    timings_ms["threshold"] = (time.perf_counter() - warped_at) * 1e3
+    return mask

@@ -1,5 +1,5 @@
 """Prepare (warp + threshold) in worker processes, so that it shares no GIL with tracking and
-drawing.
+drawing: the process layer of `lanetrack.runner`.
 
 Prepare is stateless and about 60% of a frame's work. On threads, every return from one of its
 OpenCV calls waited for the GIL while the tracker ran Python, and two threads gave 1.55-1.7x one
@@ -15,7 +15,6 @@ import multiprocessing
 import pickle
 import resource
 import signal
-import time
 import weakref
 from collections import deque
 from collections.abc import Iterable, Sequence
@@ -27,30 +26,16 @@ from typing import Self
 import cv2
 import numpy as np
 
-from lanetrack.birdseye import Birdseye, build_birdseye
+from lanetrack.birdseye import build_birdseye
 from lanetrack.camera import camera_for
-from lanetrack.config import LanetrackConfig, ThresholdConfig
+from lanetrack.config import LanetrackConfig
 from lanetrack.heap import keep_frame_buffers_in_heap
-from lanetrack.threshold import lane_mask
+from lanetrack.threshold import prepare_mask
 
-QUEUED_PER_WORKER = 3  # frames waiting on each worker; the calling thread prepares any beyond
 START_TIMEOUT_S = 60.0  # importing numpy and OpenCV takes 0.5 s here; a loaded machine, longer
 STOP_TIMEOUT_S = 5.0
 KIB = 1024
 PRIVATE_MEMORY = "/proc/self/smaps_rollup"  # Linux 4.14+
-
-
-def prepare_mask(birdseye: Birdseye, cfg: ThresholdConfig, frame: np.ndarray,
-                 timings_ms: dict[str, float]) -> np.ndarray:
-    """Warp and threshold one frame (the stateless part of a frame's work), recording the ms of
-    both stages in `timings_ms`."""
-    started = time.perf_counter()
-    warped = birdseye.warp(frame)
-    warped_at = time.perf_counter()
-    mask = lane_mask(warped, cfg, scale=birdseye.work_scale)
-    timings_ms["warp"] = (warped_at - started) * 1e3
-    timings_ms["threshold"] = (time.perf_counter() - warped_at) * 1e3
-    return mask
 
 
 class SharedBlock:
@@ -79,7 +64,7 @@ class SharedBlock:
 
 
 class SharedFrames(Sequence[np.ndarray]):
-    """Video frames in shared memory: an engine's prepare workers read them by index, without
+    """Video frames in shared memory: a runner's prepare workers read them by index, without
     the copy each other frame costs (0.3-0.4 ms at 1280x720). Close it, or use it as a context
     manager, to free the memory."""
 
@@ -93,6 +78,16 @@ class SharedFrames(Sequence[np.ndarray]):
             count += 1
         self._block.array.flags.writeable = False
         self._frames = self._block.array[:count]  # the filled part, sliced once
+        self._address = self._frames.__array_interface__["data"][0]
+        self._frame_bytes = int(np.prod(shape))
+
+    def index_of(self, image: np.ndarray) -> int | None:
+        """Which frame of this block `image` is (the array itself, not a copy), or None."""
+        offset = image.__array_interface__["data"][0] - self._address
+        index, rest = divmod(offset, self._frame_bytes)
+        if rest or not 0 <= index < len(self._frames) or image.shape != self.shape:
+            return None
+        return index
 
     def __len__(self) -> int:
         return len(self._frames)
@@ -211,18 +206,19 @@ class WorkerError(RuntimeError):
 
 
 class PrepareWorkers:
-    """`count` worker processes that prepare frames of one video for an engine, with at most
+    """`count` worker processes that prepare frames of one video for a runner, with at most
     `slots` frames between `submit` and `collect`.
 
     `submit` queues a frame on the least busy worker, or returns None when each has
-    QUEUED_PER_WORKER frames not yet done (or no slot is free), so that the caller prepares it
+    `queued_per_worker` frames not yet done (or no slot is free), so that the caller prepares it
     itself; `collect` returns a job's mask and timings, or raises the error its frame gave.
     Close it to stop the processes and free the shared memory (a dropped one is closed when
     collected).
     """
 
     def __init__(self, config: LanetrackConfig, size: tuple[int, int], work_size: tuple[int, int],
-                 count: int, slots: int) -> None:
+                 count: int, slots: int, queued_per_worker: int) -> None:
+        self._queued_per_worker = queued_per_worker
         self._ring = SharedBlock(slots, (size[1], size[0], 3))
         self._masks = SharedBlock(slots, (work_size[1], work_size[0]))
         self._free = deque(range(slots))
@@ -256,7 +252,7 @@ class PrepareWorkers:
         for worker in range(len(self._pending)):
             self._take_arrived(worker)
         worker = min(range(len(self._pending)), key=lambda w: len(self._pending[w]))
-        if len(self._pending[worker]) >= QUEUED_PER_WORKER or not self._free:
+        if len(self._pending[worker]) >= self._queued_per_worker or not self._free:
             return None
         if shared is not None and shared.name != self._shared_name:
             for each in range(len(self._conns)):

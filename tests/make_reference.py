@@ -18,8 +18,10 @@ import numpy as np
 from conftest import UDACITY_CLIP
 
 from lanetrack.config import CONFIG_DIR, LanetrackConfig, PerspectiveConfig, load_config
-from lanetrack.engine import FrameResult, LaneEngine, run_video
-from lanetrack.telemetry import frame_record, write_records
+from lanetrack.loop import track
+from lanetrack.pipeline import FrameResult, Pipeline
+from lanetrack.sources import frames_in_memory
+from lanetrack.telemetry import write_records
 from lanetrack.video import VideoInfo
 
 REFERENCE_DIR = Path(__file__).resolve().parent / "data"
@@ -87,18 +89,18 @@ def synthetic_frames(count: int = SYNTHETIC_FRAMES, *,
 
 def boundary_records(results: Iterable[FrameResult]) -> list[dict[str, Any]]:
     """The pinned part of each frame's telemetry: the boundary x at the telemetry rows."""
-    return [{key: record[key] for key in FIELDS} for record in map(frame_record, results)]
+    return [{key: record[key] for key in FIELDS} for record in (result.record.to_dict() for result in results)]
 
 
 def udacity_records() -> list[dict[str, Any]]:
     """The calibrated path: the Udacity preset on the real clip, every frame."""
-    return boundary_records(run_video(UDACITY_CLIP, load_config(CONFIG_DIR / "udacity.toml"), draw=False))
+    return boundary_records(track(UDACITY_CLIP, load_config(CONFIG_DIR / "udacity.toml")))
 
 
 def synthetic_records() -> list[dict[str, Any]]:
     """The uncalibrated (ideal camera) path: built-in defaults on the synthetic clip."""
     info, frames = synthetic_frames()
-    return boundary_records(LaneEngine(SYNTHETIC_CONFIG, info, draw=False).run(frames))
+    return boundary_records(Pipeline(SYNTHETIC_CONFIG, info).results(frames_in_memory(frames, info.fps)))
 
 
 # name -> (input it needs, records): the real case is skipped where the shared data is absent.

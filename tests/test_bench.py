@@ -22,8 +22,9 @@ from lanetrack.bench import (
     memory_trend_mb,
     steal_percent,
 )
-from lanetrack.engine import STAGES, LaneEngine, usable_cores
-from lanetrack.video import VideoSink
+from lanetrack.pipeline import STAGES
+from lanetrack.runner import ParallelRunner, usable_cores
+from lanetrack.video import VideoSink, probe
 
 CLIP_FRAMES = 6
 BENCH_FRAMES = 4
@@ -96,18 +97,18 @@ def test_processing_figures_are_consistent(result) -> None:
     assert (result.width, result.height) == SYNTHETIC_CONFIG.perspective.reference_size
 
 
-def test_each_repeat_runs_every_frame_once_through_one_reset_engine(clip, monkeypatch) -> None:
+def test_each_repeat_runs_every_frame_once_through_one_reset_runner(clip, monkeypatch) -> None:
     engines, calls, boundaries = set(), [], []
-    original = LaneEngine.run
+    original = ParallelRunner.results
 
-    def counting(engine, frames):
-        engines.add(id(engine))
-        for result in original(engine, frames):
+    def counting(runner, frames):
+        engines.add(id(runner))
+        for result in original(runner, frames):
             calls.append(result.index)
             boundaries.append((result.left_x, result.right_x))
             yield result
 
-    monkeypatch.setattr(LaneEngine, "run", counting)
+    monkeypatch.setattr(ParallelRunner, "results", counting)
     measure_processing(clip, SYNTHETIC_CONFIG, frames=BENCH_FRAMES, repeat=BENCH_REPEAT)
     assert calls == list(range(BENCH_FRAMES)) * BENCH_REPEAT
     assert len(engines) == 1  # its workers start once, outside the timing
@@ -161,15 +162,13 @@ def test_command_end_to_end_writes_json(clip, tmp_path, capsys) -> None:
     assert "lanes found" not in out  # `process`'s own summary is not mixed into the table
 
 
-def test_process_runs_with_the_bench_config(clip, tmp_path) -> None:
+def test_process_runs_with_the_bench_frames_and_config(clip, tmp_path) -> None:
     output = tmp_path / "process.mp4"
-    bench_command.process_runner(_args(str(clip), "--frames", "2"))(output)
-    assert output.stat().st_size > 0
-    absent = tmp_path / "absent.toml"
-    for extra, message in ((("--set", "search.margin=-1"), "search.margin"),
-                           (("--config", str(absent)), "config file not found")):
-        with pytest.raises(USER_ERRORS, match=message):
-            bench_command.process_runner(_args(str(clip), "--frames", "2", *extra))(output)
+    config = SYNTHETIC_CONFIG.model_copy(update={"output": SYNTHETIC_CONFIG.output.model_copy(update={"crf": 51})})
+    bench_command.process_runner(_args(str(clip), "--frames", "2"), config)(output)
+    assert probe(output).frame_count == 2
+    bench_command.process_runner(_args(str(clip), "--frames", "2"), SYNTHETIC_CONFIG)(tmp_path / "crf23.mp4")
+    assert output.stat().st_size < (tmp_path / "crf23.mp4").stat().st_size  # crf 51: the coarsest
 
 
 @pytest.mark.parametrize("option", ["--frames", "--repeat"])

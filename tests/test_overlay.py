@@ -9,8 +9,8 @@ import numpy as np
 from lanetrack.birdseye import build_birdseye
 from lanetrack.camera import CameraModel
 from lanetrack.config import OverlayConfig, PerspectiveConfig, SearchConfig
-from lanetrack.engine import LaneEngine
 from lanetrack.line import LaneEstimate
+from lanetrack.loop import results
 from lanetrack.measure import measure_lane
 from lanetrack.overlay import (
     HUD_PANEL_DIM,
@@ -18,12 +18,15 @@ from lanetrack.overlay import (
     boundary_curves,
     describe_offset,
     describe_radius,
+    LaneAnnotator,
     draw_lane,
     fill_lane,
     minimap,
     place_minimap,
 )
+from lanetrack.pipeline import Pipeline
 from lanetrack.search import sliding_window_search
+from lanetrack.sources import frames_in_memory
 from lanetrack.video import VideoInfo
 from tests.conftest import draw_lane_mask
 
@@ -126,12 +129,13 @@ def test_minimap_shows_windows_and_fits():
     assert frame[16:196, 1280 - 16 - 320 : 1280 - 16].any() and not frame[400:].any()
 
 
-def test_engine_annotates_a_real_frame_without_touching_it(udacity_images, udacity_config):
+def test_annotator_draws_a_real_frame_without_touching_it(udacity_images, udacity_config):
     frame = cv2.imread(str(udacity_images[0]))
     frame.flags.writeable = False  # decoded frames are read-only
-    engine = LaneEngine(udacity_config, VideoInfo(1280, 720, 25.0))
-    result = engine.process(frame, 0)
-    assert result.lane.detected
+    pipeline = Pipeline(udacity_config, VideoInfo(1280, 720, 25.0))
+    [result] = results(frames_in_memory([frame], 25.0), pipeline, LaneAnnotator(udacity_config, pipeline.birdseye))
+    assert result.lane.detected and result.minimap is not None
+    assert np.array_equal(result.annotated, LaneAnnotator(udacity_config, pipeline.birdseye).annotate(frame, result))
     changed = np.any(result.annotated != frame, axis=2)
     assert 0.05 < changed.mean() < 0.6
     assert not changed[300, 640]  # the sky above the lane

@@ -21,8 +21,10 @@ from lanetrack_cli.commands.common import add_input_argument
 from lanetrack_cli.commands.live import paced
 from lanetrack_cli.commands.rerun_options import add_rerun_options, open_rerun_sink
 from lanetrack_cli.errors import USER_ERRORS, UserError
-from lanetrack.config import DEFAULT_CONFIG, PROJECT_ROOT, load_config
-from lanetrack.engine import LaneEngine
+from lanetrack.config import DEFAULT_CONFIG, PROJECT_ROOT, LanetrackConfig, load_config
+from lanetrack.loop import results, run
+from lanetrack.overlay import LaneAnnotator
+from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.rerun_settings import RerunError, web_viewer_url
 from lanetrack.rerun_sink import (
     EVENTS,
@@ -40,8 +42,9 @@ from lanetrack.rerun_sink import (
     RerunSink,
     bilevel_png,
 )
-from lanetrack.telemetry import frame_record
-from lanetrack.video import VideoInfo, VideoSink, read_frames
+from lanetrack.runner import ParallelRunner
+from lanetrack.sources import Frame, video_frames
+from lanetrack.video import VideoInfo, VideoSink
 
 SIZE = (1280, 720)
 VIDEO_FPS = 25.0
@@ -55,7 +58,7 @@ STOP_TIMEOUT_S = 20
 PER_FRAME = [INPUT, LANE, OVERLAY, MASK, MINIMAP, RADIUS, TIMINGS, FPS, *METRIC_PATHS.values()]
 
 
-def road(engine: LaneEngine, index: int) -> np.ndarray:
+def road(pipeline: Pipeline, index: int) -> np.ndarray:
     """A synthetic dashcam frame: two white lines on the road plane, seen through the camera."""
     image = np.full((SIZE[1], SIZE[0], 3), 80, np.uint8)
     if index in BLANK:
@@ -64,25 +67,44 @@ def road(engine: LaneEngine, index: int) -> np.ndarray:
     for center in (320, 960):
         x = center + 4 * np.sin(index / 5) + 1e-4 * (y - SIZE[1]) ** 2
         outline = np.vstack([np.column_stack([x - 12, y]), np.column_stack([x + 12, y])[::-1]])
-        points = engine.birdseye.canvas_to_input(outline)
+        points = pipeline.birdseye.canvas_to_input(outline)
         cv2.fillPoly(image, [np.round(points).astype(np.int32)], (255, 255, 255))
     return image
 
 
+def pipeline_for(config: LanetrackConfig) -> tuple[Pipeline, LaneAnnotator]:
+    pipeline = Pipeline(config, VideoInfo(*SIZE, VIDEO_FPS, N_FRAMES))
+    return pipeline, LaneAnnotator(config, pipeline.birdseye)
+
+
 @pytest.fixture(scope="module")
-def engine() -> LaneEngine:
-    return LaneEngine(load_config(DEFAULT_CONFIG), VideoInfo(*SIZE, VIDEO_FPS, N_FRAMES))
+def engine() -> tuple[Pipeline, LaneAnnotator]:
+    """The pipeline of the synthetic clip and its annotator."""
+    return pipeline_for(load_config(DEFAULT_CONFIG))
+
+
+def drawn(engine: tuple[Pipeline, LaneAnnotator], indices: range) -> list[FrameResult]:
+    """The drawn results of these frames of the synthetic clip (the pipeline starts afresh)."""
+    pipeline, annotator = engine
+    pipeline.reset()
+    annotator.reset()
+    frames = [Frame(i, i / VIDEO_FPS, road(pipeline, i), 0.0) for i in indices]
+    return list(results(frames, pipeline, annotator))
+
+
+def rerun_sink(engine: tuple[Pipeline, LaneAnnotator], **options) -> RerunSink:
+    return RerunSink(engine[0].config, engine[1], **options)
 
 
 @pytest.fixture(scope="module")
 def recording(engine, tmp_path_factory):
     """A saved recording of the synthetic clip, with the results and telemetry that went in."""
     path = tmp_path_factory.mktemp("rrd") / "clip.rrd"
-    results = [engine.process(road(engine, i), i) for i in range(N_FRAMES)]
-    records = [frame_record(r) for r in results]
-    with RerunSink(engine, save=path, recording_name="synthetic") as sink:
-        for result, record in zip(results, records):
-            sink.log(result, record)
+    results = drawn(engine, range(N_FRAMES))
+    records = [r.record.to_dict() for r in results]
+    with rerun_sink(engine, save=path, recording_name="synthetic") as sink:
+        for result in results:
+            sink.write(result)
     assert sink.final_path == path and sink.frames_logged == N_FRAMES
     return path, results, records
 
@@ -169,9 +191,9 @@ def test_rerun_verifies_the_file(recording):
 
 @pytest.mark.parametrize("error, left", [(ValueError, None), (KeyboardInterrupt, "clip.partial.rrd")])
 def test_a_failed_run_leaves_no_file_under_the_final_name(engine, tmp_path, error, left):
-    result = engine.process(road(engine, 4), 4)
-    with pytest.raises(error), RerunSink(engine, save=tmp_path / "clip.rrd") as sink:
-        sink.log(result, frame_record(result))
+    [result] = drawn(engine, range(4, 5))
+    with pytest.raises(error), rerun_sink(engine, save=tmp_path / "clip.rrd") as sink:
+        sink.write(result)
         raise error
     assert [p.name for p in tmp_path.iterdir()] == ([left] if left else [])
 
@@ -180,8 +202,8 @@ def test_a_busy_port_is_a_one_line_error_and_leaves_no_file(engine, tmp_path):
     with socket.socket() as busy:
         busy.bind(("", 0))
         busy.listen()
-        sink = RerunSink(engine, save=tmp_path / "clip.rrd", serve=True, port=free_port(),
-                         web_port=busy.getsockname()[1])
+        sink = rerun_sink(engine, save=tmp_path / "clip.rrd", serve=True, port=free_port(),
+                          web_port=busy.getsockname()[1])
         with pytest.raises(RerunError, match="could not start the Rerun output"), sink:
             pass
     assert list(tmp_path.iterdir()) == []
@@ -189,24 +211,25 @@ def test_a_busy_port_is_a_one_line_error_and_leaves_no_file(engine, tmp_path):
 
 
 def test_minimap_is_logged_when_the_overlay_has_it_off(tmp_path):
-    config = load_config(DEFAULT_CONFIG, ["overlay.minimap=false"])
-    engine = LaneEngine(config, VideoInfo(*SIZE, VIDEO_FPS, N_FRAMES))
-    results = [engine.process(road(engine, i), i) for i in range(3)]
+    engine = pipeline_for(load_config(DEFAULT_CONFIG, ["overlay.minimap=false"]))
+    results = drawn(engine, range(3))
     assert all(r.minimap is None for r in results)
-    with RerunSink(engine, save=tmp_path / "off.rrd") as sink:
+    with rerun_sink(engine, save=tmp_path / "off.rrd") as sink:
         for result in results:
-            sink.log(result, frame_record(result))
+            sink.write(result)
     assert read_entity(tmp_path / "off.rrd", f"/{MINIMAP}")["frame"] == [0, 1, 2]
 
 
 @pytest.mark.skipif(not REAL_CLIP.is_file(), reason=f"real clip not present: {REAL_CLIP}")
 def test_real_clip_stays_under_the_size_budget(tmp_path):
     path = tmp_path / "real.rrd"
-    info, frames = read_frames(REAL_CLIP, limit=REAL_FRAMES)
-    engine = LaneEngine(load_config(DEFAULT_CONFIG), info)
-    with RerunSink(engine, save=path) as sink:
-        for result in engine.run(frames):
-            sink.log(result, frame_record(result))
+    config = load_config(DEFAULT_CONFIG)
+    info, frames = video_frames(REAL_CLIP, limit=REAL_FRAMES)
+    pipeline = Pipeline(config, info)
+    annotator = LaneAnnotator(config, pipeline.birdseye)
+    with ParallelRunner(pipeline) as runner:
+        summary = run(frames, runner, [RerunSink(config, annotator, save=path)], annotator=annotator)
+    assert summary.frames == REAL_FRAMES
     assert path.stat().st_size / REAL_FRAMES / 1024 < MAX_KIB_PER_FRAME
 
 
@@ -227,13 +250,14 @@ def headless(monkeypatch):
 
 def test_live_without_display_says_what_to_do(engine, headless):
     with pytest.raises(UserError, match="--serve.*--save"):
-        open_rerun_sink(rerun_args(), engine, spawn_by_default=True)
+        open_rerun_sink(rerun_args(), engine[0].config, engine[1], spawn_by_default=True)
 
 
 def test_headless_save_records_only_and_process_needs_a_flag(engine, headless, tmp_path):
-    sink = open_rerun_sink(rerun_args("--save", str(tmp_path / "a.rrd")), engine, spawn_by_default=True)
+    sink = open_rerun_sink(rerun_args("--save", str(tmp_path / "a.rrd")), engine[0].config, engine[1],
+                           spawn_by_default=True)
     assert sink.save_path == tmp_path / "a.rrd" and not (sink.spawn or sink.serve or sink.connect)
-    assert open_rerun_sink(rerun_args(), engine) is None
+    assert open_rerun_sink(rerun_args(), engine[0].config, engine[1]) is None
 
 
 def test_paced_keeps_the_frame_rate_without_bursts():
@@ -262,9 +286,9 @@ def answers(port: int) -> bool:
 
 def test_live_serve_answers_on_loopback_and_stops_cleanly(engine, tmp_path):
     clip = tmp_path / "clip.mp4"
-    with VideoSink(clip, engine.info) as sink:
+    with VideoSink(clip, engine[0].info) as sink:
         for i in range(3, 9):
-            sink.write(road(engine, i))
+            sink.write(road(engine[0], i))
     grpc_port, web_port = free_port(), free_port()
     live = subprocess.Popen(
         [sys.executable, "-m", "lanetrack", "live", str(clip), "--fast", "--serve",

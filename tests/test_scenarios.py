@@ -3,7 +3,7 @@
 - Each named scenario (fixed seed, the road exactly as defined) is rendered fresh for its first
   REDUCED_S seconds at SIZE, tracked from a cold start and scored; `easy_straight` goes through
   the real path (render -> H.264 MP4 -> decode), the others feed the rendered frames to the
-  engine in-process. Targets without data in that window (radius on a straight) are skipped.
+  pipeline in-process. Targets without data in that window (radius on a straight) are skipped.
 - The embedded sample (the curved `mixed` scenario, 10 s at 1280x720, H.264) is tracked whole
   against its shipped ground truth, which does exercise the radius and curvature targets.
 
@@ -18,10 +18,12 @@ import os
 import pytest
 
 from lanetrack.config import CONFIG_DIR, PROJECT_ROOT, load_config
-from lanetrack.engine import LaneEngine, run_video
+from lanetrack.loop import track
+from lanetrack.pipeline import Pipeline
 from lanetrack.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
 from lanetrack.synth import SCENARIOS, render_clip, renderer_for, scenario
-from lanetrack.telemetry import frame_record, read_records
+from lanetrack.sources import Frame
+from lanetrack.telemetry import read_records
 from lanetrack.video import VideoInfo
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
@@ -46,22 +48,23 @@ def test_tracker_meets_targets_on_scenario(name, tmp_path):
     if name == MP4_SCENARIO or FULL:
         summary = render_clip(scene, CONFIG, tmp_path / f"{name}.mp4", tmp_path / f"{name}.truth.jsonl")
         truth = read_records(summary.truth)
-        telemetry = [frame_record(result) for result in run_video(summary.video, CONFIG, draw=False)]
+        telemetry = [result.record.to_dict() for result in track(summary.video, CONFIG)]
     else:
         renderer = renderer_for(scene, CONFIG)
-        engine = LaneEngine(CONFIG, VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count), draw=False)
+        pipeline = Pipeline(CONFIG, VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count))
         truth, telemetry = [], []
         for index in range(scene.frame_count):
             rendered = renderer.frame(index)
             truth.append(rendered.truth)
-            telemetry.append(frame_record(engine.process(rendered.image, index)))
+            frame = Frame(index, index / scene.fps, rendered.image, 0.0)
+            telemetry.append(pipeline.process(frame).record.to_dict())
     assert len(telemetry) == len(truth) == scene.frame_count
     check_targets(f"{name} ({scene.frame_count} frames at {scene.size[0]}x{scene.size[1]})", evaluate(truth, telemetry))
 
 
 def test_tracker_meets_targets_on_embedded_sample():
     truth = read_records(SAMPLE_TRUTH)
-    telemetry = [frame_record(result) for result in run_video(SAMPLE_VIDEO, CONFIG, draw=False)]
+    telemetry = [result.record.to_dict() for result in track(SAMPLE_VIDEO, CONFIG)]
     assert len(telemetry) == len(truth) == 250
     report = evaluate(truth, telemetry)
     check_targets("embedded sample", report)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import sys
 from pathlib import Path
 
@@ -17,6 +15,7 @@ from .common import (
 )
 from ..errors import UserError
 from lanetrack.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
+from lanetrack.config import LanetrackConfig
 from lanetrack.outputs import check_target, write_text_output
 
 
@@ -37,22 +36,13 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(run=run)
 
 
-def process_runner(args: argparse.Namespace) -> ProcessRunner:
-    """`lanetrack process` on the bench's input, frames and config, run in this process through its
-    own parser and `run()`: the real code path, without interpreter start-up in the timing."""
-    parser = argparse.ArgumentParser(prog="lanetrack")
-    process.add_parser(parser.add_subparsers())
-    config_argv = [*(["--config", str(args.config)] if args.config else []),
-                   *(arg for override in args.overrides for arg in ("--set", override))]
-    argv = ["process", str(args.input), "--frames", str(args.frames), "--quiet", "--overwrite", *config_argv,
-            *(["--threads", str(args.threads)] if args.threads else [])]
+def process_runner(args: argparse.Namespace, config: LanetrackConfig) -> ProcessRunner:
+    """`lanetrack process`'s own work (its `VideoJob`) on the bench's input, frames and config, in
+    this process: the real code path, without interpreter start-up in the timing."""
 
     def run_process(output: Path) -> None:
-        command = parser.parse_args([*argv, "--output", str(output)])
-        with contextlib.redirect_stdout(io.StringIO()):
-            status = command.run(command)
-        if status != 0:
-            raise UserError(f"lanetrack process stopped with exit status {status}")
+        process.VideoJob(args.input, output, config, frames=args.frames, overwrite=True,
+                         threads=args.threads or process.PROCESS_THREADS).run()
 
     return run_process
 
@@ -68,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
           + (", then end to end" if args.end_to_end else "") + (", then Rerun logging" if args.rerun else ""),
           file=sys.stderr)
     result = run_bench(args.input, config, frames=args.frames, repeat=args.repeat, threads=args.threads,
-                       process=process_runner(args) if args.end_to_end else None, rerun=args.rerun)
+                       process=process_runner(args, config) if args.end_to_end else None, rerun=args.rerun)
     print(format_table(result))
     if args.json:
         write_text_output(args.json, result.to_json() + "\n", overwrite=True)  # rewritten freely, never half

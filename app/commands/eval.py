@@ -8,10 +8,10 @@ from pathlib import Path
 
 from .common import add_config_options, config_from_args
 from ..errors import UserError
-from lanetrack.engine import run_video
+from lanetrack.loop import track
 from lanetrack.evaluate import evaluate, format_report
 from lanetrack.outputs import check_target, write_text_output
-from lanetrack.telemetry import iter_records, read_records
+from lanetrack.telemetry import read_records
 
 
 def add_parser(subparsers) -> None:
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     if args.telemetry is not None:
         telemetry = _records(args.telemetry)
     else:
-        telemetry = list(iter_records(run_video(args.video, config_from_args(args), draw=False)))
+        telemetry = [result.record.to_dict() for result in track(args.video, config_from_args(args), threads=None)]
     report = evaluate(truth, telemetry)
     print(format_report(report))
     if args.json is not None:

@@ -5,15 +5,17 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Iterable, Iterator
-from contextlib import ExitStack
+from contextlib import closing
 from typing import TypeVar
 
 from .common import add_config_options, add_input_argument, config_from_args, positive_int
-from .rerun_options import add_rerun_options, keep_serving, open_rerun_sink
-from lanetrack.engine import LaneEngine
+from .rerun_options import add_rerun_options, open_rerun_sink
+from lanetrack.loop import run as run_loop
 from lanetrack.outputs import check_distinct
-from lanetrack.telemetry import frame_record
-from lanetrack.video import read_frames
+from lanetrack.overlay import LaneAnnotator
+from lanetrack.pipeline import Pipeline
+from lanetrack.runner import ParallelRunner
+from lanetrack.sources import video_frames
 
 T = TypeVar("T")
 
@@ -48,18 +50,12 @@ def paced(items: Iterable[T], fps: float) -> Iterator[T]:
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     check_distinct({"--save": args.save}, {"the input": args.input})
-    info, frames = read_frames(args.input, limit=args.frames)
-    engine = LaneEngine(config, info)
-    started = time.perf_counter()
-    with ExitStack() as stack:
-        stack.callback(frames.close)
-        sink = stack.enter_context(open_rerun_sink(args, engine, spawn_by_default=True))
-        results = engine.run(frames)
-        for result in results if args.fast else paced(results, info.fps):
-            sink.log(result, frame_record(result))
-        played_s = time.perf_counter() - started
-        keep_serving(sink)
-    rate = sink.frames_logged / max(played_s, 1e-9)
-    print(f"{sink.frames_logged} frames streamed in {played_s:.1f} s ({rate:.1f} FPS)"
+    info, frames = video_frames(args.input, limit=args.frames)
+    pipeline = Pipeline(config, info)
+    annotator = LaneAnnotator(config, pipeline.birdseye)
+    sink = open_rerun_sink(args, config, annotator, spawn_by_default=True)
+    with closing(frames), ParallelRunner(pipeline) as runner:  # `paced` does not close what it paces
+        summary = run_loop(frames if args.fast else paced(frames, info.fps), runner, [sink], annotator=annotator)
+    print(f"{summary.frames} frames streamed in {summary.elapsed_s:.1f} s ({summary.fps:.1f} FPS)"
           + (f", recorded to {sink.final_path}" if sink.final_path else ""))
     return 0

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from contextlib import ExitStack, nullcontext
 from pathlib import Path
 
 from tqdm import tqdm
@@ -17,14 +15,17 @@ from .common import (
     config_from_args,
     positive_int,
 )
-from .rerun_options import add_rerun_options, keep_serving, open_rerun_sink
+from .rerun_options import add_rerun_options, open_rerun_sink
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine import LaneEngine
-from lanetrack.evaluate import tusimple_record
+from lanetrack.loop import RunSummary
+from lanetrack.loop import run as run_loop
 from lanetrack.outputs import check_distinct
+from lanetrack.overlay import LaneAnnotator
+from lanetrack.pipeline import FrameResult, Pipeline
+from lanetrack.runner import ParallelRunner
 from lanetrack.signals import describe, exit_status
-from lanetrack.telemetry import TelemetryWriter, frame_record
-from lanetrack.video import VideoSink, read_frames
+from lanetrack.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
+from lanetrack.sources import video_frames
 
 PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
 
@@ -66,63 +67,73 @@ def effective_config(args: argparse.Namespace) -> LanetrackConfig:
     return config_from_args(args, extra)
 
 
+class Progress(Sink):
+    """A progress bar with the rate, one step a frame."""
+
+    def __init__(self, total: int | None, name: str, quiet: bool) -> None:
+        self.total, self.name, self.quiet = total, name, quiet
+
+    def open(self) -> None:
+        self.bar = tqdm(total=self.total, unit="frame", desc=self.name, disable=self.quiet or None, file=sys.stderr)
+
+    def write(self, result: FrameResult) -> None:
+        self.bar.update()
+
+    def close(self, failure: type[BaseException] | None = None) -> None:
+        self.bar.close()
+
+
+class VideoJob:
+    """What `lanetrack process` does to one video: its frames through the pipeline, annotated
+    into the MP4 `output`, and into any `sinks` added before `run` (they close in reverse order,
+    the first added last, and the MP4 first)."""
+
+    def __init__(self, source: Path, output: Path, config: LanetrackConfig, *, frames: int | None = None,
+                 threads: int = PROCESS_THREADS, overwrite: bool = False) -> None:
+        self.info, self.frames = video_frames(source, limit=frames)
+        self.pipeline = Pipeline(config, self.info)
+        self.annotator = LaneAnnotator(config, self.pipeline.birdseye)
+        self.threads = threads
+        # sinks claim their targets when built, so a refused output fails before anything starts
+        self.video = AnnotatedVideoSink(output, self.info, codec=config.output.codec, preset=config.output.preset,
+                                        crf=config.output.crf, overwrite=overwrite)
+        self.sinks: list[Sink] = []
+
+    def run(self) -> RunSummary:
+        with ParallelRunner(self.pipeline, self.threads) as runner:
+            return run_loop(self.frames, runner, [*self.sinks, self.video], annotator=self.annotator)
+
+    def files(self) -> list[Path]:
+        """The files written (or kept after an interruption), the MP4 first."""
+        sinks = [self.video, *reversed(self.sinks)]
+        return [path for sink in sinks if (path := getattr(sink, "final_path", None)) is not None]
+
+
 def run(args: argparse.Namespace) -> int:
     config = effective_config(args)
     output = args.output or config.output.directory / f"{args.input.stem}_lanes.mp4"
     check_distinct({"-o": output, "--telemetry": args.telemetry, "--tusimple": args.tusimple, "--save": args.save},
                    {"the input": args.input})
-    info, frames = read_frames(args.input, limit=args.frames)
-    engine = LaneEngine(config, info, threads=args.threads)
-    total = info.frame_count if args.frames is None else min(args.frames, info.frame_count or args.frames)
-    processed = detected = 0
-    work_ms = 0.0
-    # writers check their targets when built, so a refused output fails before anything starts
-    sink = VideoSink(output, info, codec=config.output.codec, preset=config.output.preset,
-                     crf=config.output.crf, overwrite=args.overwrite)
-    telemetry = TelemetryWriter(args.telemetry, overwrite=args.overwrite) if args.telemetry else None
-    tusimple = TelemetryWriter(args.tusimple, overwrite=args.overwrite) if args.tusimple else None
-    started = time.perf_counter()
-    rerun = None
+    job = VideoJob(args.input, output, config, frames=args.frames, threads=args.threads, overwrite=args.overwrite)
+    # the Rerun sink closes last, so the files are finished before a --serve stream is held open
+    if (rerun := open_rerun_sink(args, config, job.annotator)) is not None:
+        job.sinks.append(rerun)
+    if args.tusimple:
+        job.sinks.append(TuSimpleSink(args.tusimple, args.input.name, overwrite=args.overwrite))
+    if args.telemetry:
+        job.sinks.append(TelemetrySink(args.telemetry, overwrite=args.overwrite))
+    total = job.info.frame_count if args.frames is None else min(args.frames, job.info.frame_count or args.frames)
+    job.sinks.append(Progress(total, args.input.name, args.quiet))
     try:
-        with ExitStack() as streaming:
-            rerun = streaming.enter_context(open_rerun_sink(args, engine) or nullcontext())
-            with ExitStack() as stack:  # the files are finished before a --serve stream is held open
-                stack.callback(frames.close)
-                for writer in (sink, telemetry, tusimple):
-                    if writer is not None:
-                        stack.enter_context(writer)
-                progress = stack.enter_context(tqdm(
-                    total=total, unit="frame", desc=args.input.name, disable=args.quiet or None, file=sys.stderr,
-                ))
-                for result in engine.run(frames):
-                    sink.write(result.annotated)
-                    record = frame_record(result)
-                    frame_ms = sum(result.timings_ms.values())
-                    if telemetry is not None:
-                        telemetry.write(record)
-                    if tusimple is not None:
-                        tusimple.write(tusimple_record(record, f"{args.input.name}#{result.index}",
-                                                       frame_ms, record["rows"]))
-                    if rerun is not None:
-                        rerun.log(result, record)
-                    processed += 1
-                    detected += result.lane.detected
-                    work_ms += frame_ms
-                    progress.update()
-            wall = time.perf_counter() - started
-            if rerun is not None:
-                keep_serving(rerun)
+        summary = job.run()
     except KeyboardInterrupt as exc:
         # the sinks have seen the interrupt: each kept what it had under a .partial name
-        kept = [str(w.final_path) for w in (sink, telemetry, tusimple, rerun) if w is not None and w.final_path]
-        where = f"{sink.frames_written} frames kept in {', '.join(kept)}" if kept else "nothing written"
+        kept = job.files()
+        where = f"{job.video.frames_written} frames kept in {', '.join(map(str, kept))}" if kept else "nothing written"
         print(f"lanetrack process: {describe(exc)}: {where}", file=sys.stderr)
         return exit_status(exc)
-    print(f"{processed} frames, lanes found on {detected} ({100 * detected / max(processed, 1):.1f}%),"
-          f" {processed / wall:.1f} FPS end-to-end, {work_ms / max(processed, 1):.1f} ms of pipeline work"
-          " a frame")
-    if (loss := frames.loss_report()) is not None:
+    print(summary.describe())
+    if (loss := job.frames.loss_report()) is not None:
         print(f"lanetrack process: warning: {loss}", file=sys.stderr)
-    written = [sink.final_path] + [w.final_path for w in (telemetry, tusimple, rerun) if w is not None]
-    print("wrote " + ", ".join(str(path) for path in written))
+    print("wrote " + ", ".join(str(path) for path in job.files()))
     return 0

@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import UserError
-from lanetrack.engine import LaneEngine
+from lanetrack.config import LanetrackConfig
+from lanetrack.overlay import LaneAnnotator
 from lanetrack.rerun_settings import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
@@ -56,11 +57,12 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def open_rerun_sink(args: argparse.Namespace, engine: LaneEngine, *,
+def open_rerun_sink(args: argparse.Namespace, config: LanetrackConfig, annotator: LaneAnnotator, *,
                     spawn_by_default: bool = False) -> RerunSink | None:
-    """The sink the Rerun flags ask for, to enter as a context manager (None without any flag).
+    """The sink the Rerun flags ask for (None without any flag).
 
-    With --serve the URL to open is printed here, so every command shows it the same way.
+    With --serve the URL to open is printed here, so every command shows it the same way, and
+    the stream stays up after the video until Ctrl+C.
 
     With `spawn_by_default` (`lanetrack live`) a desktop viewer is spawned unless --serve or
     --connect is given; without a display that is an error, unless --save alone was asked for.
@@ -77,9 +79,10 @@ def open_rerun_sink(args: argparse.Namespace, engine: LaneEngine, *,
     from lanetrack.rerun_sink import RerunSink  # rerun-sdk takes seconds to import: only when asked
 
     sink = RerunSink(
-        engine, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
+        config, annotator, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
         web_port=args.web_port, memory_limit=args.memory_limit, jpeg_quality=args.jpeg_quality,
         raw_images=args.raw_images, recording_name=args.input.name, overwrite=args.overwrite,
+        linger=keep_serving if args.serve else None,
     )
     if sink.url:
         print(f"Rerun web viewer: {sink.url}", flush=True)
@@ -90,9 +93,7 @@ def open_rerun_sink(args: argparse.Namespace, engine: LaneEngine, *,
 
 
 def keep_serving(sink: RerunSink) -> None:
-    """With --serve, keep the stream up after the video so viewers can still open it, until Ctrl+C."""
-    if not sink.serve:
-        return
+    """Keep a --serve stream up after the video so viewers can still open it, until Ctrl+C."""
     print("video done; still serving, press Ctrl+C to stop", flush=True)
     try:
         while True:

@@ -1,0 +1,123 @@
+"""The run loop every command uses: frames from a source, through a pipeline, into sinks.
+
+    source (Frames) -> Pipeline or ParallelRunner (FrameResults) -> [annotator] -> sinks
+
+Per frame, in order: the pipeline's result; the loop's pace (frames per second through it, what
+the HUD shows); the drawing, when an annotator is given (timed as the "overlay" stage, once for
+every sink that shows it); then each sink's `write`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import ExitStack, closing
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Protocol
+
+from lanetrack.config import LanetrackConfig, load_config
+from lanetrack.overlay import LaneAnnotator
+from lanetrack.pipeline import FrameResult, Pipeline
+from lanetrack.runner import ParallelRunner
+from lanetrack.sinks import Sink
+from lanetrack.sources import Frame, video_frames
+
+FPS_SMOOTHING = 0.1  # weight of the newest frame in the pace
+
+
+class Stages(Protocol):
+    """What turns frames into results in order: a `Pipeline`, or a `ParallelRunner` around one."""
+
+    def results(self, frames: Iterable[Frame]) -> Iterator[FrameResult]: ...
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What a run did: frames by the source of their lane estimate, wall time (until the last
+    frame was written to every sink), and the pipeline's own milliseconds."""
+
+    frames: int
+    detected: int  # both boundaries reported (measured or predicted)
+    measured: int  # a measurement was used (sliding_window or look_ahead)
+    predicted: int  # the tracker's prediction only
+    none: int  # no lane
+    elapsed_s: float
+    work_ms: float  # summed stage times of all frames
+
+    @property
+    def fps(self) -> float:
+        return self.frames / max(self.elapsed_s, 1e-9)
+
+    @property
+    def work_ms_per_frame(self) -> float:
+        return self.work_ms / max(self.frames, 1)
+
+    def describe(self) -> str:
+        """The one-line summary the commands print."""
+        return (f"{self.frames} frames, lanes found on {self.detected}"
+                f" ({100 * self.detected / max(self.frames, 1):.1f}%), {self.fps:.1f} FPS end-to-end,"
+                f" {self.work_ms_per_frame:.1f} ms of pipeline work a frame"
+                f" (lane measured on {self.measured}, predicted on {self.predicted}, none on {self.none})")
+
+
+def results(source: Iterable[Frame], stages: Stages, annotator: LaneAnnotator | None = None) -> Iterator[FrameResult]:
+    """The results of `source`, in order, with the loop's pace and, given an annotator, drawn
+    (`annotated`, and `minimap` when the overlay shows it)."""
+    fps = previous = None
+    for result in stages.results(source):
+        now = time.perf_counter()
+        if previous is not None:
+            rate = 1.0 / max(now - previous, 1e-6)
+            fps = rate if fps is None else (1 - FPS_SMOOTHING) * fps + FPS_SMOOTHING * rate
+        previous = now
+        result = replace(result, fps=fps)
+        if annotator is not None:
+            view = annotator.draw_minimap(result) if annotator.config.minimap else None
+            result = replace(result, annotated=annotator.annotate(result.frame, result, inset=view), minimap=view)
+        result.timings_ms["overlay"] = (time.perf_counter() - now) * 1e3
+        yield result
+
+
+def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
+        annotator: LaneAnnotator | None = None) -> RunSummary:
+    """Open the sinks, write every result of `source` to each, close them (each told how the run
+    ended, so an interrupted run keeps what it wrote) and close the source when it can be."""
+    counts = {"sliding_window": 0, "look_ahead": 0, "predicted": 0, "none": 0}
+    frames = detected = 0
+    work_ms = 0.0
+    started = time.perf_counter()
+    with ExitStack() as stack:
+        if (close_source := getattr(source, "close", None)) is not None:
+            stack.callback(close_source)
+        for sink in sinks:
+            stack.enter_context(sink)
+        for result in results(source, stages, annotator):
+            for sink in sinks:
+                sink.write(result)
+            frames += 1
+            detected += result.lane.detected
+            counts[result.lane.source] += 1
+            work_ms += sum(result.timings_ms.values())
+        elapsed_s = time.perf_counter() - started
+    return RunSummary(frames=frames, detected=detected, measured=counts["sliding_window"] + counts["look_ahead"],
+                      predicted=counts["predicted"], none=counts["none"], elapsed_s=elapsed_s, work_ms=work_ms)
+
+
+def track(video: Path | str, config: LanetrackConfig | Path | str | None = None, *, frames: int | None = None,
+          annotate: bool = False, threads: int | None = 1) -> Iterator[FrameResult]:
+    """The results of a video file from its first frame (at most `frames`), with a fresh
+    pipeline: `config` is a config, a preset file, or None for the default preset. With
+    `annotate`, each result carries its drawn frame (`annotated`). `threads` other than 1 runs
+    the pipeline on that many cores (None: the usable cores; `lanetrack.runner`)."""
+    if not isinstance(config, LanetrackConfig):
+        config = load_config(config)
+    info, source = video_frames(video, limit=frames)
+    with closing(source):
+        pipeline = Pipeline(config, info)
+        annotator = LaneAnnotator(config, pipeline.birdseye) if annotate else None
+        if threads == 1:
+            yield from results(source, pipeline, annotator)
+        else:
+            with ParallelRunner(pipeline, threads) as runner:
+                yield from results(source, runner, annotator)

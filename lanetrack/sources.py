@@ -1,0 +1,61 @@
+"""Frame sources: what feeds the pipeline. A source is any iterable of `Frame`s in source order.
+
+Each frame carries its index in the source (a live source that drops frames skips indices, so
+the index still says which frame it was), its time in the video and when it arrived here
+(`time.perf_counter()` seconds: what a latency is measured from).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lanetrack.video import FrameReader, VideoInfo
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One input frame (BGR, read-only when decoded) and where it came from."""
+
+    index: int
+    time_s: float
+    image: np.ndarray
+    arrival_s: float
+
+
+def frames_in_memory(images: Iterable[np.ndarray], fps: float) -> Iterator[Frame]:
+    """Frames of images already in memory, the i-th at i / fps seconds."""
+    for index, image in enumerate(images):
+        yield Frame(index, index / fps, image, time.perf_counter())
+
+
+class VideoFrames(Iterator[Frame]):
+    """The frames of a video file, decoded ahead on a thread (`lanetrack.video.FrameReader`):
+    the i-th at i / fps seconds. Close it (or read it to the end) to stop the decoder."""
+
+    def __init__(self, path: Path | str, limit: int | None = None) -> None:
+        self.reader = FrameReader(path, limit)
+        self.info = self.reader.info
+        self._next_index = 0
+
+    def __next__(self) -> Frame:
+        image = next(self.reader)
+        index, self._next_index = self._next_index, self._next_index + 1
+        return Frame(index, index / self.info.fps, image, time.perf_counter())
+
+    def close(self) -> None:
+        self.reader.close()
+
+    def loss_report(self) -> str | None:
+        """What the decoder lost, if anything (after the last frame)."""
+        return self.reader.loss_report()
+
+
+def video_frames(path: Path | str, limit: int | None = None) -> tuple[VideoInfo, VideoFrames]:
+    """A video file's info and its frames (at most `limit`)."""
+    frames = VideoFrames(path, limit)
+    return frames.info, frames
