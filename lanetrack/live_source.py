@@ -1,0 +1,405 @@
+"""Live sources: network streams (any URL the bundled ffmpeg reads), V4L2 cameras, stdin, and
+files paced at their frame rate, read by a thread that never lets a delay build up.
+
+Conventions:
+- A source frame's `index` counts every frame the reader received, from 0, across reconnects.
+  In real-time mode the reader keeps only the newest `keep_frames`; an older one pushed out
+  before the pipeline took it is *dropped* (counted in `dropped`), so the indices the pipeline
+  sees have gaps exactly where frames were dropped. Otherwise the reader waits for the pipeline
+  (every frame, no drops), as a file is read.
+- `arrival_s` is `time.perf_counter()` when the frame's last byte came out of ffmpeg: latency
+  is measured from there (decoding inside ffmpeg is before it).
+- A URL or camera that stops (ffmpeg ends, or no frame for `connect_timeout_s`) is reopened up to
+  `reconnect` times with a doubling wait; each attempt is an event. When none succeeds the
+  frames end normally, so every output can be finalized, and `lost` says why if the stream
+  ended in an error (a clean end from ffmpeg, as a TCP publisher that closes, is an end of
+  stream). A file or stdin simply ends.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import IO
+
+import imageio_ffmpeg
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from lanetrack.video import VideoError, VideoInfo
+
+STDIN = "-"
+DEVICE_PREFIX = "/dev/"
+FALLBACK_FPS = 25.0  # a stream that does not say its rate (raw H.264, some cameras)
+FIRST_BACKOFF_S = 0.5  # wait before the first reconnect; doubled for each further one
+MAX_BACKOFF_S = 4.0
+PROBE_US = 500_000
+STDERR_LINES = 40  # ffmpeg messages kept to explain a failure
+_URL = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*)://")
+_OUTPUT_VIDEO = re.compile(r"Stream #\d+:\d+.*: Video: rawvideo.*?, (\d+)x(\d+)\b(?:.*?, ([\d.]+) fps)?")
+_FFMPEG_PREFIX = re.compile(r"^\[[^\]]+ @ 0x[0-9a-f]+\]\s*")
+_OPEN_ERROR = re.compile(r"Error opening input(?: files)?: (.+)")
+
+
+class StreamError(VideoError):
+    """A live source that cannot be opened; the message is one line for the user."""
+
+
+class SourceKind(Enum):
+    FILE = "file"
+    URL = "url"
+    DEVICE = "device"
+    STDIN = "stdin"
+
+
+def source_kind(spec: str) -> SourceKind:
+    """What `spec` names: `-` is stdin, `scheme://...` a URL, `/dev/...` a camera, else a file."""
+    if spec == STDIN:
+        return SourceKind.STDIN
+    if _URL.match(spec):
+        return SourceKind.URL
+    if spec.startswith(DEVICE_PREFIX):
+        return SourceKind.DEVICE
+    return SourceKind.FILE
+
+
+class SourceOptions(BaseModel):
+    """How a live source is opened and read."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    realtime: bool | None = Field(
+        None, description="keep only the newest frames and drop the rest when the pipeline is slower than the"
+                          " source; None: on for URLs, cameras and stdin, off for files (a file in real time"
+                          " is paced at its frame rate)")
+    keep_frames: int = Field(1, ge=1, description="frames the real-time reader holds for the pipeline")
+    connect_timeout_s: float = Field(5.0, gt=0, description="longest wait for a stream's first frame, and"
+                                                            " for the next frame before it counts as stopped")
+    reconnect: int = Field(3, ge=0, description="attempts to reopen a URL or camera that stopped")
+    input_format: str | None = Field(None, description="camera pixel format or codec (ffmpeg -input_format)")
+    size: tuple[int, int] | None = Field(None, description="camera frame size, width and height (ffmpeg -video_size)")
+    fps: float | None = Field(None, gt=0, description="camera frame rate (ffmpeg -framerate)")
+
+
+@dataclass(frozen=True)
+class SourceFrame:
+    """One frame as the reader received it (the image is read-only and owned by the frame)."""
+
+    index: int
+    time_s: float  # index / frame rate: the stream's own clock, not the wall clock
+    image: np.ndarray
+    arrival_s: float
+
+
+def ffmpeg_input_args(spec: str, kind: SourceKind, options: SourceOptions) -> list[str]:
+    """The ffmpeg arguments that open `spec` (everything before the output options)."""
+    camera = [(flag, value) for flag, value in (("--input-format", options.input_format),
+                                                ("--size", options.size), ("--fps", options.fps))
+              if value is not None]
+    if camera and kind is not SourceKind.DEVICE:
+        raise StreamError(f"{camera[0][0]} applies to a camera (/dev/videoN), not to {spec}")
+    args = []
+    if kind is SourceKind.URL:
+        # ffmpeg probes a stream for 5 s by default before the first frame comes out; half a
+        # second finds the size and rate of an H.264 stream (`-fflags nobuffer` instead loses
+        # the frames up to the next keyframe)
+        args += ["-analyzeduration", str(PROBE_US)]
+    elif kind is SourceKind.DEVICE:
+        args += ["-f", "v4l2"]
+        if options.input_format:
+            args += ["-input_format", options.input_format]
+        if options.size:
+            args += ["-video_size", "{}x{}".format(*options.size)]
+        if options.fps:
+            args += ["-framerate", f"{options.fps:g}"]
+    elif kind is SourceKind.FILE and options.realtime:
+        args += ["-re"]  # paced at its frame rate, as a camera would deliver it
+    return args + ["-i", "pipe:0" if kind is SourceKind.STDIN else spec]
+
+
+class _Session:
+    """One ffmpeg process decoding the source to raw BGR frames on its stdout."""
+
+    def __init__(self, spec: str, kind: SourceKind, input_args: list[str], timeout_s: float,
+                 size: tuple[int, int] | None = None) -> None:
+        self.spec = spec
+        # on reconnect, frames keep the size the run started with
+        scale = ["-s", "{}x{}".format(*size)] if size else []
+        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostats", *input_args,
+                   "-map", "0:v:0", *scale, "-f", "rawvideo", "-pix_fmt", "bgr24", "pipe:1"]
+        self._lines: deque[str] = deque(maxlen=STDERR_LINES)
+        self._header = threading.Event()
+        self.info: VideoInfo | None = None
+        self._process = subprocess.Popen(
+            command, stdin=None if kind is SourceKind.STDIN else subprocess.DEVNULL,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+        )
+        self._log = threading.Thread(target=self._read_log, args=(self._process.stderr,),
+                                     name="lanetrack-source-log", daemon=True)
+        self._log.start()
+        if not self._header.wait(timeout_s):
+            self.close()
+            raise StreamError(f"cannot open {spec}: no video within {timeout_s:g} s (--connect-timeout)")
+        if self.info is None:
+            self.close()
+            raise StreamError(f"cannot open {spec}: {self.reason()}")
+
+    def _read_log(self, stderr: IO[bytes]) -> None:
+        output = False
+        for raw in stderr:
+            line = raw.decode("utf-8", "replace").rstrip()
+            self._lines.append(line)
+            output = output or line.startswith("Output #0")
+            if output and self.info is None and (found := _OUTPUT_VIDEO.search(line)):
+                width, height, fps = found.groups()
+                self.info = VideoInfo(int(width), int(height), float(fps or 0) or FALLBACK_FPS)
+                self._header.set()
+        self._header.set()  # ffmpeg ended without a video stream: the reason is in the lines
+
+    def reason(self) -> str:
+        """Why ffmpeg stopped, in ffmpeg's words (its last error line)."""
+        self._log.join(timeout=1.0)
+        lines = [_FFMPEG_PREFIX.sub("", line) for line in self._lines if line.strip()]
+        for line in reversed(lines):
+            if found := _OPEN_ERROR.search(line):
+                return found.group(1)
+        errors = [line for line in lines if "error" in line.lower() or "failed" in line.lower()]
+        return (errors or lines or ["ffmpeg ended without a message"])[-1]
+
+    def read_into(self, buffer: np.ndarray) -> bool:
+        """Fill `buffer` with the next frame; False at the end of the stream."""
+        view, filled = memoryview(buffer).cast("B"), 0
+        while filled < len(view):
+            count = self._process.stdout.readinto(view[filled:])
+            if not count:
+                return False
+            filled += count
+        return True
+
+    def ended_cleanly(self) -> bool:
+        """The process ended with status 0 (the source closed), not an error or a kill."""
+        try:
+            return self._process.wait(timeout=1.0) == 0
+        except subprocess.TimeoutExpired:
+            return False
+
+    def kill(self) -> None:
+        """Stop ffmpeg; a read in progress on another thread then ends (safe from any thread)."""
+        if self._process.poll() is None:
+            self._process.kill()
+
+    def close(self) -> None:
+        """Stop ffmpeg and release its pipes (from the thread that reads, or once it has stopped)."""
+        self.kill()
+        self._process.wait()
+        if not self._process.stdout.closed:
+            self._process.stdout.close()
+        self._log.join(timeout=1.0)
+
+
+class LiveSource:
+    """Frames of a live source, in arrival order, from a reader thread (see the module).
+
+    Opening waits up to `connect_timeout_s` for the first frame's header and raises
+    `StreamError` with one line (refused, unknown scheme, no such device, timeout). Iterate
+    for `SourceFrame`s; `events()` returns what happened since the last call (reconnects), which
+    `on_event` also receives as it happens, from the reader thread; `close()` (or leaving a `with` block) stops the thread and ffmpeg.
+    """
+
+    def __init__(self, spec: str, options: SourceOptions | None = None, *,
+                 on_event: Callable[[str], None] | None = None) -> None:
+        self.spec = spec
+        self._on_event = on_event
+        self.kind = source_kind(spec)
+        options = options or SourceOptions()
+        if options.realtime is None:
+            options = options.model_copy(update={"realtime": self.kind is not SourceKind.FILE})
+        self.options = options
+        self.realtime: bool = bool(options.realtime)
+        if self.kind is SourceKind.FILE and not Path(spec).is_file():
+            raise StreamError(f"input not found: {spec}")
+        if self.kind is SourceKind.DEVICE and not Path(spec).exists():
+            raise StreamError(f"camera not found: {spec}")
+        self._input_args = ffmpeg_input_args(spec, self.kind, options)
+        self._session = self._open()
+        self.info: VideoInfo = self._session.info
+        self.dropped = 0
+        self.received = 0
+        self.lost: str | None = None  # why the stream ended in an error, once it has
+        self._frames: deque[SourceFrame] = deque()
+        self._events: list[str] = []
+        self._done = False
+        self._stop = threading.Event()
+        self._ready = threading.Condition()
+        self._thread = threading.Thread(target=self._read, name="lanetrack-source", daemon=True)
+        self._thread.start()
+
+    def _open(self, size: tuple[int, int] | None = None) -> _Session:
+        try:
+            return _Session(self.spec, self.kind, self._input_args, self.options.connect_timeout_s, size)
+        except StreamError as error:
+            if "Protocol not found" in str(error):
+                scheme = self.spec.split("://", 1)[0]
+                raise StreamError(f"cannot open {self.spec}: unknown scheme {scheme}://"
+                                  f" (the bundled ffmpeg reads {', '.join(url_schemes())})") from None
+            raise
+
+    @property
+    def reconnectable(self) -> bool:
+        return self.kind in (SourceKind.URL, SourceKind.DEVICE)
+
+    def __enter__(self) -> LiveSource:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def __iter__(self) -> Iterator[SourceFrame]:
+        while True:
+            with self._ready:
+                self._ready.wait_for(lambda: self._frames or self._done)
+                if not self._frames:
+                    return
+                frame = self._frames.popleft()
+                self._ready.notify_all()
+            yield frame
+
+    def events(self) -> list[str]:
+        """Events (stream stopped, reconnect attempts) since the last call."""
+        with self._ready:
+            events, self._events = self._events, []
+        return events
+
+    def close(self) -> None:
+        """Stop reading (safe to call twice)."""
+        self._stop.set()
+        with self._ready:
+            self._ready.notify_all()
+        self._session.kill()
+        self._thread.join()
+        self._session.close()
+
+    def _read(self) -> None:
+        try:
+            while not self._stop.is_set():
+                error = self._read_session()
+                if self._stop.is_set():
+                    break
+                reason = "stream ended" if error is None else f"stream stopped: {error}"
+                if not self.reconnectable or not self._reconnect(reason):
+                    if error is not None:
+                        attempts = f" (no reconnect in {self.options.reconnect} attempts)" if self.reconnectable else ""
+                        self.lost = reason + attempts
+                    break
+        finally:
+            with self._ready:
+                self._done = True
+                self._ready.notify_all()
+
+    def _read_session(self) -> str | None:
+        """Read frames until the session ends; None if ffmpeg ended cleanly, else why not."""
+        session, shape = self._session, (self.info.height, self.info.width, 3)
+        watchdog = None
+        if self.reconnectable:  # a stream that goes silent counts as stopped
+            watchdog = _Watchdog(self.options.connect_timeout_s, session.kill)
+        try:
+            while not self._stop.is_set():
+                image = np.empty(shape, np.uint8)
+                if not session.read_into(image):
+                    break
+                if watchdog is not None:
+                    watchdog.feed()
+                image.flags.writeable = False
+                index = self.received
+                self._deliver(SourceFrame(index, index / self.info.fps, image, time.perf_counter()))
+                self.received += 1
+        finally:
+            if watchdog is not None:
+                watchdog.stop()
+        if watchdog is not None and watchdog.fired:
+            return f"no frame for {self.options.connect_timeout_s:g} s"
+        return None if session.ended_cleanly() else session.reason()
+
+    def _deliver(self, frame: SourceFrame) -> None:
+        with self._ready:
+            if self.realtime:
+                while len(self._frames) >= self.options.keep_frames:
+                    self._frames.popleft()
+                    self.dropped += 1
+            else:  # wait for the pipeline, as a file is read
+                self._ready.wait_for(lambda: len(self._frames) < self.options.keep_frames or self._stop.is_set())
+            self._frames.append(frame)
+            self._ready.notify_all()
+
+    def _reconnect(self, reason: str) -> bool:
+        self._event(f"{reason} at frame {self.received}")
+        self._session.close()
+        wait_s = FIRST_BACKOFF_S
+        for attempt in range(1, self.options.reconnect + 1):
+            self._event(f"reconnect {attempt}/{self.options.reconnect} in {wait_s:g} s")
+            if self._stop.wait(wait_s):
+                return False
+            try:
+                self._session = self._open(self.info.size)
+            except StreamError as error:
+                self._event(f"reconnect {attempt}/{self.options.reconnect} failed: {error}")
+                wait_s = min(2 * wait_s, MAX_BACKOFF_S)
+                continue
+            self._event(f"reconnected at frame {self.received}")
+            return True
+        return False
+
+    def _event(self, text: str) -> None:
+        with self._ready:
+            self._events.append(text)
+        if self._on_event is not None:
+            self._on_event(text)
+
+
+class _Watchdog:
+    """Calls `expire` once when `feed` has not been called for `timeout_s`."""
+
+    def __init__(self, timeout_s: float, expire) -> None:
+        self.fired = False
+        self._timeout_s, self._expire = timeout_s, expire
+        self._fed = threading.Event()
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="lanetrack-source-watchdog", daemon=True)
+        self._thread.start()
+
+    def feed(self) -> None:
+        self._fed.set()
+
+    def stop(self) -> None:
+        self._stopped.set()
+        self._fed.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stopped.is_set():
+            if not self._fed.wait(self._timeout_s):
+                self.fired = True
+                self._expire()
+                return
+            self._fed.clear()
+
+
+_schemes: list[str] = []
+
+
+def url_schemes() -> list[str]:
+    """URL schemes the bundled ffmpeg reads: its input protocols and the RTSP demuxer's."""
+    if not _schemes:
+        listing = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-protocols"],
+                                 capture_output=True, text=True, check=False).stdout
+        inputs = listing.split("Input:", 1)[-1].split("Output:", 1)[0].split()
+        _schemes.extend(sorted({*inputs, "rtsp"} - {"file", "pipe", "fd", "async", "cache", "concat",
+                                                    "concatf", "crypto", "data", "subfile", "shared"}))
+    return _schemes

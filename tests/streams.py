@@ -1,0 +1,49 @@
+"""Real test streams: the bundled ffmpeg publishing MPEG-TS on 127.0.0.1, killed at the end."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import imageio_ffmpeg
+
+PUBLISHER_START_S = 0.3  # the publisher's listening socket is up well within this
+PUBLISHER_STOP_S = 5.0
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on (just now)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def pattern_input(size: str = "160x96", seconds: float = 2.0, fps: int = 25) -> list[str]:
+    """ffmpeg input arguments for a generated clip (H.264, a keyframe every 10 frames)."""
+    return ["-f", "lavfi", "-i", f"testsrc=size={size}:rate={fps}:duration={seconds}",
+            "-c:v", "libx264", "-preset", "ultrafast", "-g", "10", "-pix_fmt", "yuv420p"]
+
+
+def file_input(path: Path) -> list[str]:
+    """ffmpeg input arguments that send a video file's own stream (no re-encoding)."""
+    return ["-i", str(path), "-c", "copy"]
+
+
+@contextmanager
+def publisher(source: list[str], port: int | None = None, *, rate: float = 1.0) -> Iterator[tuple[str, subprocess.Popen]]:
+    """Serve `source` as MPEG-TS on tcp://127.0.0.1:port for one reader, at `rate` times its
+    frame rate; yields the URL and the process (for tests that kill or stop it)."""
+    port = port or free_port()
+    command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-nostdin",
+               "-readrate", f"{rate:g}", *source, "-f", "mpegts", f"tcp://127.0.0.1:{port}?listen=1"]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(PUBLISHER_START_S)
+        yield f"tcp://127.0.0.1:{port}", process
+    finally:
+        process.kill()
+        process.wait(PUBLISHER_STOP_S)

@@ -1,0 +1,142 @@
+"""The live-source reader on real ffmpeg streams over 127.0.0.1: real-time dropping, reconnects,
+stream loss and bounded one-line errors."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import threading
+import time
+
+import imageio_ffmpeg
+import numpy as np
+import pytest
+
+from lanetrack.live_source import FIRST_BACKOFF_S, LiveSource, SourceKind, SourceOptions, StreamError, source_kind
+from tests.streams import free_port, pattern_input, publisher
+
+FAST = SourceOptions(connect_timeout_s=2.0, reconnect=1)
+
+
+def read_all(source: LiveSource, seconds_per_frame: float = 0.0) -> list:
+    frames = []
+    for frame in source:
+        frames.append(frame)
+        time.sleep(seconds_per_frame)
+    return frames
+
+
+def test_kinds_of_source():
+    assert source_kind("-") is SourceKind.STDIN
+    assert source_kind("rtsp://cam.local/stream") is SourceKind.URL
+    assert source_kind("/dev/video0") is SourceKind.DEVICE
+    assert source_kind("clips/drive.mp4") is SourceKind.FILE
+
+
+def test_every_frame_when_not_in_real_time():
+    # published at 4x, read by a consumer slower than that: without real time the reader waits
+    with publisher(pattern_input(seconds=2), rate=4) as (url, _):
+        with LiveSource(url, FAST.model_copy(update={"realtime": False})) as source:
+            assert (source.info.width, source.info.height, source.info.fps) == (160, 96, 25.0)
+            frames = read_all(source, 0.02)
+    assert [f.index for f in frames] == list(range(50))
+    assert source.dropped == 0 and source.lost is None
+    assert frames[10].time_s == pytest.approx(0.4)
+    assert frames[0].image.shape == (96, 160, 3) and not frames[0].image.flags.writeable
+    # testsrc's frames differ (its counter moves), so these are 50 distinct frames, in order
+    assert not np.array_equal(frames[0].image, frames[25].image)
+
+
+def test_real_time_drops_what_the_consumer_cannot_take_and_counts_it():
+    with publisher(pattern_input(seconds=2), rate=2) as (url, _):  # 50 frames/s
+        with LiveSource(url, FAST) as source:
+            assert source.realtime  # the default for a URL
+            frames = read_all(source, 0.06)  # about 16 frames/s
+    indices = [f.index for f in frames]
+    gaps = sum(b - a - 1 for a, b in zip(indices, indices[1:], strict=False))
+    assert source.received == 50 and source.dropped > 10
+    assert gaps + indices[0] == source.dropped and len(frames) + source.dropped == 50
+    # what the consumer got was never older than the frames it was slower than
+    ages = [later.arrival_s - earlier.arrival_s for earlier, later in zip(frames, frames[1:], strict=False)]
+    assert max(ages) < 0.5
+
+
+def test_killed_publisher_ends_within_the_reconnect_budget_with_what_arrived():
+    options = SourceOptions(connect_timeout_s=1.0, reconnect=2, realtime=False)
+    events: list[str] = []
+    with publisher(pattern_input(seconds=20)) as (url, process):
+        with LiveSource(url, options, on_event=events.append) as source:
+            threading.Timer(1.0, process.kill).start()
+            started = time.perf_counter()
+            frames = read_all(source)
+            took = time.perf_counter() - started
+    budget = options.connect_timeout_s * (1 + options.reconnect) + FIRST_BACKOFF_S * 3 + 2.0
+    assert took < budget
+    assert 10 < len(frames) < 100 and [f.index for f in frames] == list(range(len(frames)))
+    assert events[0] == f"stream ended at frame {len(frames)}"
+    assert [e for e in events if "failed" in e] == [
+        f"reconnect {n}/2 failed: cannot open {url}: Connection refused" for n in (1, 2)]
+    assert source.lost is None  # a TCP publisher that closes looks like the end of its stream
+
+
+def test_silent_stream_is_lost_after_the_timeout():
+    with publisher(pattern_input(seconds=20)) as (url, process):
+        with LiveSource(url, SourceOptions(connect_timeout_s=1.0, reconnect=1)) as source:
+            threading.Timer(1.0, process.send_signal, (signal.SIGSTOP,)).start()
+            frames = read_all(source)
+            process.send_signal(signal.SIGCONT)
+    assert frames and source.lost == "stream stopped: no frame for 1 s (no reconnect in 1 attempts)"
+
+
+def test_reconnects_to_a_publisher_that_comes_back():
+    port, events = free_port(), []
+    with publisher(pattern_input(seconds=1), port) as (url, first):
+        source = LiveSource(url, SourceOptions(connect_timeout_s=2.0, reconnect=3, realtime=False),
+                            on_event=events.append)
+        first.wait(10)  # it sent its 25 frames and closed
+    with source, publisher(pattern_input(seconds=1), port):
+        frames = read_all(source)
+    assert [f.index for f in frames] == list(range(50))
+    assert any(e == "reconnected at frame 25" for e in events)
+
+
+@pytest.mark.parametrize("make_url, message", [
+    (lambda port: f"tcp://127.0.0.1:{port}", "Connection refused"),
+    (lambda port: f"nosuch://127.0.0.1:{port}", "unknown scheme nosuch:// (the bundled ffmpeg reads "),
+])
+def test_cannot_open_is_one_line_at_once(make_url, message):
+    started = time.perf_counter()
+    with pytest.raises(StreamError, match="cannot open") as error:
+        LiveSource(make_url(free_port()), FAST)
+    assert message in str(error.value) and "\n" not in str(error.value)
+    assert time.perf_counter() - started < FAST.connect_timeout_s
+
+
+def test_host_that_never_sends_times_out():
+    with socket.socket() as server:  # accepts the connection (the kernel does), never sends a byte
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        url = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+        started = time.perf_counter()
+        with pytest.raises(StreamError, match=r"no video within 1 s \(--connect-timeout\)"):
+            LiveSource(url, SourceOptions(connect_timeout_s=1.0))
+        assert time.perf_counter() - started < 2.5
+
+
+def test_missing_camera_and_camera_options_elsewhere():
+    with pytest.raises(StreamError, match="camera not found: /dev/video99"):
+        LiveSource("/dev/video99")
+    with pytest.raises(StreamError, match=r"--size applies to a camera \(/dev/videoN\), not to tcp://"):
+        LiveSource("tcp://127.0.0.1:9", SourceOptions(size=(640, 480)))
+
+
+def test_file_in_real_time_is_paced_at_its_frame_rate(tmp_path):
+    clip = tmp_path / "clip.mp4"
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", *pattern_input(seconds=1.6),
+                    str(clip)], check=True)
+    started = time.perf_counter()
+    with LiveSource(str(clip), SourceOptions(realtime=True)) as source:
+        frames = read_all(source)
+    # 40 frames at 25 fps; ffmpeg's -re sends the first half second at once
+    assert len(frames) + source.dropped == 40 and time.perf_counter() - started > 1.6 - 0.5 - 0.1
