@@ -18,6 +18,7 @@ Conventions:
 
 from __future__ import annotations
 
+import io
 import re
 import subprocess
 import threading
@@ -27,7 +28,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import IO
+from typing import IO, Self, cast
 
 import imageio_ffmpeg
 import numpy as np
@@ -46,6 +47,8 @@ _URL = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*)://")
 _OUTPUT_VIDEO = re.compile(r"Stream #\d+:\d+.*: Video: rawvideo.*?, (\d+)x(\d+)\b(?:.*?, ([\d.]+) fps)?")
 _FFMPEG_PREFIX = re.compile(r"^\[[^\]]+ @ 0x[0-9a-f]+\]\s*")
 _OPEN_ERROR = re.compile(r"Error opening input(?: files)?: (.+)")
+_GENERIC_ERRORS = ("Conversion failed", "Error opening", "Error parsing options")  # say nothing of why
+_PASSWORD = re.compile(r"(://[^/@:]*):[^/@]*@")
 
 
 class StreamError(VideoError):
@@ -68,6 +71,23 @@ def source_kind(spec: str) -> SourceKind:
     if spec.startswith(DEVICE_PREFIX):
         return SourceKind.DEVICE
     return SourceKind.FILE
+
+
+def source_name(spec: str) -> str:
+    """A short name for outputs and progress: the file's or camera's stem, `stdin`, or the URL's
+    host, port and path with anything unsafe in a file name replaced by `_`."""
+    kind = source_kind(spec)
+    if kind in (SourceKind.FILE, SourceKind.DEVICE):
+        return Path(spec).stem
+    if kind is SourceKind.STDIN:
+        return "stdin"
+    name = re.sub(r"^[^/@]*@", "", _URL.sub("", spec).split("?", 1)[0])  # no user:password in names
+    return re.sub(r"[^A-Za-z0-9.-]+", "_", name).strip("_") or "stream"
+
+
+def display_name(spec: str) -> str:
+    """`spec` as messages show it: `stdin` for `-`, a URL's password masked."""
+    return "stdin" if spec == STDIN else _PASSWORD.sub(r"\1:***@", spec)
 
 
 class SourceOptions(BaseModel):
@@ -104,7 +124,7 @@ def ffmpeg_input_args(spec: str, kind: SourceKind, options: SourceOptions) -> li
                                                 ("--size", options.size), ("--fps", options.fps))
               if value is not None]
     if camera and kind is not SourceKind.DEVICE:
-        raise StreamError(f"{camera[0][0]} applies to a camera (/dev/videoN), not to {spec}")
+        raise StreamError(f"{camera[0][0]} applies to a camera (/dev/videoN), not to {display_name(spec)}")
     args = []
     if kind is SourceKind.URL:
         # ffmpeg probes a stream for 5 s by default before the first frame comes out; half a
@@ -129,7 +149,7 @@ class _Session:
 
     def __init__(self, spec: str, kind: SourceKind, input_args: list[str], timeout_s: float,
                  size: tuple[int, int] | None = None) -> None:
-        self.spec = spec
+        self.name = display_name(spec)
         # on reconnect, frames keep the size the run started with
         scale = ["-s", "{}x{}".format(*size)] if size else []
         command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostats", *input_args,
@@ -141,15 +161,16 @@ class _Session:
             command, stdin=None if kind is SourceKind.STDIN else subprocess.DEVNULL,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
         )
+        self._stdout = cast(io.BufferedReader, self._process.stdout)
         self._log = threading.Thread(target=self._read_log, args=(self._process.stderr,),
                                      name="lanetrack-source-log", daemon=True)
         self._log.start()
         if not self._header.wait(timeout_s):
             self.close()
-            raise StreamError(f"cannot open {spec}: no video within {timeout_s:g} s (--connect-timeout)")
+            raise StreamError(f"cannot open {self.name}: no video within {timeout_s:g} s (--connect-timeout)")
         if self.info is None:
             self.close()
-            raise StreamError(f"cannot open {spec}: {self.reason()}")
+            raise StreamError(f"cannot open {self.name}: {self.reason()}")
 
     def _read_log(self, stderr: IO[bytes]) -> None:
         output = False
@@ -164,20 +185,23 @@ class _Session:
         self._header.set()  # ffmpeg ended without a video stream: the reason is in the lines
 
     def reason(self) -> str:
-        """Why ffmpeg stopped, in ffmpeg's words (its last error line)."""
+        """Why ffmpeg stopped, in ffmpeg's words (its most specific error line)."""
         self._log.join(timeout=1.0)
         lines = [_FFMPEG_PREFIX.sub("", line) for line in self._lines if line.strip()]
+        if any("matches no streams" in line for line in lines):
+            return "no video stream"
         for line in reversed(lines):
             if found := _OPEN_ERROR.search(line):
                 return found.group(1)
-        errors = [line for line in lines if "error" in line.lower() or "failed" in line.lower()]
+        errors = [line for line in lines if ("error" in line.lower() or "failed" in line.lower())
+                  and not line.startswith(_GENERIC_ERRORS)]
         return (errors or lines or ["ffmpeg ended without a message"])[-1]
 
     def read_into(self, buffer: np.ndarray) -> bool:
         """Fill `buffer` with the next frame; False at the end of the stream."""
-        view, filled = memoryview(buffer).cast("B"), 0
+        view, filled = buffer.data.cast("B"), 0
         while filled < len(view):
-            count = self._process.stdout.readinto(view[filled:])
+            count = self._stdout.readinto(view[filled:])
             if not count:
                 return False
             filled += count
@@ -190,6 +214,11 @@ class _Session:
         except subprocess.TimeoutExpired:
             return False
 
+    def video_info(self) -> VideoInfo:
+        """The size and rate of the frames (known once the session is open)."""
+        assert self.info is not None, "a session is open only once ffmpeg has said what it decodes"
+        return self.info
+
     def kill(self) -> None:
         """Stop ffmpeg; a read in progress on another thread then ends (safe from any thread)."""
         if self._process.poll() is None:
@@ -199,8 +228,8 @@ class _Session:
         """Stop ffmpeg and release its pipes (from the thread that reads, or once it has stopped)."""
         self.kill()
         self._process.wait()
-        if not self._process.stdout.closed:
-            self._process.stdout.close()
+        if not self._stdout.closed:
+            self._stdout.close()
         self._log.join(timeout=1.0)
 
 
@@ -229,7 +258,7 @@ class LiveSource:
             raise StreamError(f"camera not found: {spec}")
         self._input_args = ffmpeg_input_args(spec, self.kind, options)
         self._session = self._open()
-        self.info: VideoInfo = self._session.info
+        self.info: VideoInfo = self._session.video_info()
         self.dropped = 0
         self.received = 0
         self.lost: str | None = None  # why the stream ended in an error, once it has
@@ -247,7 +276,7 @@ class LiveSource:
         except StreamError as error:
             if "Protocol not found" in str(error):
                 scheme = self.spec.split("://", 1)[0]
-                raise StreamError(f"cannot open {self.spec}: unknown scheme {scheme}://"
+                raise StreamError(f"cannot open {display_name(self.spec)}: unknown scheme {scheme}://"
                                   f" (the bundled ffmpeg reads {', '.join(url_schemes())})") from None
             raise
 
@@ -255,7 +284,7 @@ class LiveSource:
     def reconnectable(self) -> bool:
         return self.kind in (SourceKind.URL, SourceKind.DEVICE)
 
-    def __enter__(self) -> LiveSource:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc_info: object) -> None:

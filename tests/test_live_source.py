@@ -8,12 +8,20 @@ import socket
 import subprocess
 import threading
 import time
+from itertools import pairwise
 
 import imageio_ffmpeg
 import numpy as np
 import pytest
 
-from lanetrack.live_source import FIRST_BACKOFF_S, LiveSource, SourceKind, SourceOptions, StreamError, source_kind
+from lanetrack.live_source import (
+    FIRST_BACKOFF_S,
+    LiveSource,
+    SourceKind,
+    SourceOptions,
+    StreamError,
+    source_kind,
+)
 from tests.streams import free_port, pattern_input, publisher
 
 FAST = SourceOptions(connect_timeout_s=2.0, reconnect=1)
@@ -36,10 +44,10 @@ def test_kinds_of_source():
 
 def test_every_frame_when_not_in_real_time():
     # published at 4x, read by a consumer slower than that: without real time the reader waits
-    with publisher(pattern_input(seconds=2), rate=4) as (url, _):
-        with LiveSource(url, FAST.model_copy(update={"realtime": False})) as source:
-            assert (source.info.width, source.info.height, source.info.fps) == (160, 96, 25.0)
-            frames = read_all(source, 0.02)
+    with publisher(pattern_input(seconds=2), rate=4) as (url, _), \
+            LiveSource(url, FAST.model_copy(update={"realtime": False})) as source:
+        assert (source.info.width, source.info.height, source.info.fps) == (160, 96, 25.0)
+        frames = read_all(source, 0.02)
     assert [f.index for f in frames] == list(range(50))
     assert source.dropped == 0 and source.lost is None
     assert frames[10].time_s == pytest.approx(0.4)
@@ -49,28 +57,27 @@ def test_every_frame_when_not_in_real_time():
 
 
 def test_real_time_drops_what_the_consumer_cannot_take_and_counts_it():
-    with publisher(pattern_input(seconds=2), rate=2) as (url, _):  # 50 frames/s
-        with LiveSource(url, FAST) as source:
-            assert source.realtime  # the default for a URL
-            frames = read_all(source, 0.06)  # about 16 frames/s
+    with publisher(pattern_input(seconds=2), rate=2) as (url, _), LiveSource(url, FAST) as source:  # 50 frames/s
+        assert source.realtime  # the default for a URL
+        frames = read_all(source, 0.06)  # about 16 frames/s
     indices = [f.index for f in frames]
-    gaps = sum(b - a - 1 for a, b in zip(indices, indices[1:], strict=False))
+    gaps = sum(b - a - 1 for a, b in pairwise(indices))
     assert source.received == 50 and source.dropped > 10
     assert gaps + indices[0] == source.dropped and len(frames) + source.dropped == 50
     # what the consumer got was never older than the frames it was slower than
-    ages = [later.arrival_s - earlier.arrival_s for earlier, later in zip(frames, frames[1:], strict=False)]
+    ages = [later.arrival_s - earlier.arrival_s for earlier, later in pairwise(frames)]
     assert max(ages) < 0.5
 
 
 def test_killed_publisher_ends_within_the_reconnect_budget_with_what_arrived():
     options = SourceOptions(connect_timeout_s=1.0, reconnect=2, realtime=False)
     events: list[str] = []
-    with publisher(pattern_input(seconds=20)) as (url, process):
-        with LiveSource(url, options, on_event=events.append) as source:
-            threading.Timer(1.0, process.kill).start()
-            started = time.perf_counter()
-            frames = read_all(source)
-            took = time.perf_counter() - started
+    with publisher(pattern_input(seconds=20)) as (url, process), \
+            LiveSource(url, options, on_event=events.append) as source:
+        threading.Timer(1.0, process.kill).start()
+        started = time.perf_counter()
+        frames = read_all(source)
+        took = time.perf_counter() - started
     budget = options.connect_timeout_s * (1 + options.reconnect) + FIRST_BACKOFF_S * 3 + 2.0
     assert took < budget
     assert 10 < len(frames) < 100 and [f.index for f in frames] == list(range(len(frames)))
@@ -81,24 +88,24 @@ def test_killed_publisher_ends_within_the_reconnect_budget_with_what_arrived():
 
 
 def test_silent_stream_is_lost_after_the_timeout():
-    with publisher(pattern_input(seconds=20)) as (url, process):
-        with LiveSource(url, SourceOptions(connect_timeout_s=1.0, reconnect=1)) as source:
-            threading.Timer(1.0, process.send_signal, (signal.SIGSTOP,)).start()
-            frames = read_all(source)
-            process.send_signal(signal.SIGCONT)
+    with publisher(pattern_input(seconds=20)) as (url, process), \
+            LiveSource(url, SourceOptions(connect_timeout_s=1.0, reconnect=1)) as source:
+        threading.Timer(1.0, process.send_signal, (signal.SIGSTOP,)).start()
+        frames = read_all(source)
+        process.send_signal(signal.SIGCONT)
     assert frames and source.lost == "stream stopped: no frame for 1 s (no reconnect in 1 attempts)"
 
 
 def test_reconnects_to_a_publisher_that_comes_back():
     port, events = free_port(), []
-    with publisher(pattern_input(seconds=1), port) as (url, first):
-        source = LiveSource(url, SourceOptions(connect_timeout_s=2.0, reconnect=3, realtime=False),
+    with publisher(pattern_input(seconds=1), port, rate=4) as (url, first):
+        source = LiveSource(url, SourceOptions(connect_timeout_s=2.0, reconnect=2, realtime=False),
                             on_event=events.append)
         first.wait(10)  # it sent its 25 frames and closed
-    with source, publisher(pattern_input(seconds=1), port):
+    with source, publisher(pattern_input(seconds=1), port, rate=4):
         frames = read_all(source)
     assert [f.index for f in frames] == list(range(50))
-    assert any(e == "reconnected at frame 25" for e in events)
+    assert "reconnected at frame 25" in events
 
 
 @pytest.mark.parametrize("make_url, message", [

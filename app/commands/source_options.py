@@ -1,0 +1,57 @@
+"""The input of `process` and `live`: a video file, a stream URL, a camera or `-` (stdin), and the
+options that say how a live source is read."""
+
+from __future__ import annotations
+
+import argparse
+
+from lanetrack.live_source import SourceOptions
+
+from .common import DEFAULT_INPUT
+
+
+def _at_least(kind: type[int | float], name: str, minimum: float):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"{name} must be a number of at least {minimum:g}, got {text!r}")
+        return value
+    return parse
+
+
+def _frame_size(text: str) -> tuple[int, int]:
+    width, _, height = text.lower().partition("x")
+    if not (width.isdigit() and height.isdigit() and int(width) > 0 and int(height) > 0):
+        raise argparse.ArgumentTypeError(f"must be WIDTHxHEIGHT, e.g. 1280x720, got {text!r}")
+    return int(width), int(height)
+
+
+def add_source_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("input", nargs="?", default=str(DEFAULT_INPUT),
+                        help="video file (any format ffmpeg reads), stream URL (rtsp://, rtmp://, http(s)://,"
+                             " udp://, tcp://, srt://), camera (/dev/video0) or - for stdin"
+                             " (default: the embedded sample)")
+    live = parser.add_argument_group("live sources")
+    live.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
+                      help="keep up with the source by dropping frames the pipeline has no time for (default:"
+                           " on for streams, cameras and stdin; on a file it paces the file at its frame rate)")
+    default = SourceOptions()
+    live.add_argument("--connect-timeout", type=_at_least(float, "--connect-timeout", 0.1),
+                      default=default.connect_timeout_s, metavar="S",
+                      help=f"seconds to wait for a stream's first frame, and for the next before it counts"
+                           f" as stopped (default {default.connect_timeout_s:g})")
+    live.add_argument("--reconnect", type=_at_least(int, "--reconnect", 0), default=default.reconnect, metavar="N",
+                      help=f"attempts to reopen a stream or camera that stopped, waiting 0.5 s, 1 s, 2 s..."
+                           f" between them (default {default.reconnect})")
+    live.add_argument("--input-format", default=None, metavar="FMT",
+                      help="camera pixel format or codec, e.g. mjpeg or yuyv422 (ffmpeg -input_format)")
+    live.add_argument("--size", type=_frame_size, default=None, metavar="WxH", help="camera frame size")
+    live.add_argument("--fps", type=_at_least(float, "--fps", 0.1), default=None, help="camera frame rate")
+
+
+def source_options(args: argparse.Namespace) -> SourceOptions:
+    return SourceOptions(realtime=args.realtime, connect_timeout_s=args.connect_timeout, reconnect=args.reconnect,
+                         input_format=args.input_format, size=args.size, fps=args.fps)
