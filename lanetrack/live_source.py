@@ -3,10 +3,13 @@ files paced at their frame rate, read by a thread that never lets a delay build 
 
 Conventions:
 - A source frame's `index` counts every frame the reader received, from 0, across reconnects.
-  In real-time mode the reader keeps only the newest `keep_frames`; an older one pushed out
-  before the pipeline took it is *dropped* (counted in `dropped`), so the indices the pipeline
-  sees have gaps exactly where frames were dropped. Otherwise the reader waits for the pipeline
-  (every frame, no drops), as a file is read.
+  In real-time mode the reader holds at most the newest `keep_frames`, and the pipeline skips a
+  frame that has waited longer than one frame interval while a newer one waits: frames that
+  come in pairs or a short burst are all processed when the pipeline keeps up on average, and
+  when it is slower it gets the newest frame, not a queue. A frame pushed out or skipped is
+  *dropped* (counted in `dropped`), so the indices the pipeline sees have gaps exactly where
+  frames were dropped. Otherwise the reader waits for the pipeline (every frame, no drops),
+  reading up to READ_AHEAD_FRAMES ahead, as a file is read.
 - `arrival_s` is `time.perf_counter()` when the frame's last byte came out of ffmpeg: latency
   is measured from there (decoding inside ffmpeg is before it).
 - A URL or camera that stops (ffmpeg ends, or no frame for `connect_timeout_s`) is reopened up to
@@ -34,7 +37,7 @@ import imageio_ffmpeg
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from lanetrack.video import VideoError, VideoInfo
+from lanetrack.video import READ_AHEAD_FRAMES, VideoError, VideoInfo
 
 STDIN = "-"
 DEVICE_PREFIX = "/dev/"
@@ -99,7 +102,7 @@ class SourceOptions(BaseModel):
         None, description="keep only the newest frames and drop the rest when the pipeline is slower than the"
                           " source; None: on for URLs, cameras and stdin, off for files (a file in real time"
                           " is paced at its frame rate)")
-    keep_frames: int = Field(1, ge=1, description="frames the real-time reader holds for the pipeline")
+    keep_frames: int = Field(3, ge=1, description="most frames the real-time reader holds for the pipeline")
     connect_timeout_s: float = Field(5.0, gt=0, description="longest wait for a stream's first frame, and"
                                                             " for the next frame before it counts as stopped")
     reconnect: int = Field(3, ge=0, description="attempts to reopen a URL or camera that stopped")
@@ -296,6 +299,11 @@ class LiveSource:
                 self._ready.wait_for(lambda: self._frames or self._done)
                 if not self._frames:
                     return
+                if self.realtime:
+                    stale_s = time.perf_counter() - 1.0 / self.info.fps
+                    while len(self._frames) > 1 and self._frames[0].arrival_s < stale_s:
+                        self._frames.popleft()
+                        self.dropped += 1
                 frame = self._frames.popleft()
                 self._ready.notify_all()
             yield frame
@@ -363,7 +371,7 @@ class LiveSource:
                     self._frames.popleft()
                     self.dropped += 1
             else:  # wait for the pipeline, as a file is read
-                self._ready.wait_for(lambda: len(self._frames) < self.options.keep_frames or self._stop.is_set())
+                self._ready.wait_for(lambda: len(self._frames) < READ_AHEAD_FRAMES or self._stop.is_set())
             self._frames.append(frame)
             self._ready.notify_all()
 

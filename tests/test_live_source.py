@@ -27,9 +27,13 @@ from tests.streams import free_port, pattern_input, publisher
 FAST = SourceOptions(connect_timeout_s=2.0, reconnect=1)
 
 
-def read_all(source: LiveSource, seconds_per_frame: float = 0.0) -> list:
+def read_all(source: LiveSource, seconds_per_frame: float = 0.0, waits: list[float] | None = None) -> list:
+    """Every frame of `source`, spending `seconds_per_frame` on each; `waits` gets how long each
+    had waited in the reader when it was taken."""
     frames = []
     for frame in source:
+        if waits is not None:
+            waits.append(time.perf_counter() - frame.arrival_s)
         frames.append(frame)
         time.sleep(seconds_per_frame)
     return frames
@@ -59,14 +63,15 @@ def test_every_frame_when_not_in_real_time():
 def test_real_time_drops_what_the_consumer_cannot_take_and_counts_it():
     with publisher(pattern_input(seconds=2), rate=2) as (url, _), LiveSource(url, FAST) as source:  # 50 frames/s
         assert source.realtime  # the default for a URL
-        frames = read_all(source, 0.06)  # about 16 frames/s
+        waits: list[float] = []
+        frames = read_all(source, 0.06, waits)  # about 16 frames/s
     indices = [f.index for f in frames]
     gaps = sum(b - a - 1 for a, b in pairwise(indices))
     assert source.received == 50 and source.dropped > 10
     assert gaps + indices[0] == source.dropped and len(frames) + source.dropped == 50
-    # what the consumer got was never older than the frames it was slower than
-    ages = [later.arrival_s - earlier.arrival_s for earlier, later in pairwise(frames)]
-    assert max(ages) < 0.5
+    # the consumer got fresh frames, not a queue: a frame waits at most one frame interval
+    # (40 ms) while a newer one is there (a queue would have made them wait up to a second)
+    assert np.median(waits) < 0.04 + 0.01
 
 
 def test_killed_publisher_ends_within_the_reconnect_budget_with_what_arrived():
