@@ -27,16 +27,17 @@ import subprocess
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import IO, Self, cast
+from typing import IO, Protocol, Self, cast
 
 import imageio_ffmpeg
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from lanetrack.sources import Frame, video_frames
 from lanetrack.video import READ_AHEAD_FRAMES, VideoError, VideoInfo
 
 STDIN = "-"
@@ -52,6 +53,17 @@ _FFMPEG_PREFIX = re.compile(r"^\[[^\]]+ @ 0x[0-9a-f]+\]\s*")
 _OPEN_ERROR = re.compile(r"Error opening input(?: files)?: (.+)")
 _GENERIC_ERRORS = ("Conversion failed", "Error opening", "Error parsing options")  # say nothing of why
 _PASSWORD = re.compile(r"(://[^/@:]*):[^/@]*@")
+
+
+EventHandler = Callable[[str], None]
+
+
+class Frames(Protocol):
+    """What `open_source` returns: frames to iterate once, and `close` to stop reading early."""
+
+    def __iter__(self) -> Iterator[Frame]: ...
+
+    def close(self) -> None: ...
 
 
 class StreamError(VideoError):
@@ -74,6 +86,11 @@ def source_kind(spec: str) -> SourceKind:
     if spec.startswith(DEVICE_PREFIX):
         return SourceKind.DEVICE
     return SourceKind.FILE
+
+
+def is_realtime(spec: str, options: SourceOptions) -> bool:
+    """Whether `spec` is read in real time: as asked, else for anything but a file."""
+    return options.realtime if options.realtime is not None else source_kind(spec) is not SourceKind.FILE
 
 
 def source_name(spec: str) -> str:
@@ -109,16 +126,6 @@ class SourceOptions(BaseModel):
     input_format: str | None = Field(None, description="camera pixel format or codec (ffmpeg -input_format)")
     size: tuple[int, int] | None = Field(None, description="camera frame size, width and height (ffmpeg -video_size)")
     fps: float | None = Field(None, gt=0, description="camera frame rate (ffmpeg -framerate)")
-
-
-@dataclass(frozen=True)
-class SourceFrame:
-    """One frame as the reader received it (the image is read-only and owned by the frame)."""
-
-    index: int
-    time_s: float  # index / frame rate: the stream's own clock, not the wall clock
-    image: np.ndarray
-    arrival_s: float
 
 
 def ffmpeg_input_args(spec: str, kind: SourceKind, options: SourceOptions) -> list[str]:
@@ -241,20 +248,18 @@ class LiveSource:
 
     Opening waits up to `connect_timeout_s` for the first frame's header and raises
     `StreamError` with one line (refused, unknown scheme, no such device, timeout). Iterate
-    for `SourceFrame`s; `events()` returns what happened since the last call (reconnects), which
-    `on_event` also receives as it happens, from the reader thread; `close()` (or leaving a `with` block) stops the thread and ffmpeg.
+    for `Frame`s (at most `limit`); what happened at the source before a frame (stream stopped,
+    reconnect attempts) is in its `events`, and `on_event` receives each as it happens, from
+    the reader thread. `close()` (or leaving a `with` block) stops the thread and ffmpeg.
     """
 
-    def __init__(self, spec: str, options: SourceOptions | None = None, *,
-                 on_event: Callable[[str], None] | None = None) -> None:
-        self.spec = spec
+    def __init__(self, spec: str, options: SourceOptions | None = None, *, limit: int | None = None,
+                 on_event: EventHandler | None = None) -> None:
+        self.spec, self.limit = spec, limit
         self._on_event = on_event
         self.kind = source_kind(spec)
-        options = options or SourceOptions()
-        if options.realtime is None:
-            options = options.model_copy(update={"realtime": self.kind is not SourceKind.FILE})
-        self.options = options
-        self.realtime: bool = bool(options.realtime)
+        self.options = options = options or SourceOptions()
+        self.realtime = is_realtime(spec, options)
         if self.kind is SourceKind.FILE and not Path(spec).is_file():
             raise StreamError(f"input not found: {spec}")
         if self.kind is SourceKind.DEVICE and not Path(spec).exists():
@@ -262,10 +267,9 @@ class LiveSource:
         self._input_args = ffmpeg_input_args(spec, self.kind, options)
         self._session = self._open()
         self.info: VideoInfo = self._session.video_info()
-        self.dropped = 0
-        self.received = 0
+        self.received = self.taken = self.dropped = 0
         self.lost: str | None = None  # why the stream ended in an error, once it has
-        self._frames: deque[SourceFrame] = deque()
+        self._frames: deque[Frame] = deque()
         self._events: list[str] = []
         self._done = False
         self._stop = threading.Event()
@@ -293,7 +297,7 @@ class LiveSource:
     def __exit__(self, *exc_info: object) -> None:
         self.close()
 
-    def __iter__(self) -> Iterator[SourceFrame]:
+    def __iter__(self) -> Iterator[Frame]:
         while True:
             with self._ready:
                 self._ready.wait_for(lambda: self._frames or self._done)
@@ -305,14 +309,12 @@ class LiveSource:
                         self._frames.popleft()
                         self.dropped += 1
                 frame = self._frames.popleft()
+                events, self._events = self._events, []
                 self._ready.notify_all()
-            yield frame
-
-    def events(self) -> list[str]:
-        """Events (stream stopped, reconnect attempts) since the last call."""
-        with self._ready:
-            events, self._events = self._events, []
-        return events
+            yield replace(frame, events=tuple(events)) if events else frame
+            self.taken += 1
+            if self.limit is not None and self.taken >= self.limit:
+                return
 
     def close(self) -> None:
         """Stop reading (safe to call twice)."""
@@ -355,7 +357,7 @@ class LiveSource:
                     watchdog.feed()
                 image.flags.writeable = False
                 index = self.received
-                self._deliver(SourceFrame(index, index / self.info.fps, image, time.perf_counter()))
+                self._deliver(Frame(index, index / self.info.fps, image, time.perf_counter()))
                 self.received += 1
         finally:
             if watchdog is not None:
@@ -364,7 +366,7 @@ class LiveSource:
             return f"no frame for {self.options.connect_timeout_s:g} s"
         return None if session.ended_cleanly() else session.reason()
 
-    def _deliver(self, frame: SourceFrame) -> None:
+    def _deliver(self, frame: Frame) -> None:
         with self._ready:
             if self.realtime:
                 while len(self._frames) >= self.options.keep_frames:
@@ -440,3 +442,17 @@ def url_schemes() -> list[str]:
         _schemes.extend(sorted({*inputs, "rtsp"} - {"file", "pipe", "fd", "async", "cache", "concat",
                                                     "concatf", "crypto", "data", "subfile", "shared"}))
     return _schemes
+
+
+def open_source(spec: str, options: SourceOptions | None = None, *, limit: int | None = None,
+                on_event: EventHandler | None = None) -> tuple[VideoInfo, Frames]:
+    """The info and frames (at most `limit`) of any input: a file read frame by frame as it is
+    (`lanetrack.sources.video_frames`), or a `LiveSource` for a stream, a camera, stdin or a
+    file in real time. Close the frames (or finish them) to stop reading."""
+    options = options or SourceOptions()
+    kind = source_kind(spec)
+    if not is_realtime(spec, options) and kind is SourceKind.FILE:
+        ffmpeg_input_args(spec, kind, options)  # refuses camera options, which a file would ignore
+        return video_frames(spec, limit)
+    source = LiveSource(spec, options, limit=limit, on_event=on_event)
+    return source.info, source

@@ -3,8 +3,10 @@
     source (Frames) -> Pipeline or ParallelRunner (FrameResults) -> [annotator] -> sinks
 
 Per frame, in order: the pipeline's result; the loop's pace (frames per second through it, what
-the HUD shows); the drawing, when an annotator is given (timed as the "overlay" stage, once for
-every sink that shows it); then each sink's `write`.
+the HUD shows) and the frames the source dropped (the gaps in its indices: a live source skips
+the frames the pipeline had no time for); the drawing, when an annotator is given (timed as the
+"overlay" stage, once for every sink that shows it); the latency, from the frame's arrival at
+the source to here; then each sink's `write`.
 """
 
 from __future__ import annotations
@@ -16,12 +18,15 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
+
 from lanetrack.config import LanetrackConfig, load_config
 from lanetrack.overlay import LaneAnnotator
 from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.runner import ParallelRunner
 from lanetrack.sinks import Sink
-from lanetrack.sources import Frame, video_frames
+from lanetrack.live_source import SourceOptions, StreamError, open_source
+from lanetrack.sources import Frame
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the pace
 
@@ -44,6 +49,9 @@ class RunSummary:
     none: int  # no lane
     elapsed_s: float
     work_ms: float  # summed stage times of all frames
+    dropped: int = 0  # frames the source skipped (the gaps in the frame indices)
+    latency_ms: tuple[float, float, float] | None = None  # median, 95th percentile and maximum
+    lost: str | None = None  # why a live source ended in an error (`LiveSource.lost`)
 
     @property
     def fps(self) -> float:
@@ -60,32 +68,58 @@ class RunSummary:
                 f" {self.work_ms_per_frame:.1f} ms of pipeline work a frame"
                 f" (lane measured on {self.measured}, predicted on {self.predicted}, none on {self.none})")
 
+    def describe_realtime(self) -> str:
+        """The line a real-time run prints first: what was dropped, and the latency."""
+        line = f"{self.frames} frames processed, {self.dropped} dropped"
+        if self.latency_ms is not None:
+            line += ", latency p50 {:.1f} ms, p95 {:.1f} ms, max {:.1f} ms".format(*self.latency_ms)
+        return line
+
+
+def latency_summary(latencies_ms: Sequence[float]) -> tuple[float, float, float] | None:
+    """Median, 95th percentile and maximum (None for no frames)."""
+    if not latencies_ms:
+        return None
+    p50, p95 = np.percentile(latencies_ms, [50, 95])
+    return float(p50), float(p95), float(max(latencies_ms))
+
 
 def results(source: Iterable[Frame], stages: Stages, annotator: LaneAnnotator | None = None) -> Iterator[FrameResult]:
-    """The results of `source`, in order, with the loop's pace and, given an annotator, drawn
-    (`annotated`, and `minimap` when the overlay shows it)."""
+    """The results of `source`, in order, with the loop's pace, the frames dropped so far (an
+    event on the frame after each gap), given an annotator drawn (`annotated`, and `minimap`
+    when the overlay shows it), and the latency from the frame's arrival to its hand-over."""
     fps = previous = None
+    dropped = expected = 0
     for result in stages.results(source):
         now = time.perf_counter()
         if previous is not None:
             rate = 1.0 / max(now - previous, 1e-6)
             fps = rate if fps is None else (1 - FPS_SMOOTHING) * fps + FPS_SMOOTHING * rate
         previous = now
-        result = replace(result, fps=fps)
+        events = result.events
+        if (gap := result.index - expected) > 0:
+            dropped += gap
+            events = (*events, f"{gap} frame{'s' * (gap > 1)} dropped")
+        expected = result.index + 1
+        result = replace(result, fps=fps, dropped=dropped, events=events)
         if annotator is not None:
             view = annotator.draw_minimap(result) if annotator.config.minimap else None
             result = replace(result, annotated=annotator.annotate(result.frame, result, inset=view), minimap=view)
-        result.timings_ms["overlay"] = (time.perf_counter() - now) * 1e3
-        yield result
+        handed_s = time.perf_counter()
+        result.timings_ms["overlay"] = (handed_s - now) * 1e3
+        yield replace(result, latency_ms=(handed_s - result.arrival_s) * 1e3)
 
 
 def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
         annotator: LaneAnnotator | None = None) -> RunSummary:
     """Open the sinks, write every result of `source` to each, close them (each told how the run
-    ended, so an interrupted run keeps what it wrote) and close the source when it can be."""
+    ended, so an interrupted run keeps what it wrote) and close the source when it can be. A live
+    source that is lost ends its frames normally, so every sink is finished; the summary says
+    why (`lost`)."""
     counts = {"sliding_window": 0, "look_ahead": 0, "predicted": 0, "none": 0}
-    frames = detected = 0
+    frames = detected = dropped = 0
     work_ms = 0.0
+    latencies_ms: list[float] = []
     started = time.perf_counter()
     with ExitStack() as stack:
         if (close_source := getattr(source, "close", None)) is not None:
@@ -99,20 +133,28 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
             detected += result.lane.detected
             counts[result.lane.source] += 1
             work_ms += sum(result.timings_ms.values())
+            dropped = result.dropped
+            if result.latency_ms is not None:
+                latencies_ms.append(result.latency_ms)
         elapsed_s = time.perf_counter() - started
     return RunSummary(frames=frames, detected=detected, measured=counts["sliding_window"] + counts["look_ahead"],
-                      predicted=counts["predicted"], none=counts["none"], elapsed_s=elapsed_s, work_ms=work_ms)
+                      predicted=counts["predicted"], none=counts["none"], elapsed_s=elapsed_s, work_ms=work_ms,
+                      dropped=dropped, latency_ms=latency_summary(latencies_ms), lost=getattr(source, "lost", None))
 
 
 def track(video: Path | str, config: LanetrackConfig | Path | str | None = None, *, frames: int | None = None,
-          annotate: bool = False, threads: int | None = 1) -> Iterator[FrameResult]:
-    """The results of a video file from its first frame (at most `frames`), with a fresh
-    pipeline: `config` is a config, a preset file, or None for the default preset. With
-    `annotate`, each result carries its drawn frame (`annotated`). `threads` other than 1 runs
-    the pipeline on that many cores (None: the usable cores; `lanetrack.runner`)."""
+          annotate: bool = False, threads: int | None = 1,
+          source_options: SourceOptions | None = None) -> Iterator[FrameResult]:
+    """The results of a video from its first frame (at most `frames`), with a fresh pipeline:
+    `video` is a file, a stream URL, a camera (`/dev/video0`) or `-` (stdin), read as
+    `source_options` say (`lanetrack.live_source`; a live source in real time by default).
+    `config` is a config, a preset file, or None for the default preset. With `annotate`, each
+    result carries its drawn frame (`annotated`). `threads` other than 1 runs the pipeline on
+    that many cores (None: the usable cores; `lanetrack.runner`). A live source lost for good
+    raises `StreamError` after its last result."""
     if not isinstance(config, LanetrackConfig):
         config = load_config(config)
-    info, source = video_frames(video, limit=frames)
+    info, source = open_source(str(video), source_options, limit=frames)
     with closing(source):
         pipeline = Pipeline(config, info)
         annotator = LaneAnnotator(config, pipeline.birdseye) if annotate else None
@@ -121,3 +163,5 @@ def track(video: Path | str, config: LanetrackConfig | Path | str | None = None,
         else:
             with ParallelRunner(pipeline, threads) as runner:
                 yield from results(source, runner, annotator)
+    if lost := getattr(source, "lost", None):
+        raise StreamError(lost)

@@ -114,7 +114,7 @@ def describe_radius(radius_m: float, curvature_1pm: float) -> str:
     return f"{radius_m:,.0f} m {'right' if curvature_1pm > 0 else 'left'}"
 
 
-def hud_lines(estimate: LaneEstimate, fps: float | None) -> list[tuple[str, tuple[int, int, int]]]:
+def hud_lines(estimate: LaneEstimate, fps: float | None, dropped: int = 0) -> list[tuple[str, tuple[int, int, int]]]:
     m = estimate.measurement
     lines: list[tuple[str, tuple[int, int, int]]] = []
     if m is None:
@@ -125,12 +125,12 @@ def hud_lines(estimate: LaneEstimate, fps: float | None) -> list[tuple[str, tupl
         status = f"Lane {m.lane_width_m:.2f} m  conf {estimate.confidence:.2f}  {estimate.source}"
         lines.append((status, STATUS_COLORS.get(estimate.source, WHITE)))
     if fps is not None:
-        lines.append((f"{fps:.0f} FPS", WHITE))
+        lines.append((f"{fps:.0f} FPS" + (f"  {dropped} dropped" if dropped else ""), WHITE))
     return lines
 
 
 class Hud:
-    """Radius, offset, confidence/source and FPS at the top left, on a darkened panel so the
+    """Radius, offset, confidence/source, FPS (and the frames dropped) at the top left, on a darkened panel so the
     text reads on any background (cheaper than outlining every glyph).
 
     The numbers are redrawn every `refresh_frames` frames, and at once when the status (lane
@@ -148,11 +148,11 @@ class Hud:
     def reset(self) -> None:
         self._text, self._status, self._age = None, None, 0
 
-    def draw(self, image: np.ndarray, estimate: LaneEstimate, fps: float | None) -> None:
-        """Onto `image`, in place."""
-        status = (estimate.measurement is None, estimate.source, fps is None)
+    def draw(self, image: np.ndarray, estimate: LaneEstimate, fps: float | None, dropped: int = 0) -> None:
+        """Onto `image`, in place (`dropped`: frames a live source dropped so far)."""
+        status = (estimate.measurement is None, estimate.source, fps is None, dropped > 0)
         if self._text is None or status != self._status or self._age >= self.refresh_frames:
-            self._text, self._status, self._age = render_hud_text(hud_lines(estimate, fps)), status, 0
+            self._text, self._status, self._age = render_hud_text(hud_lines(estimate, fps, dropped)), status, 0
         self._age += 1
         rows, cols = self._text.shape[:2]
         panel = image[HUD_MARGIN // 2 : HUD_MARGIN // 2 + rows, HUD_MARGIN // 2 : HUD_MARGIN // 2 + cols]
@@ -279,7 +279,7 @@ class LaneAnnotator:
         if cfg.minimap and inset is None:
             inset = self.draw_minimap(result)
         if cfg.hud:
-            self.hud.draw(image, lane, result.fps)
+            self.hud.draw(image, lane, result.fps, result.dropped)
         if inset is not None and cfg.minimap:
             place_minimap(image, inset)
         return image

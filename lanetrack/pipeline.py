@@ -47,10 +47,14 @@ class FrameResult:
     left_x: list[float | None]
     right_x: list[float | None]
     timings_ms: dict[str, float]
-    # filled in by the run loop (`lanetrack.loop`): its pace, and the drawing when it annotates
+    events: tuple[str, ...] = ()  # at the source since the frame before (the frame's), then the loop's
+    # filled in by the run loop (`lanetrack.loop`): its pace, the drawing when it annotates, the
+    # frames the source dropped so far and the milliseconds from the frame's arrival to its sinks
     fps: float | None = None
     annotated: np.ndarray | None = None
     minimap: np.ndarray | None = None
+    dropped: int = 0
+    latency_ms: float | None = None
 
     @cached_property
     def record(self) -> FrameRecord:
@@ -121,5 +125,5 @@ class Pipeline:
         return FrameResult(
             index=frame.index, time_s=frame.time_s, arrival_s=frame.arrival_s, frame=frame.image,
             mask=mask, search=search, lane=lane, boundaries=boundaries, rows=self.rows,
-            left_x=left_x, right_x=right_x, timings_ms=timings_ms,
+            left_x=left_x, right_x=right_x, timings_ms=timings_ms, events=frame.events,
         )

@@ -6,7 +6,8 @@ Entity paths (stable, so a saved .rrd and a live session look the same):
 - `input/image` the input frame (quarter size unless raw; a static scale maps it back to input
   pixels), `input/lane` the boundaries and `input/quad` the perspective quad, in input pixels;
 - `overlay` the annotated frame (half size unless raw, scaled back the same way); `mask` the threshold mask; `minimap` the bird's-eye search view;
-- `metrics/*` and `timings_ms` time series with the telemetry's (rounded) values; `events` text.
+- `metrics/*` and `timings_ms` time series with the telemetry's (rounded) values (`metrics/latency_ms`
+  also with its running p50/p95/max); `events` text.
 
 Frames go on a `frame` sequence timeline and a `video_time` duration timeline. Encoding and
 logging run on a write-behind thread (cv2 releases the GIL while encoding), so the frame loop
@@ -18,6 +19,7 @@ from __future__ import annotations
 import struct
 import time
 import zlib
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -74,8 +76,10 @@ JPEG, PNG = (rr.components.MediaTypeBatch(media).described(rr.EncodedImage.descr
 
 INPUT, LANE, QUAD = "input/image", "input/lane", "input/quad"
 OVERLAY, MASK, MINIMAP, EVENTS = "overlay", "mask", "minimap", "events"
-RADIUS, TIMINGS, FPS = "metrics/radius_m", "timings_ms", "metrics/fps"
+RADIUS, TIMINGS, FPS, LATENCY = "metrics/radius_m", "timings_ms", "metrics/fps", "metrics/latency_ms"
 RADIUS_SERIES = ("lane", "left", "right")
+LATENCY_SERIES = ("latency", "p50", "p95", "max")  # the frame's, then over the last LATENCY_WINDOW_FRAMES
+LATENCY_WINDOW_FRAMES = 250
 SCALAR_FIELDS = ("curvature_1pm", "offset_m", "lane_width_m", "confidence")
 METRIC_PATHS = {name: f"metrics/{name}" for name in SCALAR_FIELDS}  # one entity per telemetry field
 
@@ -104,6 +108,7 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(origin=METRIC_PATHS["confidence"], name="Confidence",
                                    axis_y=rrb.ScalarAxis(range=(0, 1))),
                 rrb.Tabs(rrb.TimeSeriesView(origin=TIMINGS, name="Stage ms"),
+                         rrb.TimeSeriesView(origin=LATENCY, name="Latency ms"),
                          rrb.TimeSeriesView(origin=FPS, name="FPS")),
                 rrb.TextLogView(origin=EVENTS, name="Events"),
             ),
@@ -222,6 +227,7 @@ class RerunSink(Sink):
         self.log_cpu_ms: list[float] = []  # CPU the write-behind thread spent on each frame
         self._series_frames: dict[str, list] = {}  # entity -> buffered (frame, time, values)
         self._buffered_frames = 0
+        self._latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW_FRAMES)
         self.recording: rr.RecordingStream | None = None
         self._writer: WriteBehind | None = None
 
@@ -265,6 +271,7 @@ class RerunSink(Sink):
                                       labels=["perspective quad"], radii=LINE_RADIUS_PX / 2), static=True)
         rec.log(RADIUS, rr.SeriesLines(names=list(RADIUS_SERIES)), static=True)
         rec.log(TIMINGS, rr.SeriesLines(names=list(STAGES)), static=True)
+        rec.log(LATENCY, rr.SeriesLines(names=list(LATENCY_SERIES)), static=True)
         for name, path in METRIC_PATHS.items():
             rec.log(path, rr.SeriesLines(names=name), static=True)
 
@@ -301,6 +308,7 @@ class RerunSink(Sink):
             RADIUS: [record.radius_m, record.left_radius_m, record.right_radius_m],
             TIMINGS: [record.timings_ms.get(stage) for stage in STAGES],
             FPS: [result.fps],
+            LATENCY: self._latency_series(record.latency_ms),
             **{path: [getattr(record, name)] for name, path in METRIC_PATHS.items()},
         }
         for path, values in series.items():
@@ -312,6 +320,14 @@ class RerunSink(Sink):
             level = rr.TextLogLevel.WARN if any(w in event for w in WARN_WORDS) else rr.TextLogLevel.INFO
             rec.log(EVENTS, rr.TextLog(event, level=level))
         self.frames_logged += 1
+
+    def _latency_series(self, latency_ms: float | None) -> list[float | None]:
+        """This frame's latency, and the p50, p95 and max of the last LATENCY_WINDOW_FRAMES."""
+        if latency_ms is None:
+            return [None] * len(LATENCY_SERIES)
+        self._latencies_ms.append(latency_ms)
+        p50, p95 = np.percentile(self._latencies_ms, [50, 95])
+        return [latency_ms, float(p50), float(p95), max(self._latencies_ms)]
 
     def _add_scalars(self, path: str, index: int, time_s: float, values: list[float | None]) -> None:
         """Buffer one frame of a series (NaN where one value is unknown); a frame where all are

@@ -1,8 +1,9 @@
 """Frame sources: what feeds the pipeline. A source is any iterable of `Frame`s in source order.
 
 Each frame carries its index in the source (a live source that drops frames skips indices, so
-the index still says which frame it was), its time in the video and when it arrived here
-(`time.perf_counter()` seconds: what a latency is measured from).
+the index still says which frame it was), its time in the video, when it arrived here
+(`time.perf_counter()` seconds: what a latency is measured from) and what happened at the source
+since the frame before (a live stream's reconnects). Live sources: `lanetrack.live_source`.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ class Frame:
     time_s: float
     image: np.ndarray
     arrival_s: float
+    events: tuple[str, ...] = ()
 
 
 def frames_in_memory(images: Iterable[np.ndarray], fps: float) -> Iterator[Frame]:

@@ -50,6 +50,7 @@ class FrameRecord:
     confidence: float
     events: tuple[str, ...]
     timings_ms: dict[str, float]
+    latency_ms: float | None
     rows: tuple[int, ...]
     left_x: tuple[float | None, ...]
     right_x: tuple[float | None, ...]
@@ -86,8 +87,9 @@ def frame_record(result: FrameResult) -> FrameRecord:
         left_base_m=_finite(m.left_base_m, 4) if m else None,
         right_base_m=_finite(m.right_base_m, 4) if m else None,
         confidence=_finite(lane.confidence, 4) or 0.0,
-        events=tuple(lane.events),
+        events=(*lane.events, *result.events),
         timings_ms={stage: round(ms, 3) for stage, ms in result.timings_ms.items()},
+        latency_ms=_finite(result.latency_ms, 3),
         rows=tuple(result.rows.tolist()),
         left_x=tuple(result.left_x),
         right_x=tuple(result.right_x),

@@ -1,21 +1,26 @@
-"""`lanetrack live`: play a video through the pipeline into the Rerun viewer, in real time."""
+"""`lanetrack live`: play a video, stream or camera through the pipeline into the Rerun viewer, in
+real time."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import closing
 from typing import TypeVar
 
-from .common import add_config_options, add_input_argument, config_from_args, positive_int
+from ..cli import EXIT_ERROR
+from ..errors import UserError
+from .common import add_config_options, config_from_args, positive_int
 from .rerun_options import add_rerun_options, open_rerun_sink
+from .source_options import add_source_options, input_file, input_label, source_options
+from lanetrack.live_source import is_realtime, open_source
 from lanetrack.loop import run as run_loop
 from lanetrack.outputs import check_distinct
 from lanetrack.overlay import LaneAnnotator
 from lanetrack.pipeline import Pipeline
 from lanetrack.runner import ParallelRunner
-from lanetrack.sources import video_frames
 
 T = TypeVar("T")
 
@@ -26,7 +31,7 @@ def add_parser(subparsers) -> None:
         description="Opens a Rerun viewer (or serves/connects/records with the flags below) and plays the"
                     " video through the pipeline at its frame rate.",
     )
-    add_input_argument(parser)
+    add_source_options(parser)
     add_config_options(parser)
     parser.add_argument("--fast", action="store_true", help="as fast as possible, not at the video's frame rate")
     parser.add_argument("--frames", type=positive_int, default=None, metavar="N", help="play only the first N frames")
@@ -49,13 +54,29 @@ def paced(items: Iterable[T], fps: float) -> Iterator[T]:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
-    check_distinct({"--save": args.save}, {"the input": args.input})
-    info, frames = video_frames(args.input, limit=args.frames)
-    pipeline = Pipeline(config, info)
-    annotator = LaneAnnotator(config, pipeline.birdseye)
-    sink = open_rerun_sink(args, config, annotator, spawn_by_default=True)
-    with closing(frames), ParallelRunner(pipeline) as runner:  # `paced` does not close what it paces
-        summary = run_loop(frames if args.fast else paced(frames, info.fps), runner, [sink], annotator=annotator)
+    check_distinct({"--save": args.save}, {"the input": input_file(args.input)})
+    options = source_options(args)
+    realtime = is_realtime(args.input, options)
+    if realtime and args.fast:
+        raise UserError("--fast plays a file as fast as it can: it cannot be combined with real time"
+                        " (a stream, a camera, stdin or --realtime)")
+    label = input_label(args.input)
+    info, frames = open_source(args.input, options, limit=args.frames,
+                               on_event=lambda event: print(f"{label}: {event}", file=sys.stderr, flush=True))
+    with closing(frames):  # `paced` does not close what it paces
+        pipeline = Pipeline(config, info)
+        annotator = LaneAnnotator(config, pipeline.birdseye)
+        sink = open_rerun_sink(args, config, annotator, spawn_by_default=True)
+        # in real time one frame at a time: frames prepared ahead would wait in the runner
+        # instead of being dropped by the reader when the pipeline falls behind
+        with ParallelRunner(pipeline, 1 if realtime else None) as runner:
+            paced_frames = frames if args.fast or realtime else paced(frames, info.fps)
+            summary = run_loop(paced_frames, runner, [sink], annotator=annotator)
+    if realtime:
+        print(summary.describe_realtime())
     print(f"{summary.frames} frames streamed in {summary.elapsed_s:.1f} s ({summary.fps:.1f} FPS)"
           + (f", recorded to {sink.final_path}" if sink.final_path else ""))
+    if summary.lost:
+        print(f"lanetrack live: error: {summary.lost}", file=sys.stderr)
+        return EXIT_ERROR
     return 0

@@ -1,4 +1,4 @@
-"""`lanetrack process`: video in, annotated H.264 MP4 (and optional telemetry) out."""
+"""`lanetrack process`: a video, stream or camera in; annotated H.264 MP4 (and optional telemetry) out."""
 
 from __future__ import annotations
 
@@ -8,15 +8,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .common import (
-    add_config_options,
-    add_input_argument,
-    add_threads_option,
-    config_from_args,
-    positive_int,
-)
+from ..cli import EXIT_ERROR
+from ..errors import UserError
+from .common import add_config_options, add_threads_option, config_from_args, positive_int
 from .rerun_options import add_rerun_options, open_rerun_sink
+from .source_options import add_source_options, input_file, input_label, source_options
 from lanetrack.config import LanetrackConfig
+from lanetrack.live_source import EventHandler, SourceOptions, is_realtime, open_source, source_name
 from lanetrack.loop import RunSummary
 from lanetrack.loop import run as run_loop
 from lanetrack.outputs import check_distinct
@@ -25,7 +23,6 @@ from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.runner import ParallelRunner
 from lanetrack.signals import describe, exit_status
 from lanetrack.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
-from lanetrack.sources import video_frames
 
 PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
 
@@ -37,9 +34,11 @@ PROCESS_THREADS = 1
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("process", help="annotate a video: lane overlay, HUD, mini-map")
-    add_input_argument(parser)
+    add_source_options(parser)
     parser.add_argument("-o", "--output", type=Path, default=None,
                         help="annotated MP4 (default: out/<input name>_lanes.mp4)")
+    parser.add_argument("--no-video", action="store_true",
+                        help="no MP4 and no drawing: telemetry (and Rerun) only")
     add_config_options(parser)
     parser.add_argument("--telemetry", type=Path, default=None, metavar="FILE.jsonl",
                         help="write one JSON object per frame")
@@ -85,55 +84,74 @@ class Progress(Sink):
 
 class VideoJob:
     """What `lanetrack process` does to one video: its frames through the pipeline, annotated
-    into the MP4 `output`, and into any `sinks` added before `run` (they close in reverse order,
-    the first added last, and the MP4 first)."""
+    into the MP4 `output` (None: no video and no drawing), and into any `sinks` added before
+    `run` (they close in reverse order, the first added last, and the MP4 first). The source is
+    a file, or a live source read as `source_options` say, its events going to `on_event`."""
 
-    def __init__(self, source: Path, output: Path, config: LanetrackConfig, *, frames: int | None = None,
-                 threads: int = PROCESS_THREADS, overwrite: bool = False) -> None:
-        self.info, self.frames = video_frames(source, limit=frames)
-        self.pipeline = Pipeline(config, self.info)
-        self.annotator = LaneAnnotator(config, self.pipeline.birdseye)
-        self.threads = threads
-        # sinks claim their targets when built, so a refused output fails before anything starts
-        self.video = AnnotatedVideoSink(output, self.info, codec=config.output.codec, preset=config.output.preset,
-                                        crf=config.output.crf, overwrite=overwrite)
+    def __init__(self, source: str | Path, output: Path | None, config: LanetrackConfig, *,
+                 frames: int | None = None, threads: int = PROCESS_THREADS, overwrite: bool = False,
+                 source_options: SourceOptions | None = None, on_event: EventHandler | None = None) -> None:
+        self.info, self.frames = open_source(str(source), source_options, limit=frames, on_event=on_event)
+        try:
+            self.pipeline = Pipeline(config, self.info)
+            self.annotator = LaneAnnotator(config, self.pipeline.birdseye)
+            self.threads = threads
+            # sinks claim their targets when built, so a refused output fails before anything starts
+            self.video = None if output is None else AnnotatedVideoSink(
+                output, self.info, codec=config.output.codec, preset=config.output.preset, crf=config.output.crf,
+                overwrite=overwrite)
+        except BaseException:
+            self.frames.close()  # `run` closes it once it runs
+            raise
         self.sinks: list[Sink] = []
 
     def run(self) -> RunSummary:
         with ParallelRunner(self.pipeline, self.threads) as runner:
-            return run_loop(self.frames, runner, [*self.sinks, self.video], annotator=self.annotator)
+            return run_loop(self.frames, runner, [*self.sinks, *([self.video] if self.video else [])],
+                            annotator=self.annotator if self.video else None)
 
     def files(self) -> list[Path]:
         """The files written (or kept after an interruption), the MP4 first."""
-        sinks = [self.video, *reversed(self.sinks)]
+        sinks = [*([self.video] if self.video else []), *reversed(self.sinks)]
         return [path for sink in sinks if (path := getattr(sink, "final_path", None)) is not None]
 
 
 def run(args: argparse.Namespace) -> int:
     config = effective_config(args)
-    output = args.output or config.output.directory / f"{args.input.stem}_lanes.mp4"
+    if args.no_video and args.output:
+        raise UserError("--no-video writes no MP4: leave out -o/--output")
+    output = None if args.no_video else args.output or config.output.directory / f"{source_name(args.input)}_lanes.mp4"
     check_distinct({"-o": output, "--telemetry": args.telemetry, "--tusimple": args.tusimple, "--save": args.save},
-                   {"the input": args.input})
-    job = VideoJob(args.input, output, config, frames=args.frames, threads=args.threads, overwrite=args.overwrite)
+                   {"the input": input_file(args.input)})
+    label, options = input_label(args.input), source_options(args)
+    job = VideoJob(args.input, output, config, frames=args.frames, threads=args.threads, overwrite=args.overwrite,
+                   source_options=options, on_event=lambda event: tqdm.write(f"{label}: {event}", file=sys.stderr))
     # the Rerun sink closes last, so the files are finished before a --serve stream is held open
     if (rerun := open_rerun_sink(args, config, job.annotator)) is not None:
         job.sinks.append(rerun)
     if args.tusimple:
-        job.sinks.append(TuSimpleSink(args.tusimple, args.input.name, overwrite=args.overwrite))
+        job.sinks.append(TuSimpleSink(args.tusimple, label, overwrite=args.overwrite))
     if args.telemetry:
         job.sinks.append(TelemetrySink(args.telemetry, overwrite=args.overwrite))
     total = job.info.frame_count if args.frames is None else min(args.frames, job.info.frame_count or args.frames)
-    job.sinks.append(Progress(total, args.input.name, args.quiet))
+    job.sinks.append(Progress(total, label, args.quiet))
     try:
         summary = job.run()
     except KeyboardInterrupt as exc:
         # the sinks have seen the interrupt: each kept what it had under a .partial name
         kept = job.files()
-        where = f"{job.video.frames_written} frames kept in {', '.join(map(str, kept))}" if kept else "nothing written"
+        held = f"{job.video.frames_written} frames kept in" if job.video else "kept"
+        where = f"{held} {', '.join(map(str, kept))}" if kept else "nothing written"
         print(f"lanetrack process: {describe(exc)}: {where}", file=sys.stderr)
         return exit_status(exc)
+    if is_realtime(args.input, options):
+        print(summary.describe_realtime())
     print(summary.describe())
     if (loss := job.frames.loss_report()) is not None:
         print(f"lanetrack process: warning: {loss}", file=sys.stderr)
-    print("wrote " + ", ".join(str(path) for path in job.files()))
+    if written := job.files():
+        print("wrote " + ", ".join(str(path) for path in written))
+    if summary.lost:
+        print(f"lanetrack process: error: {summary.lost}", file=sys.stderr)
+        return EXIT_ERROR
     return 0

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import UserError
+from .source_options import input_label
 from lanetrack.config import LanetrackConfig
 from lanetrack.overlay import LaneAnnotator
 from lanetrack.rerun_settings import (
@@ -81,7 +82,7 @@ def open_rerun_sink(args: argparse.Namespace, config: LanetrackConfig, annotator
     sink = RerunSink(
         config, annotator, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
         web_port=args.web_port, memory_limit=args.memory_limit, jpeg_quality=args.jpeg_quality,
-        raw_images=args.raw_images, recording_name=args.input.name, overwrite=args.overwrite,
+        raw_images=args.raw_images, recording_name=input_label(args.input), overwrite=args.overwrite,
         linger=keep_serving if args.serve else None,
     )
     if sink.url:

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import argparse
 
-from lanetrack.live_source import SourceOptions
+from pathlib import Path
+
+from lanetrack.live_source import SourceKind, SourceOptions, display_name, source_kind
 
 from .common import DEFAULT_INPUT
 
@@ -55,3 +57,14 @@ def add_source_options(parser: argparse.ArgumentParser) -> None:
 def source_options(args: argparse.Namespace) -> SourceOptions:
     return SourceOptions(realtime=args.realtime, connect_timeout_s=args.connect_timeout, reconnect=args.reconnect,
                          input_format=args.input_format, size=args.size, fps=args.fps)
+
+
+def input_label(spec: str) -> str:
+    """How progress and outputs name the input: a file by its name, anything else as given
+    (a URL's password masked)."""
+    return Path(spec).name if source_kind(spec) is SourceKind.FILE else display_name(spec)
+
+
+def input_file(spec: str) -> Path | None:
+    """The input's path when it is a file (for the checks that no output overwrites it)."""
+    return Path(spec) if source_kind(spec) is SourceKind.FILE else None
