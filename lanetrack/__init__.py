@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from lanetrack.config import LanetrackConfig, load_config
+    from lanetrack.live_source import SourceOptions, StreamError, open_source
     from lanetrack.loop import RunSummary, results, run, track
     from lanetrack.overlay import LaneAnnotator
     from lanetrack.pipeline import FrameResult, Pipeline
@@ -26,6 +27,7 @@ if TYPE_CHECKING:
 
 _WHERE = {
     "LanetrackConfig": "config", "load_config": "config",
+    "SourceOptions": "live_source", "StreamError": "live_source", "open_source": "live_source",
     "track": "loop", "run": "loop", "results": "loop", "RunSummary": "loop",
     "LaneAnnotator": "overlay",
     "Pipeline": "pipeline", "FrameResult": "pipeline",

@@ -34,12 +34,15 @@ def file_input(path: Path) -> list[str]:
 
 
 @contextmanager
-def publisher(source: list[str], port: int | None = None, *, rate: float = 1.0) -> Iterator[tuple[str, subprocess.Popen]]:
+def publisher(source: list[str], port: int | None = None, *,
+              rate: float | None = 1.0) -> Iterator[tuple[str, subprocess.Popen]]:
     """Serve `source` as MPEG-TS on tcp://127.0.0.1:port for one reader, at `rate` times its
-    frame rate; yields the URL and the process (for tests that kill or stop it)."""
+    frame rate (None: as fast as it goes); yields the URL and the process (for tests that kill or
+    stop it)."""
     port = port or free_port()
+    pace = [] if rate is None else ["-readrate", f"{rate:g}"]
     command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-nostdin",
-               "-readrate", f"{rate:g}", *source, "-f", "mpegts", f"tcp://127.0.0.1:{port}?listen=1"]
+               *pace, *source, "-f", "mpegts", f"tcp://127.0.0.1:{port}?listen=1"]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(PUBLISHER_START_S)

@@ -59,9 +59,10 @@ def source_options(args: argparse.Namespace) -> SourceOptions:
                          input_format=args.input_format, size=args.size, fps=args.fps)
 
 
-def input_label(spec: str) -> str:
+def input_label(spec: str | Path) -> str:
     """How progress and outputs name the input: a file by its name, anything else as given
     (a URL's password masked)."""
+    spec = str(spec)
     return Path(spec).name if source_kind(spec) is SourceKind.FILE else display_name(spec)
 
 
