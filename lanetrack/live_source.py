@@ -59,11 +59,14 @@ EventHandler = Callable[[str], None]
 
 
 class Frames(Protocol):
-    """What `open_source` returns: frames to iterate once, and `close` to stop reading early."""
+    """What `open_source` returns: frames to iterate once, `close` to stop reading early, and
+    `loss_report` for what the input lost (after the last frame)."""
 
     def __iter__(self) -> Iterator[Frame]: ...
 
     def close(self) -> None: ...
+
+    def loss_report(self) -> str | None: ...
 
 
 class StreamError(VideoError):
@@ -315,6 +318,10 @@ class LiveSource:
             self.taken += 1
             if self.limit is not None and self.taken >= self.limit:
                 return
+
+    def loss_report(self) -> str | None:
+        """None: what a live source loses, its drops and stops, the run's summary and events say."""
+        return None
 
     def close(self) -> None:
         """Stop reading (safe to call twice)."""
