@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from importlib.metadata import version
 
 from lanetrack.signals import describe, exit_status, stop_on_signals
 
@@ -26,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lanetrack",
         description="Real-time dashcam lane tracking: annotated MP4, telemetry and a live Rerun view.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version('lanetrack')}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for command in (process, live, bench, synth, eval, calibrate, config_cmd):
         command.add_parser(subparsers)

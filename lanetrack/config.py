@@ -2,21 +2,33 @@
 
 Every model forbids unknown keys, so a typo in a preset fails loudly with the key's dotted
 path instead of being silently ignored. Relative paths in a config file resolve against the
-file's own folder, so presets work from any working directory.
+file's own folder, so presets work from any working directory. The shipped presets are package
+data (`lanetrack.presets`, the repository's configs/ folder) and are named without their suffix:
+`load_config("p1")`.
 """
 
 from __future__ import annotations
 
 import json
 import tomllib
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
-CONFIG_DIR = PROJECT_ROOT / "configs"
-DEFAULT_CONFIG = CONFIG_DIR / "udacity.toml"
+
+def _data_folder(package: str) -> Path:
+    """A data package's folder. pip installs packages as plain files, so it is a real path: ffmpeg
+    opens the sample, a preset's relative calibration path resolves against it like any file's."""
+    return Path(str(resources.files(package)))
+
+
+CONFIG_DIR = _data_folder("lanetrack.presets")  # the repository's configs/
+DEFAULT_PRESET = "udacity"
+DEFAULT_CONFIG = CONFIG_DIR / f"{DEFAULT_PRESET}.toml"
+SAMPLE_VIDEO = _data_folder("lanetrack.sample") / "sample.mp4"  # the repository's sample_videos/
+SAMPLE_TRUTH = SAMPLE_VIDEO.with_name("sample.truth.jsonl")
 
 Range8 = Annotated[tuple[int, int], Field(description="inclusive (low, high) on 0..255")]
 Point = tuple[float, float]
@@ -231,11 +243,26 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
             camera["calibration"] = str((base / calibration).resolve())
 
 
+def preset_names() -> list[str]:
+    """The shipped presets, by the names `load_config` takes."""
+    return sorted(path.stem for path in CONFIG_DIR.glob("*.toml"))
+
+
+def config_path(name_or_path: Path | str) -> Path:
+    """A TOML file, or a shipped preset named without its suffix (`p1`); a file of that name wins."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    preset = CONFIG_DIR / f"{path.name}.toml"
+    if path.name == str(name_or_path) and not path.suffix and preset.is_file():
+        return preset
+    raise ConfigError(f"config not found: {name_or_path} (a TOML file, or a preset: {', '.join(preset_names())})")
+
+
 def load_config(path: Path | str | None = None, overrides: list[str] | None = None) -> LanetrackConfig:
-    """Read a TOML preset (default: the Udacity one), apply `section.key=value` overrides, validate."""
-    path = Path(path) if path is not None else DEFAULT_CONFIG
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
+    """Read a TOML file or a preset by name (default: udacity), apply `section.key=value` overrides,
+    validate."""
+    path = config_path(DEFAULT_PRESET if path is None else path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

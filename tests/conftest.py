@@ -9,8 +9,9 @@ import pytest
 
 from lanetrack.birdseye import build_birdseye
 from lanetrack.camera import CameraModel
-from lanetrack.config import CONFIG_DIR, PROJECT_ROOT, load_config
+from lanetrack.config import CONFIG_DIR, load_config
 
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DATA_DIR = PROJECT_ROOT.parent / "shared" / "data"
 UDACITY = DATA_DIR / "udacity"
 P1 = DATA_DIR / "p1"

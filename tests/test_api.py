@@ -8,7 +8,7 @@ import re
 import subprocess
 import sys
 
-from lanetrack.config import PROJECT_ROOT
+from tests.conftest import PROJECT_ROOT
 
 SECTION = re.compile(r"^## Python API\n(.*?)^## ", re.S | re.M)
 EXAMPLE = re.compile(r"^```python\n(.*?)^```", re.S | re.M)

@@ -8,17 +8,16 @@ import signal
 import subprocess
 import sys
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import imageio_ffmpeg
 import pytest
 
 from lanetrack_cli.cli import main
-from lanetrack.config import PROJECT_ROOT
+from lanetrack.config import SAMPLE_VIDEO as SAMPLE
 from lanetrack.video import probe
-from tests.conftest import P1, require
-
-SAMPLE = PROJECT_ROOT / "sample_videos" / "sample.mp4"
+from tests.conftest import P1, PROJECT_ROOT, require
 
 
 def exact_frames(path: Path) -> int:
@@ -125,6 +124,22 @@ def test_config_show_and_bad_override(capsys):
     assert "search.margn: unknown key" in capsys.readouterr().err
 
 
+def test_config_is_a_preset_name_or_a_file(capsys):
+    assert main(["config", "show", "--config", "p1"]) == 0
+    assert 'name = "p1"' in capsys.readouterr().out
+    assert main(["config", "show", "--config", str(PROJECT_ROOT / "configs" / "p1.toml")]) == 0
+    assert 'name = "p1"' in capsys.readouterr().out
+    assert main(["config", "show", "--config", "p9"]) == 1
+    assert "config not found: p9 (a TOML file, or a preset: p1, udacity)" in capsys.readouterr().err
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out == f"lanetrack {version('lanetrack')}\n"
+
+
 def test_calibrate_needs_images(tmp_path, capsys):
     assert main(["calibrate", str(tmp_path / "nothing"), "-o", str(tmp_path / "cam.json")]) == 1
     assert "no images found" in capsys.readouterr().err
@@ -134,7 +149,7 @@ def test_calibrate_needs_images(tmp_path, capsys):
 def test_p1_preset_runs_uncalibrated(tmp_path):
     clip = require(P1 / "clips" / "solidWhiteRight.mp4")
     telemetry = tmp_path / "p1.jsonl"
-    assert main(["process", str(clip), "--config", str(PROJECT_ROOT / "configs" / "p1.toml"), "--frames", "60",
+    assert main(["process", str(clip), "--config", "p1", "--frames", "60",
                  "-o", str(tmp_path / "p1.mp4"), "--telemetry", str(telemetry), "--quiet"]) == 0
     records = [json.loads(line) for line in telemetry.read_text().splitlines()]
     assert sum(r["detected"] for r in records) >= 55

@@ -23,11 +23,10 @@ from pathlib import Path
 import imageio_ffmpeg
 import pytest
 
-from lanetrack.config import PROJECT_ROOT
+from lanetrack.config import SAMPLE_VIDEO as SAMPLE
 from lanetrack.video import probe
-from tests.conftest import UDACITY, require
+from tests.conftest import PROJECT_ROOT, UDACITY, require
 
-SAMPLE = PROJECT_ROOT / "sample_videos" / "sample.mp4"
 FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 SMALL = "320x180"  # the sample's aspect ratio, so the preset scales to it
 

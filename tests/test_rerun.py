@@ -21,7 +21,7 @@ from lanetrack_cli.commands.common import add_input_argument
 from lanetrack_cli.commands.live import paced
 from lanetrack_cli.commands.rerun_options import add_rerun_options, open_rerun_sink
 from lanetrack_cli.errors import USER_ERRORS, UserError
-from lanetrack.config import DEFAULT_CONFIG, PROJECT_ROOT, LanetrackConfig, load_config
+from lanetrack.config import DEFAULT_CONFIG, LanetrackConfig, load_config
 from lanetrack.loop import results, run
 from lanetrack.overlay import LaneAnnotator
 from lanetrack.pipeline import FrameResult, Pipeline
@@ -45,12 +45,12 @@ from lanetrack.rerun_sink import (
 from lanetrack.runner import ParallelRunner
 from lanetrack.sources import Frame, video_frames
 from lanetrack.video import VideoInfo, VideoSink
+from tests.conftest import PROJECT_ROOT, UDACITY_CLIP
 
 SIZE = (1280, 720)
 VIDEO_FPS = 25.0
 BLANK = {0, 1, 2, *range(12, 20)}  # no lines: lane unknown at the start, lost and recovered later
 N_FRAMES = 26
-REAL_CLIP = PROJECT_ROOT.parent / "shared" / "data" / "udacity" / "clips" / "project_video_first7s.mp4"
 REAL_FRAMES = 40
 MAX_KIB_PER_FRAME = 150
 STARTUP_TIMEOUT_S = 60
@@ -220,11 +220,11 @@ def test_minimap_is_logged_when_the_overlay_has_it_off(tmp_path):
     assert read_entity(tmp_path / "off.rrd", f"/{MINIMAP}")["frame"] == [0, 1, 2]
 
 
-@pytest.mark.skipif(not REAL_CLIP.is_file(), reason=f"real clip not present: {REAL_CLIP}")
+@pytest.mark.skipif(not UDACITY_CLIP.is_file(), reason=f"real clip not present: {UDACITY_CLIP}")
 def test_real_clip_stays_under_the_size_budget(tmp_path):
     path = tmp_path / "real.rrd"
     config = load_config(DEFAULT_CONFIG)
-    info, frames = video_frames(REAL_CLIP, limit=REAL_FRAMES)
+    info, frames = video_frames(UDACITY_CLIP, limit=REAL_FRAMES)
     pipeline = Pipeline(config, info)
     annotator = LaneAnnotator(config, pipeline.birdseye)
     with ParallelRunner(pipeline) as runner:

@@ -17,7 +17,7 @@ import os
 
 import pytest
 
-from lanetrack.config import CONFIG_DIR, PROJECT_ROOT, load_config
+from lanetrack.config import CONFIG_DIR, SAMPLE_TRUTH, SAMPLE_VIDEO, load_config
 from lanetrack.loop import track
 from lanetrack.pipeline import Pipeline
 from lanetrack.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
@@ -27,8 +27,6 @@ from lanetrack.telemetry import read_records
 from lanetrack.video import VideoInfo
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
-SAMPLE_VIDEO = PROJECT_ROOT / "sample_videos" / "sample.mp4"
-SAMPLE_TRUTH = PROJECT_ROOT / "sample_videos" / "sample.truth.jsonl"
 FULL = os.environ.get("LANETRACK_SCENARIOS_FULL", "") not in ("", "0")
 SIZE = (640, 360)  # the preset's work resolution; intrinsics and the src quad scale with it
 REDUCED_S = 2.0

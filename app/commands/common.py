@@ -5,20 +5,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lanetrack.config import DEFAULT_CONFIG, PROJECT_ROOT, LanetrackConfig, load_config
-
-DEFAULT_INPUT = PROJECT_ROOT / "sample_videos" / "sample.mp4"
+from lanetrack.config import DEFAULT_PRESET, SAMPLE_VIDEO, LanetrackConfig, load_config, preset_names
 
 
 def add_config_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", type=Path, default=None,
-                        help=f"TOML preset (default: {DEFAULT_CONFIG.relative_to(PROJECT_ROOT)})")
+    parser.add_argument("--config", default=None, metavar="PRESET_OR_FILE",
+                        help=f"a preset ({', '.join(preset_names())}; default {DEFAULT_PRESET}) or a TOML file")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override one config value, e.g. --set search.margin=80 (repeatable)")
 
 
 def add_input_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("input", nargs="?", type=Path, default=DEFAULT_INPUT,
+    parser.add_argument("input", nargs="?", type=Path, default=SAMPLE_VIDEO,
                         help="video file (any format ffmpeg reads; default: the embedded sample)")
 
 
