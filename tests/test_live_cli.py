@@ -16,11 +16,11 @@ import imageio_ffmpeg
 import pytest
 
 import lanetrack
-from lanetrack.config import PROJECT_ROOT
 from lanetrack.live_source import SourceOptions, StreamError
 from lanetrack.rerun_sink import LATENCY
 from lanetrack.telemetry import read_records
 from lanetrack_cli.cli import main
+from tests.conftest import PROJECT_ROOT
 from tests.streams import free_port, pattern_input, publisher
 from tests.test_rerun import read_entity
 

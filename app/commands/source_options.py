@@ -7,9 +7,8 @@ import argparse
 
 from pathlib import Path
 
+from lanetrack.config import SAMPLE_VIDEO
 from lanetrack.live_source import SourceKind, SourceOptions, display_name, source_kind
-
-from .common import DEFAULT_INPUT
 
 
 def _at_least(kind: type[int | float], name: str, minimum: float):
@@ -32,7 +31,7 @@ def _frame_size(text: str) -> tuple[int, int]:
 
 
 def add_source_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("input", nargs="?", default=str(DEFAULT_INPUT),
+    parser.add_argument("input", nargs="?", default=str(SAMPLE_VIDEO),
                         help="video file (any format ffmpeg reads), stream URL (rtsp://, rtmp://, http(s)://,"
                              " udp://, tcp://, srt://), camera (/dev/video0) or - for stdin"
                              " (default: the embedded sample)")
