@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from lanetrack.camera import CameraModel
-from lanetrack.config import PerspectiveConfig
+from lanetrack.config import ConfigError, PerspectiveConfig
 
 CURVE_SAMPLES = 48
 TELEMETRY_ROW_STEP = 10  # telemetry gives the boundaries every this many input rows (TuSimple samples them)
@@ -136,7 +136,7 @@ def build_birdseye(camera: CameraModel, cfg: PerspectiveConfig) -> Birdseye:
     ym = cfg.ym_per_px
     if ym is None:
         if camera.is_ideal:
-            raise ValueError(
+            raise ConfigError(
                 "perspective.ym_per_px must be set for an uncalibrated camera (it cannot be derived)"
             )
         ym = derive_ym_per_px(camera, canvas_from_undistorted, cfg.xm_per_px)

@@ -11,11 +11,22 @@ from __future__ import annotations
 
 import json
 import tomllib
+from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PositiveFloat,
+    PositiveInt,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 
 def _data_folder(package: str) -> Path:
@@ -30,8 +41,12 @@ DEFAULT_CONFIG = CONFIG_DIR / f"{DEFAULT_PRESET}.toml"
 SAMPLE_VIDEO = _data_folder("lanetrack.sample") / "sample.mp4"  # the repository's sample_videos/
 SAMPLE_TRUTH = SAMPLE_VIDEO.with_name("sample.truth.jsonl")
 
-Range8 = Annotated[tuple[int, int], Field(description="inclusive (low, high) on 0..255")]
+Byte = Annotated[int, Field(ge=0, le=255)]
+Range8 = tuple[int, int]  # inclusive (low, high) on 0..255
 Point = tuple[float, float]
+MIN_QUAD_AREA_PX = 1.0  # square pixels: a smaller quad has no usable homography
+X264Preset = Literal["ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow"]
+X264_PRESETS: tuple[str, ...] = get_args(X264Preset)  # fastest (largest file) first
 
 
 class ConfigError(ValueError):
@@ -51,31 +66,55 @@ def _check_range(value: tuple[float, float], upper: float) -> tuple[float, float
     return value
 
 
+def _quad_area(quad: tuple[Point, Point, Point, Point]) -> float:
+    """The signed area of a convex quad (its sign says which way round the corners go); a
+    ValueError if it is not one (collinear, repeated or crossing corners), since a homography
+    needs four corners in general position."""
+    corners = np.array(quad, np.float64)
+    following = np.roll(corners, -1, axis=0)
+    area = float(np.sum(corners[:, 0] * following[:, 1] - following[:, 0] * corners[:, 1]) / 2)  # shoelace
+    edges = following - corners
+    after = np.roll(edges, -1, axis=0)
+    turns = edges[:, 0] * after[:, 1] - edges[:, 1] * after[:, 0]  # cross product at each corner
+    if abs(area) < MIN_QUAD_AREA_PX or not (np.all(turns > 0) or np.all(turns < 0)):
+        raise ValueError(f"expected a convex quad, corners in order, got {[list(c) for c in quad]}")
+    return area
+
+
 class CameraConfig(StageConfig):
     """Lens model. Without a calibration file the frames are taken as already undistorted."""
 
-    calibration: Path | None = Field(None, description="JSON written by `lanetrack calibrate`")
+    calibration: Path | None = Field(
+        None, description="JSON written by `lanetrack calibrate`; unset: the frames are used as they are"
+    )
     on_size_mismatch: Literal["scale", "error"] = Field(
         "scale", description="video size differs from calibration: scale intrinsics or refuse"
     )
+
+    @field_validator("calibration")
+    @classmethod
+    def _exists(cls, v: Path | None) -> Path | None:
+        if v is not None and not v.is_file():
+            raise ValueError(f"file not found: {v}")
+        return v
 
 
 class ThresholdConfig(StageConfig):
     """Color and gradient tests that make the binary lane mask (applied in the bird's-eye image)."""
 
-    hls_s: Range8 = (120, 255)
+    hls_s: Range8 = Field((120, 255), description="HLS saturation of paint (low, high)")
     hls_s_min_lightness: int = Field(80, ge=0, le=255, description="S test ignores pixels darker than this")
-    hls_l: Range8 = (205, 255)
-    lab_b: Range8 = (150, 255)
+    hls_l: Range8 = Field((205, 255), description="HLS lightness of white paint (low, high)")
+    lab_b: Range8 = Field((150, 255), description="LAB b of yellow paint (low, high; 128 is neutral)")
     sobel_kernel: int = Field(3, description="odd Sobel aperture 1..7")
-    sobel_x: Range8 = (25, 255)
-    magnitude: Range8 = (30, 255)
-    direction: tuple[float, float] = Field((0.0, 0.9), description="radians from vertical edges")
-    gradient_min_lightness: int = Field(60, ge=0, le=255)
+    sobel_x: Range8 = Field((25, 255), description="|d/dx| of lightness, 255 = the kernel's strongest (low, high)")
+    magnitude: Range8 = Field((30, 255), description="gradient magnitude, same scale (low, high)")
+    direction: tuple[float, float] = Field((0.0, 0.9), description="gradient direction, radians from vertical edges")
+    gradient_min_lightness: int = Field(60, ge=0, le=255, description="gradient tests ignore pixels darker than this")
     ridge_width: int = Field(80, ge=3, description="canvas px of road a line must be lighter than")
     ridge_contrast: int = Field(15, ge=0, le=255, description="how much lighter (HLS L levels)")
     ridge_alone_contrast: int | None = Field(
-        20, ge=0, le=255, description="a ridge this strong (along the line) counts alone, for worn paint; null: off"
+        20, ge=0, le=255, description="a ridge this strong (along the line) counts alone, for worn paint; unset: off"
     )
     max_line_width: int = Field(60, ge=3, description="canvas px; wider yellow regions are blobs, not paint")
 
@@ -100,16 +139,39 @@ class ThresholdConfig(StageConfig):
 class PerspectiveConfig(StageConfig):
     """Road-plane homography: src quad in the undistorted image, dst rectangle in the bird's-eye image.
 
-    `ym_per_px` left unset is derived from the calibrated camera (see birdseye.derive_ym_per_px).
+    The defaults are the Udacity camera's. `ym_per_px` left unset is derived from the calibrated
+    camera (see birdseye.derive_ym_per_px).
     """
 
-    src: tuple[Point, Point, Point, Point] = ((585, 460), (203.33, 720), (1126.67, 720), (695, 460))
-    dst: tuple[Point, Point, Point, Point] = ((320, 0), (320, 720), (960, 720), (960, 0))
-    size: tuple[int, int] = Field((1280, 720), description="bird's-eye canvas (w, h) the dst is drawn in")
-    reference_size: tuple[int, int] = Field((1280, 720), description="input size the src quad is given for")
+    src: tuple[Point, Point, Point, Point] = Field(
+        ((585, 460), (203.33, 720), (1126.67, 720), (695, 460)),
+        description="road quad in the undistorted input at reference_size: top left, bottom left, bottom right,"
+                    " top right",
+    )
+    dst: tuple[Point, Point, Point, Point] = Field(
+        ((320, 0), (320, 720), (960, 720), (960, 0)), description="where the src corners go in the canvas"
+    )
+    size: tuple[PositiveInt, PositiveInt] = Field((1280, 720), description="bird's-eye canvas (w, h) the dst is drawn in")
+    reference_size: tuple[PositiveInt, PositiveInt] = Field(
+        (1280, 720), description="input size (w, h) the src quad is given for"
+    )
     work_scale: float = Field(0.5, gt=0.05, le=1.0, description="mask resolution relative to the canvas")
-    xm_per_px: float = Field(3.7 / 640, gt=0)
-    ym_per_px: float | None = Field(None, gt=0)
+    xm_per_px: float = Field(3.7 / 640, gt=0, description="meters per canvas px across the road")
+    ym_per_px: float | None = Field(
+        None, gt=0, description="meters per canvas px along the road; unset: derived from the calibration"
+    )
+
+    @field_validator("src", "dst")
+    @classmethod
+    def _convex(cls, v: tuple[Point, Point, Point, Point]) -> tuple[Point, Point, Point, Point]:
+        _quad_area(v)
+        return v
+
+    @model_validator(mode="after")
+    def _same_orientation(self) -> PerspectiveConfig:
+        if (_quad_area(self.src) > 0) != (_quad_area(self.dst) > 0):
+            raise ValueError("dst: its corners go round the other way from src's (the view would be mirrored)")
+        return self
 
 
 class SearchConfig(StageConfig):
@@ -117,39 +179,47 @@ class SearchConfig(StageConfig):
 
     histogram_fraction: float = Field(0.5, gt=0, le=1, description="lower part of the mask for the bases")
     base_margin: int = Field(100, ge=0, description="ignore this many px at each side for the bases")
-    n_windows: int = Field(9, ge=2, le=50)
-    margin: int = Field(100, ge=5)
+    n_windows: int = Field(9, ge=2, le=50, description="sliding windows stacked over the canvas height")
+    margin: int = Field(100, ge=5, description="half width of a sliding window")
     minpix: int = Field(50, ge=1, description="pixels that recenter a window")
-    look_ahead_margin: int = Field(80, ge=5)
+    look_ahead_margin: int = Field(80, ge=5, description="half width of the band searched around the prediction")
     min_fit_pixels: int = Field(200, ge=3, description="fewer pixels than this is no fit")
     min_fit_span: int = Field(120, ge=1, description="rows a line must span to fit its own curvature")
+
+
+Noise = tuple[PositiveFloat, PositiveFloat, PositiveFloat]
 
 
 class TrackingConfig(StageConfig):
     """Per-line Kalman filter and lane-level sanity checks."""
 
-    enabled: bool = True
-    process_noise: tuple[float, float, float] = Field(
+    enabled: bool = Field(True, description="false: the raw per-frame detector (no filter, look-ahead or checks)")
+    process_noise: Noise = Field(
         (2e-6, 3e-3, 1.0),
         description="std per frame of (a, b, c) of x = a (y-v)^2 + b (y-v) + c about the vehicle row v",
     )
-    rate_noise: tuple[float, float, float] = Field(
-        (5e-7, 5e-4, 0.2), description="std per frame of the coefficients' rates"
-    )
+    rate_noise: Noise = Field((5e-7, 5e-4, 0.2), description="std per frame of the coefficients' rates")
     rate_damping: float = Field(0.9, ge=0, le=1, description="rates decay by this per frame (coasting)")
-    measurement_noise: tuple[float, float, float] = Field(
+    measurement_noise: Noise = Field(
         (2e-5, 0.02, 3.0), description="std of a well-supported fit's (a, b, c) about the vehicle row"
     )
     max_residual_px: float = Field(20.0, gt=0, description="fits whose pixels scatter more are refused")
     well_supported_pixels: int = Field(3000, ge=1, description="mask area (canvas px) of a confident fit")
     gate_chi2: float = Field(16.3, gt=0, description="Mahalanobis^2 gate (3 dof, 99.9%)")
-    lane_width_m: tuple[float, float] = (2.8, 4.6)
+    lane_width_m: tuple[PositiveFloat, PositiveFloat] = Field((2.8, 4.6), description="plausible lane width (low, high)")
     max_width_change_m: float = Field(1.0, gt=0, description="max spread of the width along the lane")
     curvature_ratio: float = Field(4.0, ge=1, description="max ratio of the two lines' curvatures")
     straight_radius_m: float = Field(1500, gt=0, description="lines above this radius skip the ratio test")
     max_lost_frames: int = Field(5, ge=1, description="frames without a good fit before a fresh search")
     hold_frames: int = Field(25, ge=0, description="frames a lost line is held off the good one")
     history: int = Field(8, ge=1, description="fits kept for display")
+
+    @field_validator("lane_width_m")
+    @classmethod
+    def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] > v[1]:
+            raise ValueError(f"expected low <= high, got {list(v)}")
+        return v
 
 
 class OverlayConfig(StageConfig):
@@ -158,31 +228,31 @@ class OverlayConfig(StageConfig):
     canvas: Literal["input", "undistorted"] = Field(
         "input", description="draw on the input frame (lane reprojected through the lens) or undistort it"
     )
-    lane_color: tuple[int, int, int] = (0, 200, 0)
-    alpha: float = Field(0.35, ge=0, le=1)
-    line_thickness: int = Field(6, ge=1)
-    hud: bool = True
+    lane_color: tuple[Byte, Byte, Byte] = Field((0, 200, 0), description="lane area fill (B, G, R)")
+    alpha: float = Field(0.35, ge=0, le=1, description="opacity of the lane fill")
+    line_thickness: int = Field(6, ge=1, description="px of the drawn boundaries")
+    hud: bool = Field(True, description="draw the numbers (radius, offset, width, confidence, FPS)")
     hud_refresh_frames: int = Field(5, ge=1, description="the HUD's numbers are redrawn every N frames"
                                     " (status changes show at once)")
-    minimap: bool = True
-    minimap_width: int = Field(320, ge=64)
+    minimap: bool = Field(True, description="draw the bird's-eye mini-map (mask, search windows or band, fits)")
+    minimap_width: int = Field(320, ge=64, description="px")
 
 
 class OutputConfig(StageConfig):
     """Encoder settings of the annotated MP4."""
 
     directory: Path = Field(Path("out"), description="default folder of outputs (relative to the cwd)")
-    codec: str = "libx264"
-    preset: Literal[
-        "ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow"
-    ] = "veryfast"  # the smallest file at faster than real time here (configs/udacity.toml has the figures)
-    crf: int = Field(23, ge=0, le=51)
+    codec: str = Field("libx264", description="ffmpeg video encoder")
+    preset: X264Preset = Field(
+        "veryfast", description="x264 speed against file size; veryfast: the smallest file faster than real time"
+    )
+    crf: int = Field(23, ge=0, le=51, description="x264 quality: lower is better and larger")
 
 
 class LanetrackConfig(StageConfig):
     """The whole pipeline's configuration: one section per stage."""
 
-    name: str = "custom"
+    name: str = Field("custom", description="the preset's name (in benchmark reports)")
     camera: CameraConfig = CameraConfig()
     threshold: ThresholdConfig = ThresholdConfig()
     perspective: PerspectiveConfig = PerspectiveConfig()
@@ -191,28 +261,24 @@ class LanetrackConfig(StageConfig):
     overlay: OverlayConfig = OverlayConfig()
     output: OutputConfig = OutputConfig()
 
-    @model_validator(mode="after")
-    def _calibration_exists(self) -> LanetrackConfig:
-        path = self.camera.calibration
-        if path is not None and not path.is_file():
-            raise ValueError(f"camera.calibration: file not found: {path}")
-        return self
 
-
-def _format_validation_error(error: ValidationError, source: str) -> str:
+def _format_validation_error(error: ValidationError, file_label: str, overrides: list[tuple[str, list[str]]]) -> str:
+    """One line: what was wrong, named by where it came from: the last override whose key the
+    error's key lies in (or contains: a section's own check), otherwise the file."""
     first = error.errors()[0]
-    key = ".".join(str(part) for part in first["loc"]) or "(root)"
-    message = first["msg"]
-    if first["type"] == "extra_forbidden":
-        message = "unknown key"
+    loc = [str(part) for part in first["loc"]]
+    key = ".".join(loc) or "(root)"
+    message = "unknown key" if first["type"] == "extra_forbidden" else first["msg"].removeprefix("Value error, ")
+    source = next((label for label, path in reversed(overrides)
+                   if loc[: len(path)] == path or path[: len(loc)] == loc), file_label)
     more = len(error.errors()) - 1
     suffix = f" (and {more} more problem{'s' * (more > 1)})" if more else ""
     return f"{source}: {key}: {message}{suffix}"
 
 
-def _parse_override(item: str) -> tuple[list[str], Any]:
+def _parse_override(label: str, item: str) -> tuple[list[str], Any]:
     if "=" not in item:
-        raise ConfigError(f"--set {item!r}: expected section.key=value")
+        raise ConfigError(f"{label}: expected section.key=value")
     key, raw = item.split("=", 1)
     path = key.strip().split(".")
     try:
@@ -225,12 +291,12 @@ def _parse_override(item: str) -> tuple[list[str], Any]:
     return path, value
 
 
-def _apply_override(data: dict[str, Any], path: list[str], value: Any) -> None:
+def _apply_override(data: dict[str, Any], label: str, path: list[str], value: Any) -> None:
     node = data
     for part in path[:-1]:
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise ConfigError(f"--set {'.'.join(path)}: {part} is not a section")
+            raise ConfigError(f"{label}: {part} is not a section")
         node = child
     node[path[-1]] = value
 
@@ -248,46 +314,53 @@ def preset_names() -> list[str]:
     return sorted(path.stem for path in CONFIG_DIR.glob("*.toml"))
 
 
-def config_path(name_or_path: Path | str) -> Path:
-    """A TOML file, or a shipped preset named without its suffix (`p1`); a file of that name wins."""
+def _locate(name_or_path: Path | str) -> tuple[Path, str]:
+    """A TOML file, or a shipped preset named without its suffix (`p1`; a file of that name wins),
+    and how errors name it."""
     path = Path(name_or_path)
     if path.is_file():
-        return path
+        return path, str(path)
     preset = CONFIG_DIR / f"{path.name}.toml"
     if path.name == str(name_or_path) and not path.suffix and preset.is_file():
-        return preset
+        return preset, f"preset {path.name}"
     raise ConfigError(f"config not found: {name_or_path} (a TOML file, or a preset: {', '.join(preset_names())})")
 
 
-def load_config(path: Path | str | None = None, overrides: list[str] | None = None) -> LanetrackConfig:
-    """Read a TOML file or a preset by name (default: udacity), apply `section.key=value` overrides,
-    validate."""
-    path = config_path(DEFAULT_PRESET if path is None else path)
+def load_config(path: Path | str | None = None, overrides: Iterable[str] = (),
+                flags: Mapping[str, str] | None = None) -> LanetrackConfig:
+    """Read a TOML file or a preset by name (default: udacity), apply `section.key=value`
+    overrides, validate. `flags` maps a command-line flag as typed (`"--crf 99"`) to the override
+    it stands for; a bad value is reported under the flag (`--set ...` for `overrides`), one in the
+    file under the file's name."""
+    path, file_label = _locate(DEFAULT_PRESET if path is None else path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        raise ConfigError(f"{file_label}: not valid TOML: {exc}") from None
     _resolve_paths(data, path.resolve().parent)
-    for item in overrides or []:
-        key_path, value = _parse_override(item)
-        _apply_override(data, key_path, value)
+    applied: list[tuple[str, list[str]]] = []
+    for label, item in [*((f"--set {item}", item) for item in overrides), *(flags or {}).items()]:
+        key_path, value = _parse_override(label, item)
+        _apply_override(data, label, key_path, value)
         _resolve_paths(data, Path.cwd())
+        applied.append((label, key_path))
     try:
         return LanetrackConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_validation_error(exc, str(path))) from None
+        raise ConfigError(_format_validation_error(exc, file_label, applied)) from None
 
 
 def config_to_toml(config: LanetrackConfig) -> str:
-    """Render the effective config as TOML (sections in stage order) for `lanetrack config show`."""
-    lines = [f"name = {json.dumps(config.name)}"]
+    """Render the effective config as TOML for `lanetrack config show`: sections in stage order,
+    each key with its description as a comment, unset keys commented out."""
+
+    def line(model: type[BaseModel], key: str, value: Any) -> str:
+        setting = f"# {key} = (unset)" if value is None else f"{key} = {json.dumps(value)}"
+        return f"{setting}  # {model.model_fields[key].description}"
+
+    lines = [line(LanetrackConfig, "name", config.name)]
     for section, model in config:
-        if not isinstance(model, BaseModel):
-            continue
-        lines.append(f"\n[{section}]")
-        for key, value in model.model_dump(mode="json").items():
-            if value is None:
-                lines.append(f"# {key} = (unset)")
-            else:
-                lines.append(f"{key} = {json.dumps(value)}")
+        if isinstance(model, BaseModel):
+            lines += ["", f"[{section}]  # {(type(model).__doc__ or '').splitlines()[0]}"]
+            lines += [line(type(model), key, value) for key, value in model.model_dump(mode="json").items()]
     return "\n".join(lines) + "\n"

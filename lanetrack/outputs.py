@@ -24,6 +24,9 @@ from pathlib import Path
 from typing import Any
 
 WRITE_BEHIND_POLL_S = 0.05  # how soon a write-behind thread notices that its owner closed it
+# items a write-behind thread may lag its producer: enough to ride out an encoder's or a viewer's
+# hiccup, few enough (frames) to bound memory
+WRITE_BEHIND_FRAMES = 8
 
 logger = logging.getLogger(__name__)
 
@@ -223,7 +226,7 @@ class WriteBehind:
     queue is drained unused; the owner reports it.
     """
 
-    def __init__(self, consume: Callable[[Any], None], *, name: str, maxsize: int,
+    def __init__(self, consume: Callable[[Any], None], *, name: str, maxsize: int = WRITE_BEHIND_FRAMES,
                  finish: Callable[[], None] | None = None) -> None:
         self.error: BaseException | None = None
         self._consume, self._finish = consume, finish

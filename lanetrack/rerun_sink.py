@@ -54,7 +54,6 @@ INPUT_IMAGE_SCALE = 0.25  # the input frame is the backdrop of the lane geometry
 OVERLAY_IMAGE_SCALE = 0.5
 SERIES_BATCH_FRAMES = 10  # time series go out as columns every this many frames (0.4 s at 25 fps)
 QUAD_EDGE_SAMPLES = 16  # points per quad edge, so the edges bend with the lens
-WRITE_BEHIND_FRAMES = 4
 LINE_RADIUS_PX = 2.0
 QUAD_COLOR = (255, 200, 0)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -260,7 +259,7 @@ class RerunSink(Sink):
             if isinstance(exc, Exception):
                 raise RerunError(f"could not start the Rerun output: {exc}") from exc
             raise
-        self._writer = WriteBehind(self._log_timed, name="lanetrack-rerun", maxsize=WRITE_BEHIND_FRAMES)
+        self._writer = WriteBehind(self._log_timed, name="lanetrack-rerun")
 
     def _log_static(self) -> None:
         rec = self.recording

@@ -31,7 +31,6 @@ from lanetrack.outputs import OutputFile, WriteBehind, check_target
 from lanetrack.signals import finalizing
 
 READ_AHEAD_FRAMES = 8
-WRITE_BEHIND_FRAMES = 8
 ENCODER_FINISH_TIMEOUT_S = 60.0  # a healthy encoder finishes its last frames in seconds
 LOST_FRAMES_TOLERANCE = 1  # the container's count is duration x fps, rounded: off by one is not a loss
 H264_CONTAINERS = (".mp4", ".m4v", ".mov", ".mkv")
@@ -357,8 +356,7 @@ class VideoSink:
         except OSError as exc:
             self._output.release()
             raise VideoError(f"cannot start the encoder for {self.path}: {exc}") from None
-        self._encoder = WriteBehind(self._ffmpeg.send, name="lanetrack-encode", maxsize=WRITE_BEHIND_FRAMES,
-                                    finish=self._ffmpeg.finish)
+        self._encoder = WriteBehind(self._ffmpeg.send, name="lanetrack-encode", finish=self._ffmpeg.finish)
         return self
 
     def write(self, frame: np.ndarray) -> None:

@@ -20,8 +20,10 @@ def add_input_argument(parser: argparse.ArgumentParser) -> None:
                         help="video file (any format ffmpeg reads; default: the embedded sample)")
 
 
-def config_from_args(args: argparse.Namespace, extra: list[str] | None = None) -> LanetrackConfig:
-    return load_config(args.config, [*args.overrides, *(extra or [])])
+def config_from_args(args: argparse.Namespace, flags: dict[str, str] | None = None) -> LanetrackConfig:
+    """The --config preset with the --set overrides, then `flags`: a flag as typed ("--crf 99") ->
+    the `section.key=value` it stands for (errors name the flag)."""
+    return load_config(args.config, args.overrides, flags)
 
 
 def positive_int(text: str) -> int:

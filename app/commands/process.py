@@ -13,7 +13,7 @@ from ..errors import UserError
 from .common import add_config_options, add_threads_option, config_from_args, positive_int
 from .rerun_options import add_rerun_options, open_rerun_sink
 from .source_options import add_source_options, input_file, input_label, source_options
-from lanetrack.config import LanetrackConfig
+from lanetrack.config import X264_PRESETS as PRESETS, LanetrackConfig
 from lanetrack.live_source import EventHandler, SourceOptions, is_realtime, open_source, source_name
 from lanetrack.loop import RunSummary
 from lanetrack.loop import run as run_loop
@@ -23,9 +23,6 @@ from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.runner import ParallelRunner
 from lanetrack.signals import describe, exit_status
 from lanetrack.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
-
-PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
-
 
 # Writing H.264 keeps a 2-core machine busy; overlapping the stages on top of it only competes
 # (measured on the real clip: 0.81x the no-processing copy at 1 thread, 0.73x at 2).
@@ -58,12 +55,12 @@ def add_parser(subparsers) -> None:
 
 
 def effective_config(args: argparse.Namespace) -> LanetrackConfig:
-    extra = ["tracking.enabled=false"] if args.no_tracking else []
+    flags = {"--no-tracking": "tracking.enabled=false"} if args.no_tracking else {}
     if args.preset:
-        extra.append(f"output.preset={args.preset}")
+        flags[f"--preset {args.preset}"] = f"output.preset={args.preset}"
     if args.crf is not None:
-        extra.append(f"output.crf={args.crf}")
-    return config_from_args(args, extra)
+        flags[f"--crf {args.crf}"] = f"output.crf={args.crf}"
+    return config_from_args(args, flags)
 
 
 class Progress(Sink):
