@@ -37,7 +37,11 @@ _WHERE = {
     "Frame": "sources", "frames_in_memory": "sources", "video_frames": "sources",
     "FrameRecord": "telemetry",
 }
-__all__ = sorted(_WHERE)
+__all__ = [
+    "AnnotatedVideoSink", "Frame", "FrameRecord", "FrameResult", "LaneAnnotator", "LanetrackConfig",
+    "ParallelRunner", "Pipeline", "RerunSink", "RunSummary", "Sink", "TelemetrySink", "TuSimpleSink",
+    "frames_in_memory", "load_config", "results", "run", "track", "video_frames",
+]
 
 
 def __getattr__(name: str) -> Any:

@@ -270,7 +270,7 @@ class LaneAnnotator:
         cfg, lane, curves = self.config, result.lane, result.boundaries
         if self._undistort_maps is not None:
             image = cv2.remap(frame, *self._undistort_maps, cv2.INTER_LINEAR)
-            if curves is not None:
+            if lane.left is not None and lane.right is not None:  # detected: `curves` are known
                 curves = boundary_curves(self.birdseye, lane.left, lane.right, "undistorted")
         else:
             image = frame.copy()

@@ -17,7 +17,14 @@ from typing import Protocol
 
 import numpy as np
 
-from lanetrack.birdseye import TELEMETRY_ROW_STEP, Birdseye, boundary_curves, build_birdseye, quad_rows, x_at_rows
+from lanetrack.birdseye import (
+    TELEMETRY_ROW_STEP,
+    Birdseye,
+    boundary_curves,
+    build_birdseye,
+    quad_rows,
+    x_at_rows,
+)
 from lanetrack.camera import camera_for
 from lanetrack.config import LanetrackConfig
 from lanetrack.line import LaneEstimate, LaneTracker
@@ -115,7 +122,7 @@ class Pipeline:
         search = self.detector.search(mask)
         searched = time.perf_counter()
         lane = self.detector.update(search)
-        if lane.detected:
+        if lane.left is not None and lane.right is not None:  # detected
             boundaries = boundary_curves(self.birdseye, lane.left, lane.right, "input")
             left_x, right_x = (x_at_rows(curve, self.rows) for curve in boundaries)
         else:

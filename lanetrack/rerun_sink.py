@@ -35,9 +35,6 @@ from lanetrack.config import LanetrackConfig, PerspectiveConfig
 from lanetrack.outputs import OutputFile, WriteBehind
 from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M, LaneAnnotator
 from lanetrack.pipeline import STAGES, FrameResult
-from lanetrack.signals import finalizing
-from lanetrack.sinks import Sink
-from lanetrack.telemetry import FrameRecord
 from lanetrack.rerun_settings import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
@@ -47,6 +44,9 @@ from lanetrack.rerun_settings import (
     grpc_url,
     web_viewer_url,
 )
+from lanetrack.signals import finalizing
+from lanetrack.sinks import Sink
+from lanetrack.telemetry import FrameRecord
 
 APPLICATION_ID = "lanetrack"
 # Compressed images are sent smaller than the frame: JPEG encoding is most of the logging cost.

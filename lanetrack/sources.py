@@ -12,10 +12,13 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
 from lanetrack.video import FrameReader, VideoInfo
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -61,3 +64,16 @@ def video_frames(path: Path | str, limit: int | None = None) -> tuple[VideoInfo,
     """A video file's info and its frames (at most `limit`)."""
     frames = VideoFrames(path, limit)
     return frames.info, frames
+
+
+def paced(items: Iterable[T], fps: float) -> Iterator[T]:
+    """Yield items no faster than `fps` (a file played as a camera would deliver it); when
+    behind, go on at once rather than burst to catch up."""
+    period = 1.0 / fps
+    due = time.perf_counter()
+    for item in items:
+        delay = due - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        yield item
+        due = max(due + period, time.perf_counter())

@@ -247,7 +247,7 @@ class PrepareWorkers:
             self.close()  # the workers already started, and the shared memory
             raise
 
-    def submit(self, frame: np.ndarray, shared: SharedFrames | None, index: int) -> Job | None:
+    def submit(self, frame: np.ndarray, shared: SharedFrames | None, index: int | None) -> Job | None:
         """Queue `frame` (item `index` of `shared`, or copied into the ring when `shared` is None)."""
         for worker in range(len(self._pending)):
             self._take_arrived(worker)

@@ -10,8 +10,8 @@ import sys
 
 from tests.conftest import PROJECT_ROOT
 
-SECTION = re.compile(r"^## Python API\n(.*?)^## ", re.S | re.M)
-EXAMPLE = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
+SECTION = re.compile(r"^## Python API\n(.*?)^## ", re.DOTALL | re.MULTILINE)
+EXAMPLE = re.compile(r"^```python\n(.*?)^```", re.DOTALL | re.MULTILINE)
 
 
 def test_readme_examples_run(tmp_path):

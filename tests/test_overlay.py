@@ -15,10 +15,10 @@ from lanetrack.measure import measure_lane
 from lanetrack.overlay import (
     HUD_PANEL_DIM,
     Hud,
+    LaneAnnotator,
     boundary_curves,
     describe_offset,
     describe_radius,
-    LaneAnnotator,
     draw_lane,
     fill_lane,
     minimap,

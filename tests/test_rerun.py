@@ -18,7 +18,6 @@ import pytest
 from rerun.chunk import RrdReader
 
 from lanetrack_cli.commands.common import add_input_argument
-from lanetrack_cli.commands.live import paced
 from lanetrack_cli.commands.rerun_options import add_rerun_options, open_rerun_sink
 from lanetrack_cli.errors import USER_ERRORS, UserError
 from lanetrack.config import DEFAULT_CONFIG, LanetrackConfig, load_config
@@ -43,7 +42,7 @@ from lanetrack.rerun_sink import (
     bilevel_png,
 )
 from lanetrack.runner import ParallelRunner
-from lanetrack.sources import Frame, video_frames
+from lanetrack.sources import Frame, paced, video_frames
 from lanetrack.video import VideoInfo, VideoSink
 from tests.conftest import PROJECT_ROOT, UDACITY_CLIP
 

@@ -18,11 +18,11 @@ import os
 import pytest
 
 from lanetrack.config import CONFIG_DIR, SAMPLE_TRUTH, SAMPLE_VIDEO, load_config
+from lanetrack.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
 from lanetrack.loop import track
 from lanetrack.pipeline import Pipeline
-from lanetrack.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
-from lanetrack.synth import SCENARIOS, render_clip, renderer_for, scenario
 from lanetrack.sources import Frame
+from lanetrack.synth import SCENARIOS, render_clip, renderer_for, scenario
 from lanetrack.telemetry import read_records
 from lanetrack.video import VideoInfo
 

@@ -5,10 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from collections.abc import Iterable, Iterator
 from contextlib import closing
-from typing import TypeVar
 
 from ..cli import EXIT_ERROR
 from ..errors import UserError
@@ -21,8 +18,7 @@ from lanetrack.outputs import check_distinct
 from lanetrack.overlay import LaneAnnotator
 from lanetrack.pipeline import Pipeline
 from lanetrack.runner import ParallelRunner
-
-T = TypeVar("T")
+from lanetrack.sources import paced
 
 
 def add_parser(subparsers) -> None:
@@ -38,18 +34,6 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --save file")
     add_rerun_options(parser)
     parser.set_defaults(run=run)
-
-
-def paced(items: Iterable[T], fps: float) -> Iterator[T]:
-    """Yield items no faster than `fps`; when behind, go on at once rather than burst to catch up."""
-    period = 1.0 / fps
-    due = time.perf_counter()
-    for item in items:
-        delay = due - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-        yield item
-        due = max(due + period, time.perf_counter())
 
 
 def run(args: argparse.Namespace) -> int:
