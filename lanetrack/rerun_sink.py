@@ -36,11 +36,15 @@ from lanetrack.outputs import OutputFile, WriteBehind
 from lanetrack.overlay import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M, LaneAnnotator
 from lanetrack.pipeline import STAGES, FrameResult
 from lanetrack.rerun_settings import (
+    ALL_INTERFACES,
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
     JPEG_QUALITY,
+    LOOPBACK,
     VIEWER_MEMORY_LIMIT,
     RerunError,
+    check_port_free,
+    check_viewer_reachable,
     grpc_url,
     web_viewer_url,
 )
@@ -54,6 +58,7 @@ INPUT_IMAGE_SCALE = 0.25  # the input frame is the backdrop of the lane geometry
 OVERLAY_IMAGE_SCALE = 0.5
 SERIES_BATCH_FRAMES = 10  # time series go out as columns every this many frames (0.4 s at 25 fps)
 QUAD_EDGE_SAMPLES = 16  # points per quad edge, so the edges bend with the lens
+FLUSH_TIMEOUT_S = 30.0  # a viewer that stopped reading must not hold the run forever
 LINE_RADIUS_PX = 2.0
 QUAD_COLOR = (255, 200, 0)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -207,12 +212,18 @@ class RerunSink(Sink):
                  port: int = DEFAULT_GRPC_PORT, web_port: int = DEFAULT_WEB_PORT,
                  memory_limit: str = VIEWER_MEMORY_LIMIT, jpeg_quality: int = JPEG_QUALITY,
                  raw_images: bool = False, recording_name: str | None = None, overwrite: bool = False,
-                 linger: Callable[[RerunSink], None] | None = None) -> None:
+                 linger: Callable[[RerunSink], None] | None = None, bind: str = LOOPBACK) -> None:
         if spawn + serve + (connect is not None) > 1:
             raise ValueError("choose one of spawn, serve and connect")
         if not (save or spawn or serve or connect):
             raise ValueError("no Rerun output: give save, spawn, serve or connect")
+        if serve:  # rerun-sdk would announce a stream that is not there and fail at the end
+            check_port_free(bind, port, "--port")
+            check_port_free(ALL_INTERFACES, web_port, "--web-port")  # rerun-sdk's web server binds them all
+        if connect is not None:
+            check_viewer_reachable(connect)
         self.config, self.annotator, self.linger = config, annotator, linger
+        self.bind = bind
         self.save_path = Path(save) if save else None
         self._output = OutputFile(self.save_path, overwrite=overwrite) if self.save_path else None
         self._tmp = self._output.tmp if self._output else None
@@ -238,7 +249,7 @@ class RerunSink(Sink):
         if self.connect:
             sinks.append(rr.GrpcSink(self.connect))
         if self.serve:
-            sinks.append(rr.GrpcServerSink(port=self.port, server_memory_limit=self.memory_limit))
+            sinks.append(rr.GrpcServerSink(bind_ip=self.bind, port=self.port, server_memory_limit=self.memory_limit))
         return sinks
 
     def open(self) -> None:
@@ -376,10 +387,17 @@ class RerunSink(Sink):
             error = self._writer.error
             if error is None:
                 self._flush_series()
-            self.recording.flush()
+            try:
+                self.recording.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            except RuntimeError as exc:  # a viewer that went away: the .rrd is still whole
+                severed = exc
+            else:
+                severed = None
             self.recording.disconnect()
             ended_by = failure or (type(error) if error is not None else None)
             if self._output:
                 self.final_path = self._output.finish(ended_by, self.frames_logged)
         if error is not None and failure is None:
             raise RerunError(f"Rerun logging failed: {error}") from error
+        if severed is not None and failure is None:
+            raise RerunError(f"the Rerun stream failed: {str(severed).splitlines()[0]}") from None

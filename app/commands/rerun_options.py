@@ -40,6 +40,9 @@ def add_rerun_options(parser: argparse.ArgumentParser) -> None:
                        help="record to a file (open it later with: rerun FILE.rrd)")
     group.add_argument("--port", type=int, default=DEFAULT_GRPC_PORT,
                        help=f"gRPC port of --serve or of the spawned viewer (default {DEFAULT_GRPC_PORT})")
+    group.add_argument("--bind", default=LOOPBACK, metavar="ADDRESS",
+                       help=f"address the --serve stream listens on (default {LOOPBACK}: this machine only;"
+                            " 0.0.0.0 for every interface)")
     group.add_argument("--web-port", type=int, default=DEFAULT_WEB_PORT,
                        help=f"HTTP port of the --serve web viewer (default {DEFAULT_WEB_PORT})")
     group.add_argument("--memory-limit", default=VIEWER_MEMORY_LIMIT, metavar="LIMIT",
@@ -84,12 +87,16 @@ def open_rerun_sink(args: argparse.Namespace, config: LanetrackConfig, annotator
         web_port=args.web_port, memory_limit=args.memory_limit, jpeg_quality=args.jpeg_quality,
         raw_images=args.raw_images, recording_name=input_label(args.input), overwrite=args.overwrite,
         linger=keep_serving if args.serve else None,
+        bind=args.bind,
     )
     if sink.url:
         print(f"Rerun web viewer: {sink.url}", flush=True)
         print(f"  native viewer: rerun --connect {grpc_url(sink.port)}", flush=True)
-        print(f"  from another machine: {socket.gethostname()} instead of {LOOPBACK}, or an SSH tunnel"
-              f" to ports {sink.port} and {sink.web_port}", flush=True)
+        if args.bind == LOOPBACK:
+            print(f"  from another machine: an SSH tunnel to ports {sink.port} and {sink.web_port}"
+                  " (or --bind 0.0.0.0)", flush=True)
+        else:
+            print(f"  from another machine: {socket.gethostname()} instead of {LOOPBACK}", flush=True)
     return sink
 
 
