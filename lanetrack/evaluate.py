@@ -126,6 +126,22 @@ def _pairs(truth: dict[int, dict], estimate: dict[int, dict], key: str) -> list[
     return out
 
 
+def frame_mismatch(truth_records: list[dict[str, Any]], telemetry_records: list[dict[str, Any]]) -> str | None:
+    """What differs between the frames of the truth and of the telemetry, or None when they list
+    the same frames (scores over different videos, or a part of one, mean nothing unsaid)."""
+    truth, estimate = _by_frame(truth_records).keys(), _by_frame(telemetry_records).keys()
+    if truth == estimate:
+        return None
+    return (f"the truth has {len(truth)} frames and the telemetry {len(estimate)}, {len(truth & estimate)} of them"
+            " in common")
+
+
+def common_frames(records: list[dict[str, Any]], others: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The records of `records` whose frame `others` also has."""
+    frames = _by_frame(others).keys()
+    return [record for record in records if record.get("frame") in frames]
+
+
 def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterable[dict[str, Any]], *,
              row_step: int = TELEMETRY_ROW_STEP) -> EvalReport:
     """Score telemetry against ground truth; see the module docstring for the matching rules."""

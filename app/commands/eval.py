@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from .common import add_config_options, config_from_args
 from ..errors import UserError
 from lanetrack.loop import track
-from lanetrack.evaluate import evaluate, format_report
+from lanetrack.evaluate import common_frames, evaluate, format_report, frame_mismatch
 from lanetrack.outputs import check_target, write_text_output
 from lanetrack.telemetry import read_records
 
@@ -20,6 +21,8 @@ def add_parser(subparsers) -> None:
                         help="run the tracker on this video first (instead of --telemetry)")
     parser.add_argument("--truth", type=Path, required=True, metavar="GT.jsonl", help="ground truth")
     parser.add_argument("--telemetry", type=Path, default=None, metavar="T.jsonl", help="telemetry to score")
+    parser.add_argument("--common-frames", action="store_true",
+                        help="score only the frames both files have, when their lengths differ (default: refuse)")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT.json", help="also write the report")
     add_config_options(parser)
     parser.set_defaults(run=run)
@@ -46,6 +49,13 @@ def run(args: argparse.Namespace) -> int:
         telemetry = _records(args.telemetry)
     else:
         telemetry = [result.record.to_dict() for result in track(args.video, config_from_args(args), threads=None)]
+    if (mismatch := frame_mismatch(truth, telemetry)) is not None:
+        if not args.common_frames:
+            raise UserError(f"{mismatch}: are they of the same video? (--common-frames scores only those)")
+        truth, telemetry = common_frames(truth, telemetry), common_frames(telemetry, truth)
+        if not truth:
+            raise UserError(f"{mismatch}: nothing to score")
+        print(f"WARNING: {mismatch}; scoring only the {len(truth)} common frames", file=sys.stderr)
     report = evaluate(truth, telemetry)
     print(format_report(report))
     if args.json is not None:
