@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -275,3 +276,64 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path):
     assert process.returncode == 130, stderr
     assert stderr.strip() in ("lanetrack: interrupted", "lanetrack process: interrupted: nothing written"), stderr
     assert os.listdir(tmp_path) == []
+
+
+# --- Rerun and eval -----------------------------------------------------------------------------
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def listening(port: int) -> set[str]:
+    """The local addresses listening on TCP `port` (from /proc/net/tcp: hex address:port)."""
+    found = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, hex_port = local.split(":")
+        if state == "0A" and int(hex_port, 16) == port:  # 0A: LISTEN
+            found.add(socket.inet_ntoa(bytes.fromhex(address)[::-1]))
+    return found
+
+
+def test_busy_port_and_absent_viewer_are_one_line_at_start(tmp_path, small_clip):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        one_line_error(lanetrack("process", str(small_clip), "-o", str(tmp_path / "o.mp4"), "--serve",
+                                 "--port", str(port)), f"port {port} (--port) is already in use on 127.0.0.1")
+    absent = free_port()
+    one_line_error(lanetrack("process", str(small_clip), "-o", str(tmp_path / "o.mp4"), "--connect",
+                             f"rerun+http://127.0.0.1:{absent}/proxy"), "no Rerun viewer at", "Connection refused")
+    assert os.listdir(tmp_path) == []
+
+
+def test_serve_listens_on_loopback_only_by_default(tmp_path, small_clip):
+    port, web_port = free_port(), free_port()
+    process = start("process", str(small_clip), "-o", str(tmp_path / "o.mp4"), "--quiet", "--serve",
+                    "--port", str(port), "--web-port", str(web_port))
+    try:
+        assert "Rerun web viewer: " in process.stdout.readline()
+        deadline = time.monotonic() + 30
+        while not listening(port) and time.monotonic() < deadline:  # the server starts as the run does
+            time.sleep(0.1)
+        assert listening(port) == {"127.0.0.1"}
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.communicate(timeout=60)
+    assert process.returncode in (0, 130)
+
+
+def test_eval_refuses_truth_and_telemetry_of_different_lengths(tmp_path):
+    truth = PROJECT_ROOT / "sample_videos" / "sample.truth.jsonl"
+    short = tmp_path / "short.jsonl"
+    short.write_text("".join(truth.read_text().splitlines(keepends=True)[:25]))
+    one_line_error(lanetrack("eval", "--truth", str(truth), "--telemetry", str(short)),
+                   "the truth has 250 frames and the telemetry 25, 25 of them in common")
+    scored = lanetrack("eval", "--truth", str(truth), "--telemetry", str(short), "--common-frames")
+    assert scored.returncode == 0, scored.stderr
+    assert scored.stderr.strip() == ("WARNING: the truth has 250 frames and the telemetry 25, 25 of them in"
+                                     " common; scoring only the 25 common frames")
+    assert "frames                      25\ndetection rate              100.00%" in scored.stdout
