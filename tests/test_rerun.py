@@ -197,14 +197,13 @@ def test_a_failed_run_leaves_no_file_under_the_final_name(engine, tmp_path, erro
     assert [p.name for p in tmp_path.iterdir()] == ([left] if left else [])
 
 
-def test_a_busy_port_is_a_one_line_error_and_leaves_no_file(engine, tmp_path):
+def test_a_busy_port_is_refused_before_anything_starts_and_leaves_no_file(engine, tmp_path):
     with socket.socket() as busy:
         busy.bind(("", 0))
         busy.listen()
-        sink = rerun_sink(engine, save=tmp_path / "clip.rrd", serve=True, port=free_port(),
-                          web_port=busy.getsockname()[1])
-        with pytest.raises(RerunError, match="could not start the Rerun output"), sink:
-            pass
+        web_port = busy.getsockname()[1]
+        with pytest.raises(RerunError, match=rf"port {web_port} \(--web-port\) is already in use"):
+            rerun_sink(engine, save=tmp_path / "clip.rrd", serve=True, port=free_port(), web_port=web_port)
     assert list(tmp_path.iterdir()) == []
     assert RerunError in USER_ERRORS
 
