@@ -387,12 +387,11 @@ class RerunSink(Sink):
             error = self._writer.error
             if error is None:
                 self._flush_series()
+            severed: RuntimeError | None = None
             try:
                 self.recording.flush(timeout_sec=FLUSH_TIMEOUT_S)
             except RuntimeError as exc:  # a viewer that went away: the .rrd is still whole
                 severed = exc
-            else:
-                severed = None
             self.recording.disconnect()
             ended_by = failure or (type(error) if error is not None else None)
             if self._output:

@@ -72,6 +72,13 @@ def _check_readable(path: Path) -> None:
         raise VideoError(f"input is empty (0 bytes): {path}")
 
 
+def _pipe(stream: IO[bytes] | None) -> IO[bytes]:
+    """A pipe Popen was asked for (never None then; the check is for the type)."""
+    if stream is None:
+        raise RuntimeError("ffmpeg was started without the pipe asked for")
+    return stream
+
+
 def _without_context(prefix: str) -> str:
     """`h264` from a log line's "[h264 @ 0x55..] " prefix (the innermost component named)."""
     names = re.findall(r"\[(?:[a-z]+:)?([^\]@/#]+)[^\]]*\]", prefix)
@@ -131,6 +138,8 @@ def _info_from_header(path: Path, header: list[str], log: _DecoderLog) -> VideoI
             reason = "the file is unfinished or truncated (no index: moov atom not found)"
         raise VideoError(f"cannot read video {path}: {reason}")
     size = re.search(r" (\d+)x(\d+)[, ]", outputs[0])
+    if size is None:
+        raise VideoError(f"cannot read video {path}: ffmpeg gave no frame size ({outputs[0].strip()})")
     rate = re.search(r" (\d+(?:\.\d+)?) fps", inputs[0]) or re.search(r" (\d+(?:\.\d+)?)k? tbr", inputs[0])
     fps = float(rate[1]) if rate else 0.0
     fps = fps or 25.0
@@ -161,7 +170,8 @@ class FrameReader(Iterator[np.ndarray]):
                    "-f", "rawvideo", "-pix_fmt", "bgr24", "-vcodec", "rawvideo", "-"]
         self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                          stderr=subprocess.PIPE, start_new_session=True)
-        self._log = _DecoderLog(self._process.stderr)
+        self._stdout, stderr = _pipe(self._process.stdout), _pipe(self._process.stderr)
+        self._log = _DecoderLog(stderr)
         self._log.header_done.wait()
         try:
             self.info = _info_from_header(self.path, self._log.header, self._log)
@@ -180,7 +190,7 @@ class FrameReader(Iterator[np.ndarray]):
         size = shape[0] * shape[1] * 3
         try:
             while not self._stopping.is_set():
-                raw = self._process.stdout.read(size)
+                raw = self._stdout.read(size)
                 if len(raw) < size:
                     break
                 self._frames.put(np.frombuffer(raw, np.uint8).reshape(shape))
@@ -250,7 +260,7 @@ class FrameReader(Iterator[np.ndarray]):
         if self._process.poll() is None:
             self._process.kill()
         self._process.wait()
-        self._process.stdout.close()
+        self._stdout.close()
         self._log.join()
 
     def __del__(self) -> None:
@@ -284,23 +294,24 @@ class _Encoder:
                    "-pix_fmt", "yuv420p", *pad, "-preset", preset, "-crf", str(crf), str(target)]
         self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                          stderr=subprocess.PIPE, start_new_session=True)
+        self._stdin, self._stderr = _pipe(self._process.stdin), _pipe(self._process.stderr)
         self._log: list[str] = []
         self._log_thread = threading.Thread(target=self._read_log, name="lanetrack-encode-log", daemon=True)
         self._log_thread.start()
 
     def _read_log(self) -> None:
-        for raw in self._process.stderr:
+        for raw in self._stderr:
             if len(self._log) < 100:
                 self._log.append(raw.decode(errors="replace").strip())
-        self._process.stderr.close()
+        self._stderr.close()
 
     def send(self, frame: np.ndarray) -> None:
-        self._process.stdin.write(frame.data)
+        self._stdin.write(frame.data)
 
     def finish(self) -> None:
         """End the input and wait for the file to be finished; VideoError with ffmpeg's reason."""
         try:
-            self._process.stdin.close()
+            self._stdin.close()
         except OSError:
             pass  # it had already stopped reading: the reason is in its log
         if self._wait() != 0:

@@ -18,23 +18,6 @@ P1 = DATA_DIR / "p1"
 UDACITY_CLIP = UDACITY / "clips" / "project_video_first7s.mp4"
 
 
-def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--run-slow", action="store_true", help="also run the tests marked slow (minutes each)")
-
-
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "slow: takes minutes; runs only with --run-slow")
-
-
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    if config.getoption("--run-slow"):
-        return
-    skip = pytest.mark.skip(reason="slow (minutes): run with --run-slow")
-    for item in items:
-        if "slow" in item.keywords:
-            item.add_marker(skip)
-
-
 def require(path: Path) -> Path:
     if not path.exists():
         pytest.skip(f"real data not available: {path} (the shared data folder is absent)")

@@ -24,6 +24,7 @@ from pathlib import Path
 import imageio_ffmpeg
 import pytest
 
+from lanetrack.config import SAMPLE_TRUTH
 from lanetrack.config import SAMPLE_VIDEO as SAMPLE
 from lanetrack.video import probe
 from tests.conftest import PROJECT_ROOT, UDACITY, require
@@ -327,7 +328,7 @@ def test_serve_listens_on_loopback_only_by_default(tmp_path, small_clip):
 
 
 def test_eval_refuses_truth_and_telemetry_of_different_lengths(tmp_path):
-    truth = PROJECT_ROOT / "sample_videos" / "sample.truth.jsonl"
+    truth = SAMPLE_TRUTH
     short = tmp_path / "short.jsonl"
     short.write_text("".join(truth.read_text().splitlines(keepends=True)[:25]))
     one_line_error(lanetrack("eval", "--truth", str(truth), "--telemetry", str(short)),

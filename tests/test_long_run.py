@@ -2,11 +2,13 @@
 160x90 (the sample looped), its resident memory sampled from /proc as it runs. After the warm-up
 (the first fifth of the run: allocator pools, the encoder's lookahead) the resident set must stay
 within a few MiB; a leak of one small array a frame would add tens of MiB over the run.
-Slow (minutes): `python -m pytest tests/test_long_run.py --run-slow -s` prints the figures.
+It takes minutes, so it runs only when asked: `LANETRACK_LONG_RUN=1 python -m pytest
+tests/test_long_run.py -s` prints the figures.
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -16,9 +18,9 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
-from lanetrack.config import PROJECT_ROOT
+from lanetrack.config import SAMPLE_VIDEO as SAMPLE
+from tests.conftest import PROJECT_ROOT
 
-SAMPLE = PROJECT_ROOT / "sample_videos" / "sample.mp4"
 FRAMES = 20_000
 WARM_UP_SHARE = 0.2
 FLAT_MIB = 8.0  # allowed spread of the resident set after the warm-up
@@ -35,6 +37,7 @@ def rss_mib(pid: int) -> float | None:
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("LANETRACK_LONG_RUN"), reason="minutes long: set LANETRACK_LONG_RUN=1 to run it")
 def test_memory_stays_flat_over_20000_frames(tmp_path):
     ffmpeg = imageio_ffmpeg.get_ffmpeg_exe()
     small = tmp_path / "small.mp4"

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from .common import add_config_options, config_from_args
 from ..errors import UserError
-from lanetrack.loop import track
 from lanetrack.evaluate import common_frames, evaluate, format_report, frame_mismatch
+from lanetrack.loop import track
 from lanetrack.outputs import check_target, write_text_output
 from lanetrack.telemetry import read_records
 
