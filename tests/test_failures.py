@@ -338,3 +338,26 @@ def test_eval_refuses_truth_and_telemetry_of_different_lengths(tmp_path):
     assert scored.stderr.strip() == ("WARNING: the truth has 250 frames and the telemetry 25, 25 of them in"
                                      " common; scoring only the 25 common frames")
     assert "frames                      25\ndetection rate              100.00%" in scored.stdout
+
+
+# --- config values (the checks live in lanetrack.config) ----------------------------------------
+
+@pytest.mark.parametrize("argv, words", [
+    (["--set", "perspective.size=[0,0]"], ["--set perspective.size=[0,0]", "greater than 0"]),
+    (["--set", "perspective.src=[[1,1],[1,1],[1,1],[1,1]]"], ["perspective.src", "convex quad"]),
+    (["--crf", "99"], ["--crf 99", "output.crf"]),
+], ids=["canvas-size-0", "degenerate-quad", "crf-blames-the-flag"])
+def test_bad_config_values_are_one_line_naming_their_source(tmp_path, small_clip, argv, words):
+    line = one_line_error(lanetrack("process", str(small_clip), "-o", str(tmp_path / "o.mp4"), *argv), *words)
+    assert ".toml" not in line  # the flag is to blame, not the preset file
+    assert os.listdir(tmp_path) == []
+
+
+def test_an_empty_preset_asks_for_the_y_scale_then_runs_on_the_defaults(tmp_path, small_clip):
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    argv = ["process", str(small_clip), "-o", str(tmp_path / "o.mp4"), "--config", str(empty), "--frames", "3", "--quiet"]
+    one_line_error(lanetrack(*argv), "perspective.ym_per_px must be set for an uncalibrated camera")
+    result = lanetrack(*argv, "--set", "perspective.ym_per_px=0.05")
+    assert result.returncode == 0, result.stderr
+    assert exact_frames(tmp_path / "o.mp4") == 3
