@@ -61,6 +61,10 @@ SEGMENT_M = (60.0, 180.0)
 # Appearance, linear 0..1 BGR.
 ASPHALT_GRAY, CONCRETE_GRAY = 0.39, 0.66
 JOINT_DARKENING = 0.35
+SEAM_WIDTH_M, SEAM_DARKENING = 0.12, 0.45  # a tar-filled pavement seam
+SEAM_STEP_GRAY = 0.08  # the pavement right of the seam is lighter (another surfacing)
+OVERPASS_SHADOW_M, OVERPASS_DEPTH = 14.0, 0.7
+OVERPASS_SLANT = 0.6  # m along the road per m across: the shadow's edges cross the lines obliquely
 GRAVEL_M = 1.0  # gravel strip beyond the paved shoulder
 GRASS = np.float32([0.20, 0.36, 0.27])
 GRAVEL = np.float32([0.45, 0.47, 0.48])
@@ -112,12 +116,27 @@ class Scene(BaseModel):
     camera_yaw_deg: float | None = Field(
         None, description="camera yaw right of the lane direction; unset: derived from the preset"
     )
+    transition_m: tuple[float, float] = Field(TRANSITION_M, description="clothoid transitions' length range")
+    segment_m: tuple[float, float] = Field(SEGMENT_M, description="arcs' and straights' length range")
+    lateral_moves: tuple[tuple[float, float, float], ...] = Field(
+        (), description="(start s, duration s, shift m): smooth sideways moves of the vehicle, right"
+        " positive, on top of the drift; a shift of one lane width is a lane change")
+    seam_m: float | None = Field(
+        None, description="lateral position d of a tar seam along the road, the pavement right of it lighter")
+    overpass_spacing_m: float | None = Field(
+        None, gt=0, description="distance between the oblique shadow bands of overpasses (none if unset)")
 
     @model_validator(mode="after")
     def _check(self) -> Scene:
         low, high = self.radius_range_m
         if not 0 < low <= high:
             raise ValueError(f"radius_range_m: expected 0 < low <= high, got {list(self.radius_range_m)}")
+        for name in ("transition_m", "segment_m"):
+            low, high = getattr(self, name)
+            if not 0 < low <= high:
+                raise ValueError(f"{name}: expected 0 < low <= high, got {[low, high]}")
+        if any(duration <= 0 for _, duration, _ in self.lateral_moves):
+            raise ValueError("lateral_moves: every duration must be positive")
         if min(self.size) < 64:
             raise ValueError(f"size: at least 64x64, got {list(self.size)}")
         return self
@@ -139,6 +158,20 @@ SCENARIOS: dict[str, Scene] = {
                           vehicles=2),
     "mixed": Scene(seed=6, radius_range_m=(400, 3000), straight_probability=0.2, concrete=0.3,
                    shadows=0.2, paint_wear=0.15, brightness_variation=0.15, vehicles=4),
+    # Curvature changing fast: short clothoids between tight arcs, so a lagging filter shows.
+    "sharp_transitions": Scene(seed=7, radius_range_m=(200, 500), straight_probability=0.15,
+                               transition_m=(12.0, 25.0), segment_m=(25.0, 60.0), speed_mps=20.0,
+                               vehicles=1),
+    # Right into the next lane, then back: the ego lane (and lane_index) changes at each crossing.
+    "lane_change": Scene(seed=8, duration_s=11.0, radius_range_m=(800, 3000), straight_probability=0.4,
+                         drift_m=0.1, vehicles=0, lateral_moves=((1.0, 4.0, 3.7), (6.0, 4.0, -3.7))),
+    # Drifting until a wheel is over a line, right then left, and back each time.
+    "drift": Scene(seed=9, duration_s=12.0, radius_range_m=(1000, 3000), straight_probability=0.5,
+                   drift_m=0.05, vehicles=1, lateral_moves=((1.0, 2.5, 1.2), (4.0, 2.5, -1.2),
+                                                            (6.5, 2.5, -1.2), (9.5, 2.5, 1.2))),
+    # A straight road with a tar seam in the lane beside lighter pavement, under overpass shadows.
+    "seam_overpass": Scene(seed=10, straight_probability=1.0, seam_m=0.7, overpass_spacing_m=90.0,
+                           vehicles=2),
 }
 SAMPLE_SCENARIO = "mixed"
 
@@ -217,10 +250,10 @@ def curvature_knots(scene: Scene, length_m: float, rng: np.random.Generator) -> 
             target = 0.0
         else:
             target = float(rng.choice((-1.0, 1.0)) / np.exp(rng.uniform(*log_r))) * scene.curvature_scale
-        s += rng.uniform(*TRANSITION_M)
+        s += rng.uniform(*scene.transition_m)
         knots_s.append(s)
         knots_k.append(target)
-        s += rng.uniform(*SEGMENT_M)
+        s += rng.uniform(*scene.segment_m)
         knots_s.append(s)
         knots_k.append(target)
     return np.array(knots_s), np.array(knots_k)
@@ -411,7 +444,14 @@ class Renderer:
         phases, periods = self._drift
         wave = 0.6 * np.sin(2 * np.pi * time_s / periods[0] + phases[0]) \
             + 0.4 * np.sin(2 * np.pi * time_s / periods[1] + phases[1])
-        return float(self.scene.drift_m * wave)
+        moved = sum(shift * (1 - math.cos(math.pi * min(max((time_s - start) / duration, 0.0), 1.0))) / 2
+                    for start, duration, shift in self.scene.lateral_moves)
+        return float(self.scene.drift_m * wave) + moved
+
+    def lane_index(self, offset: float) -> int:
+        """Lane the vehicle's center is in, from its offset to the first lane's center (right +1)."""
+        w = self.scene.lane_width_m
+        return math.floor((offset + w / 2) / w)
 
     def _local_table(self, s_v: float, offset: float) -> tuple[np.ndarray, float]:
         """Centerline near the vehicle in its road frame: rows (X, Y, cos, sin of heading), s of row 0."""
@@ -528,6 +568,10 @@ class Renderer:
         joints = concrete * _coverage(
             JOINT_WIDTH_M / 2 - np.abs(_wrap(s_abs, JOINT_SPACING_M) - JOINT_SPACING_M / 2), fp_s)
         pavement = (ASPHALT_GRAY + concrete * (CONCRETE_GRAY - ASPHALT_GRAY)) * (1 - JOINT_DARKENING * joints)
+        if scene.seam_m is not None:
+            seam = np.float32(scene.seam_m)
+            pavement = (pavement + SEAM_STEP_GRAY * _coverage(d - seam, fp_d)) \
+                * (1 - SEAM_DARKENING * _coverage(SEAM_WIDTH_M / 2 - np.abs(d - seam), fp_d))
         edge = 1.5 * w + SHOULDER_M
         paved = _coverage(edge - np.abs(d), fp_d)
         gravel = _coverage(edge + GRAVEL_M - np.abs(d), fp_d)[..., None]
@@ -546,6 +590,10 @@ class Renderer:
         if self._shadow is not None:
             light *= 1 - cv2.remap(self._shadow, *self._texel(self._shadow, SHADOW_RES_M, s_rel, d, s_v),
                                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        if scene.overpass_spacing_m is not None:
+            spacing = scene.overpass_spacing_m
+            along = _wrap(s_abs - d * np.float32(OVERPASS_SLANT), spacing) - np.float32(spacing / 2)
+            light *= 1 - OVERPASS_DEPTH * _coverage(OVERPASS_SHADOW_M / 2 - np.abs(along), fp_s)
         for _, _, vehicle, s_c in boxes:
             under = _coverage(np.minimum(vehicle.length_m / 2 + 0.3 - np.abs(s_rel - np.float32(s_c - s_v)),
                                          vehicle.width_m / 2 + 0.1 - np.abs(d - np.float32(vehicle.d))),
@@ -609,7 +657,9 @@ class Renderer:
         s = np.arange(*TRUTH_RANGE_M, TRUTH_STEP_M)
         x, y, c, sn = (np.interp(s, grid, table[:, i].astype(np.float64)) for i in range(4))
         lines = {}
-        for name, center in (("left_x", -self.scene.lane_width_m / 2), ("right_x", self.scene.lane_width_m / 2)):
+        lane_width = self.scene.lane_width_m
+        lane = self.lane_index(offset)
+        for name, center in (("left_x", (lane - 0.5) * lane_width), ("right_x", (lane + 0.5) * lane_width)):
             local = np.stack([x + center * c, y - center * sn, np.full_like(s, -self.mount.height_m)], axis=1)
             cam = local @ self.mount.rotation.T
             undistorted = self._pinhole(cam)
@@ -628,8 +678,9 @@ class Renderer:
             "source": "truth",
             "curvature_1pm": round(curvature, 8),
             "radius_m": round(radius_from_curvature(curvature), 2),
-            "offset_m": round(offset, 4),
-            "lane_width_m": round(self.scene.lane_width_m, 4),
+            "offset_m": round(offset - lane * lane_width, 4),
+            "lane_width_m": round(lane_width, 4),
+            "lane_index": lane,
             "confidence": 1.0,
             "rows": [int(r) for r in self.rows],
             **lines,
