@@ -9,6 +9,7 @@ tracker reports.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -25,6 +26,12 @@ TUSIMPLE_MISSING = -2
 RADIUS_EVAL_MAX_M = 3000.0
 SIGN_EVAL_MAX_M = 1500.0
 LANES = ("left", "right")
+CHANGE_WINDOW_FRAMES = 5
+SETTLE_PX = 4.0
+SETTLE_RUN_FRAMES = 5  # frames in a row within SETTLE_PX that count as settled
+WARNING_HORIZON_S = 2.0
+MAX_LAG_FRAMES = 40  # a quadratic fit sees curves coming: its curvature can lead by a second
+DEFAULT_VEHICLE_WIDTH_M = 1.8
 
 # Acceptance targets of the tracker on synthetic clips (issue 4).
 TARGETS = {
@@ -61,6 +68,33 @@ class LaneScore:
 
 
 @dataclass(frozen=True)
+class LaneChangeScore:
+    """Lane changes of the truth (where its `lane_index` changes) against the tracker's `lane
+    change left/right` events: `reported` within CHANGE_WINDOW_FRAMES of the crossing in the
+    same direction (each truth change matched once), `delays_frames` of those (event minus
+    crossing), `spurious` events matching none, and per truth change the frames until both
+    boundaries stay within SETTLE_PX of the truth (None: not within the clip)."""
+
+    truth: int
+    reported: int
+    delays_frames: list[int]
+    spurious: int
+    settle_frames: list[int | None]
+
+
+@dataclass(frozen=True)
+class DepartureScore:
+    """Departure warnings against the truth's wheel-over-line onsets (from its offset and lane
+    width and the vehicle width; onsets that a lane change causes are not counted): per onset,
+    how long before it the tracker's warning for that side started and held (`leads_s`, None when
+    no warning by then), and warnings started with no such onset within WARNING_HORIZON_S."""
+
+    onsets: int
+    leads_s: list[float | None]
+    false_warnings: int
+
+
+@dataclass(frozen=True)
 class EvalReport:
     frames: int
     detection_rate: float
@@ -73,6 +107,9 @@ class EvalReport:
     offset_error_m: Stat
     lane_width_error_m: Stat
     offset_jitter_m: float | None
+    curvature_lag_frames: float | None = None
+    lane_changes: LaneChangeScore | None = None
+    departures: DepartureScore | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -142,8 +179,111 @@ def common_frames(records: list[dict[str, Any]], others: list[dict[str, Any]]) -
     return [record for record in records if record.get("frame") in frames]
 
 
+def _boundary_error_px(truth: dict[str, Any], estimate: dict[str, Any] | None) -> float:
+    """The larger of the two boundaries' median |x error| on one frame (inf if not reported)."""
+    if estimate is None or not estimate.get("detected"):
+        return math.inf
+    worst = 0.0
+    for lane in LANES:
+        true_pts, est_pts = _points(truth, lane), _points(estimate, lane)
+        common = true_pts.keys() & est_pts.keys()
+        if true_pts and not common:
+            return math.inf
+        if common:
+            worst = max(worst, float(np.median([abs(est_pts[r] - true_pts[r]) for r in common])))
+    return worst
+
+
+def score_lane_changes(truth: dict[int, dict], estimate: dict[int, dict]) -> LaneChangeScore | None:
+    """See LaneChangeScore; None when the truth has no `lane_index`."""
+    frames = sorted(truth)
+    if not frames or truth[frames[0]].get("lane_index") is None:
+        return None
+    changes = [(f, "right" if truth[f]["lane_index"] > truth[p]["lane_index"] else "left")
+               for p, f in zip(frames, frames[1:]) if truth[f]["lane_index"] != truth[p]["lane_index"]]
+    events = [(f, event.split()[-1]) for f in sorted(estimate) for event in estimate[f].get("events") or []
+              if event in ("lane change left", "lane change right")]
+    unmatched, delays, settle = list(events), [], []
+    for frame, direction in changes:
+        near = [e for e in unmatched if e[1] == direction and abs(e[0] - frame) <= CHANGE_WINDOW_FRAMES]
+        if near:
+            best = min(near, key=lambda e: abs(e[0] - frame))
+            unmatched.remove(best)
+            delays.append(best[0] - frame)
+        run, settled = 0, None
+        for f in frames[frames.index(frame):]:
+            run = run + 1 if _boundary_error_px(truth[f], estimate.get(f)) <= SETTLE_PX else 0
+            if run == SETTLE_RUN_FRAMES:
+                settled = f - SETTLE_RUN_FRAMES + 1 - frame
+                break
+        settle.append(settled)
+    return LaneChangeScore(len(changes), len(delays), delays, len(unmatched), settle)
+
+
+def score_departures(truth: dict[int, dict], estimate: dict[int, dict],
+                     vehicle_width_m: float) -> DepartureScore:
+    """See DepartureScore."""
+    frames = sorted(truth)
+    half = vehicle_width_m / 2
+
+    def over(record: dict[str, Any]) -> str | None:
+        offset, width = record.get("offset_m"), record.get("lane_width_m")
+        if offset is None or width is None:
+            return None
+        return "left" if offset - half <= -width / 2 else "right" if offset + half >= width / 2 else None
+
+    onsets = []
+    for previous, frame in zip(frames, frames[1:]):
+        side = over(truth[frame])
+        changed = truth[frame].get("lane_index") != truth[previous].get("lane_index")
+        if side is not None and side != over(truth[previous]) and not changed:
+            onsets.append((frame, side))
+    warned = {f: (estimate.get(f) or {}).get("departure") for f in frames}
+    leads: list[float | None] = []
+    for frame, side in onsets:
+        start = None
+        for f in reversed(frames[: frames.index(frame) + 1]):
+            if warned[f] != side:
+                break
+            start = f
+        leads.append(None if start is None else truth[frame]["time_s"] - truth[start]["time_s"])
+    false_warnings = 0
+    for previous, frame in zip(frames, frames[1:]):
+        side = warned[frame]
+        if side is None or side == warned[previous]:
+            continue
+        horizon = truth[frame]["time_s"] + WARNING_HORIZON_S
+        if over(truth[frame]) != side and not any(f >= frame and truth[f]["time_s"] <= horizon and s == side
+                                                  for f, s in onsets):
+            false_warnings += 1
+    return DepartureScore(len(onsets), leads, false_warnings)
+
+
+def curvature_lag(truth: dict[int, dict], estimate: dict[int, dict]) -> float | None:
+    """Delay (frames) of the estimated curvature behind the truth: the shift maximizing their
+    cross-correlation (mean removed), refined by a parabola through the peak; None when the
+    truth's curvature does not change or too few frames are detected."""
+    frames = sorted(truth)
+    true = np.array([float(truth[f].get("curvature_1pm") or 0.0) for f in frames])
+    values = [_value(estimate.get(f), "curvature_1pm") for f in frames]
+    known = np.array([v is not None for v in values])
+    if known.sum() < 4 * MAX_LAG_FRAMES or np.ptp(true) < 1e-4:
+        return None
+    est = np.array([v if v is not None else 0.0 for v in values])
+    true_c, est_c = true - true[known].mean(), np.where(known, est - est[known].mean(), 0.0)
+    lags = np.arange(-MAX_LAG_FRAMES, MAX_LAG_FRAMES + 1)
+    n = len(frames)
+    scores = np.array([np.dot(est_c[max(k, 0): n + min(k, 0)], true_c[max(-k, 0): n - max(k, 0)]) for k in lags])
+    peak = int(np.argmax(scores))
+    if 0 < peak < len(lags) - 1:
+        a, b, c = scores[peak - 1: peak + 2]
+        shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c else 0.0
+        return float(lags[peak] + shift)
+    return float(lags[peak])
+
+
 def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterable[dict[str, Any]], *,
-             row_step: int = TELEMETRY_ROW_STEP) -> EvalReport:
+             row_step: int = TELEMETRY_ROW_STEP, vehicle_width_m: float = DEFAULT_VEHICLE_WIDTH_M) -> EvalReport:
     """Score telemetry against ground truth; see the module docstring for the matching rules."""
     truth, estimate = _by_frame(truth_records), _by_frame(telemetry_records)
     if not truth:
@@ -208,6 +348,9 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
         offset_error_m=Stat.of(est - true for est, true in offsets),
         lane_width_error_m=Stat.of(est - true for est, true in widths),
         offset_jitter_m=float(np.sqrt(np.mean(np.square(jitter)))) if jitter else None,
+        curvature_lag_frames=curvature_lag(truth, estimate),
+        lane_changes=score_lane_changes(truth, estimate),
+        departures=score_departures(truth, estimate, vehicle_width_m),
     )
 
 
@@ -237,6 +380,16 @@ def format_report(report: EvalReport) -> str:
     sign = report.curvature_sign_agreement
     lines.append(f"curvature sign (R<{SIGN_EVAL_MAX_M:g})      {'n/a' if sign is None else f'{sign:.2%}'}")
     lines.append(f"offset jitter m (rms)       {_fmt(report.offset_jitter_m)}")
+    lines.append(f"curvature lag frames        {_fmt(report.curvature_lag_frames, 2)}")
+    changes = report.lane_changes
+    if changes is not None:
+        lines.append(f"lane changes                {changes.reported}/{changes.truth} reported, delays"
+                     f" {changes.delays_frames} frames, {changes.spurious} spurious, settled after"
+                     f" {changes.settle_frames} frames")
+    departures = report.departures
+    leads = ", ".join("none" if lead is None else f"{lead:.2f}" for lead in departures.leads_s)
+    lines.append(f"departure warnings          {departures.onsets} wheel crossings, warned [{leads}] s"
+                 f" before, {departures.false_warnings} false")
     failures = report.failures()
     lines.append("targets                     " + ("all met" if not failures else "MISSED: " + "; ".join(failures)))
     return "\n".join(lines)
