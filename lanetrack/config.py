@@ -198,8 +198,9 @@ class TrackingConfig(StageConfig):
         (2e-6, 3e-3, 1.0),
         description="std per frame of (a, b, c) of x = a (y-v)^2 + b (y-v) + c about the vehicle row v",
     )
-    rate_noise: Noise = Field((5e-7, 5e-4, 0.2), description="std per frame of the coefficients' rates")
-    rate_damping: float = Field(0.9, ge=0, le=1, description="rates decay by this per frame (coasting)")
+    rate_noise: Noise = Field((5e-7, 5e-4, 0.3), description="std per frame of the coefficients' rates")
+    rate_damping: float = Field(
+        0.95, ge=0, le=1, description="rates decay by this per frame (coasting; lower lags a steady drift or curvature ramp more)")
     measurement_noise: Noise = Field(
         (2e-5, 0.02, 3.0), description="std of a well-supported fit's (a, b, c) about the vehicle row"
     )
@@ -213,6 +214,9 @@ class TrackingConfig(StageConfig):
     max_lost_frames: int = Field(5, ge=1, description="frames without a good fit before a fresh search")
     hold_frames: int = Field(25, ge=0, description="frames a lost line is held off the good one")
     history: int = Field(8, ge=1, description="fits kept for display")
+    vehicle_width_m: float = Field(1.8, gt=0, le=4, description="track width: a wheel over a line is a departure")
+    departure_time_s: float = Field(
+        1.0, ge=0, description="warn of a departure when a wheel would reach a line within this time")
 
     @field_validator("lane_width_m")
     @classmethod

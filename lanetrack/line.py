@@ -10,6 +10,7 @@ when a fit rests on few pixels or fits them badly, so weak evidence moves the st
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Literal
@@ -30,6 +31,16 @@ MAX_NOISE_INFLATION = 100.0
 INITIAL_RATE_VARIANCE = 100.0  # a new line's rates are unknown: 10x their process noise (std)
 HOLD_NOISE_INFLATION = 4.0  # a held line's pseudo-measurement counts this much less
 CONFIDENCE_DECAY = 0.8  # per frame without an accepted measurement
+# After a lane change the far line of the new lane is first guessed one lane width beyond the
+# crossed line; the real lane may be narrower or wider by this much (canvas px, std).
+LANE_CHANGE_POSITION_STD_PX = 40.0
+# Innovation-adaptive process noise: a filter that lags (in a clothoid, a lane change) sees
+# innovations of one sign, white noise does not. An exponential average of each coefficient's
+# innovation (in standard deviations) beyond MANOEUVRE_LEVEL scales that coefficient's process
+# noise by its square (up to MAX_PROCESS_INFLATION), so the filter catches up, then settles.
+INNOVATION_SMOOTHING = 0.3
+MANOEUVRE_LEVEL = 0.8
+MAX_PROCESS_INFLATION = 50.0
 
 
 def pivot_transform(pivot_y: float) -> np.ndarray:
@@ -63,12 +74,15 @@ class Line:
     last_fit: LineFit | None = None
     frames_since_update: int = 0
     history: deque = field(init=False, repr=False)
+    bias: np.ndarray = field(init=False, repr=False)  # smoothed normalized innovation of (a, b, c)
 
     def __post_init__(self) -> None:
         self.history = deque(maxlen=self.cfg.history)
+        self.bias = np.zeros(COEFFS)
         self._to_pivot = pivot_transform(self.vehicle[1])
         self._from_pivot = np.linalg.inv(self._to_pivot)
         self._base_noise = np.diag(np.square(self.cfg.measurement_noise))
+        self._base_process = np.diag(np.square([*self.cfg.process_noise, *self.cfg.rate_noise]))
 
     @property
     def curvature_1pm(self) -> float | None:
@@ -109,16 +123,21 @@ class Line:
             kf = KalmanFilter(dim_x=STATE_DIM, dim_z=COEFFS)
             kf.F = np.block([[np.eye(3), np.eye(3)], [np.zeros((3, 3)), np.eye(3) * self.cfg.rate_damping]])
             kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
-            kf.Q = np.diag(np.square([*self.cfg.process_noise, *self.cfg.rate_noise]))
+            kf.Q = self._base_process.copy()
             kf.x = np.r_[z, np.zeros(3)].reshape(-1, 1)
             kf.P = np.block([[r, np.zeros((3, 3))],
                              [np.zeros((3, 3)), np.diag(np.square(self.cfg.rate_noise) * INITIAL_RATE_VARIANCE)]])
             self.kf = kf
         else:
+            innovation = z - self.kf.x[:COEFFS, 0]
+            spread = np.sqrt(np.diag(self.kf.P)[:COEFFS] + np.diag(r))
+            self.bias += INNOVATION_SMOOTHING * (innovation / spread - self.bias)
             self.kf.update(z, R=r)
 
     def predict(self) -> None:
         if self.kf is not None:
+            inflation = np.clip(np.square(self.bias / MANOEUVRE_LEVEL), 1.0, MAX_PROCESS_INFLATION)
+            self.kf.Q = self._base_process * np.tile(inflation, 2)[:, None]
             self.kf.predict()
 
     def gate_distance(self, fit: LineFit) -> float:
@@ -143,12 +162,31 @@ class Line:
             self.kf.update(None)
         self.frames_since_update += 1
 
+    def adopt(self, other: Line, shift_px: float = 0.0) -> None:
+        """Take over `other`'s filter shifted sideways by `shift_px`: on a lane change the crossed
+        line becomes the other side of the new lane (no shift) and the new lane's far line starts
+        one lane width beyond it (shifted, with its position less certain until it is measured)."""
+        kf = copy.deepcopy(other.kf)
+        if shift_px:
+            kf.x[2, 0] += shift_px
+            kf.P[2, 2] += LANE_CHANGE_POSITION_STD_PX**2
+        self.kf, self.last_fit, self.frames_since_update = kf, other.last_fit, other.frames_since_update
+        self.bias = other.bias.copy()
+        self.history.clear()
+
+    @property
+    def position_rate_px(self) -> float:
+        """How fast the line moves sideways at the vehicle row, canvas px per frame (the filter's
+        rate of c): the vehicle's lateral motion relative to the lane, negated."""
+        return float(self.kf.x[5, 0])
+
     def remember(self) -> None:
         if self.kf is not None:
             self.history.append(self.coeffs)
 
     def reset(self) -> None:
         self.kf, self.last_fit, self.frames_since_update = None, None, 0
+        self.bias = np.zeros(COEFFS)
         self.history.clear()
 
 
@@ -164,6 +202,9 @@ class LaneEstimate:
     accepted: tuple[bool, bool]
     events: tuple[str, ...] = ()
     history: tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] = ((), ())  # recent filtered fits
+    lane_index: int = 0  # lanes moved since the start: -1 per change to the left, +1 to the right
+    departure: Side | None = None  # the line a wheel is over or will reach within departure_time_s
+    time_to_crossing_s: float | None = None  # until a wheel reaches the line it moves toward
 
     @property
     def detected(self) -> bool:
@@ -194,16 +235,20 @@ def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, cfg: Tra
 class LaneTracker:
     """Per-video tracking state: `search(mask)` then `update(result)` for each frame."""
 
-    def __init__(self, birdseye: Birdseye, search: SearchConfig, tracking: TrackingConfig) -> None:
-        self.birdseye, self.search_cfg, self.cfg = birdseye, search, tracking
+    def __init__(self, birdseye: Birdseye, search: SearchConfig, tracking: TrackingConfig, fps: float) -> None:
+        """`fps`, the video's frame rate, turns per-frame lateral motion into time to crossing."""
+        self.birdseye, self.search_cfg, self.cfg, self.fps = birdseye, search, tracking, fps
         scale_m = (birdseye.xm_per_px, birdseye.ym_per_px)
         self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m) for side in ("left", "right")}
         self.lane_width_px: float | None = None
+        self.lane_index = 0  # kept through a search restart: a lost lane is not a lane change
+        self.departure: Side | None = None
 
     def reset(self) -> None:
         for line in self.lines.values():
             line.reset()
         self.lane_width_px = None
+        self.departure = None
 
     def _search(self, mask: np.ndarray) -> SearchResult:
         b = self.birdseye
@@ -235,7 +280,63 @@ class LaneTracker:
                 if was_lost:
                     events.append(f"{side} line recovered")
         self._hold_or_miss(accepted, events)
+        self._share_lateral_rate(accepted)
+        self._follow_lane_change(events)
         return self._estimate(result, accepted, events)
+
+    def _share_lateral_rate(self, accepted: dict[str, bool]) -> None:
+        """Both lines move sideways at the vehicle's lateral speed (the lane keeps its width):
+        with both measured, each filter's rate of c is replaced by their precision-weighted
+        mean, so one line's measurement noise does not make the width jitter."""
+        if not (accepted["left"] and accepted["right"]):
+            return
+        filters = [self.lines[side].kf for side in ("left", "right")]
+        weights = [1.0 / kf.P[5, 5] for kf in filters]
+        rate = sum(w * kf.x[5, 0] for w, kf in zip(weights, filters)) / sum(weights)
+        for kf in filters:
+            kf.x[5, 0] = rate
+
+    def _follow_lane_change(self, events: list[str]) -> None:
+        """When the vehicle's center has crossed a tracked line, that line becomes the other side
+        of the new lane and the new lane's far line is started a lane width beyond it, so
+        tracking goes on without a lost period."""
+        left, right = self.lines["left"], self.lines["right"]
+        if left.coeffs is None or right.coeffs is None or self.lane_width_px is None:
+            return
+        if right.tracked and right.base_m < 0:  # the vehicle is right of the right line
+            left.adopt(right)
+            right.adopt(left, self.lane_width_px)
+            self.lane_index += 1
+            events.append("lane change right")
+        elif left.tracked and left.base_m > 0:
+            right.adopt(left)
+            left.adopt(right, -self.lane_width_px)
+            self.lane_index -= 1
+            events.append("lane change left")
+
+    def _departure(self, left: Line, right: Line, events: list[str]) -> float | None:
+        """Update `self.departure` (the side a wheel is over, or will reach within
+        `departure_time_s` at the present lateral speed); an event when a warning starts.
+        Returns the time until a wheel reaches the line the vehicle moves toward (0 when over it;
+        None when not moving toward either)."""
+        half_width = self.cfg.vehicle_width_m / 2
+        gaps = {"left": -left.base_m - half_width, "right": right.base_m - half_width}  # m, < 0: over
+        # lines moving left in the canvas (negative rate) mean the vehicle moves right
+        speed_mps = -(left.position_rate_px + right.position_rate_px) / 2 * self.birdseye.xm_per_px * self.fps
+        toward: Side = "right" if speed_mps > 0 else "left"
+        time_s = max(gaps[toward], 0.0) / abs(speed_mps) if speed_mps else None
+        over = [side for side, gap in gaps.items() if gap <= 0]
+        if over:
+            departure: Side | None = over[0]
+        elif time_s is not None and time_s < self.cfg.departure_time_s:
+            departure = toward
+        else:
+            departure = None
+        if departure is not None and departure != self.departure:
+            reason = "wheel over the line" if gaps[departure] <= 0 else f"line in {time_s:.1f} s"
+            events.append(f"departure warning {departure}: {reason}")
+        self.departure = departure
+        return 0.0 if over else time_s
 
     def _validate(self, result: SearchResult, events: list[str]) -> dict[str, bool]:
         """Which measured fits may be folded in; rejected ones are named in `events`."""
@@ -302,15 +403,19 @@ class LaneTracker:
         for line in (left, right):
             line.remember()
         if left.coeffs is None or right.coeffs is None:
-            return LaneEstimate("none", None, None, None, 0.0, (False, False), tuple(events))
+            self.departure = None
+            return LaneEstimate("none", None, None, None, 0.0, (False, False), tuple(events),
+                                lane_index=self.lane_index)
         source: Source = result.method if (accepted["left"] or accepted["right"]) else "predicted"
+        time_to_crossing_s = self._departure(left, right, events)
         measurement = self._measure(left.coeffs, right.coeffs)
         confidence = float(np.mean([self._line_confidence(ln) for ln in (left, right)]))
         if check_pair(left.coeffs, right.coeffs, self.birdseye, self.cfg) is not None:
             confidence *= 0.5
         return LaneEstimate(source, left.coeffs, right.coeffs, measurement, confidence,
                             (accepted["left"], accepted["right"]), tuple(events),
-                            (tuple(left.history), tuple(right.history)))
+                            (tuple(left.history), tuple(right.history)),
+                            self.lane_index, self.departure, time_to_crossing_s)
 
     def _line_confidence(self, line: Line) -> float:
         fit = line.last_fit

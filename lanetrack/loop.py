@@ -52,6 +52,8 @@ class RunSummary:
     dropped: int = 0  # frames the source skipped (the gaps in the frame indices)
     latency_ms: tuple[float, float, float] | None = None  # median, 95th percentile and maximum
     lost: str | None = None  # why a live source ended in an error (`LiveSource.lost`)
+    departure_warnings: int = 0  # warnings started (`departure warning` events)
+    lane_changes: int = 0
 
     @property
     def fps(self) -> float:
@@ -66,7 +68,8 @@ class RunSummary:
         return (f"{self.frames} frames, lanes found on {self.detected}"
                 f" ({100 * self.detected / max(self.frames, 1):.1f}%), {self.fps:.1f} FPS end-to-end,"
                 f" {self.work_ms_per_frame:.1f} ms of pipeline work a frame"
-                f" (lane measured on {self.measured}, predicted on {self.predicted}, none on {self.none})")
+                f" (lane measured on {self.measured}, predicted on {self.predicted}, none on {self.none});"
+                f" {self.departure_warnings} departure warnings, {self.lane_changes} lane changes")
 
     def describe_realtime(self) -> str:
         """The line a real-time run prints first: what was dropped, and the latency."""
@@ -117,7 +120,7 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
     source that is lost ends its frames normally, so every sink is finished; the summary says
     why (`lost`)."""
     counts = {"sliding_window": 0, "look_ahead": 0, "predicted": 0, "none": 0}
-    frames = detected = dropped = 0
+    frames = detected = dropped = warnings = lane_changes = 0
     work_ms = 0.0
     latencies_ms: list[float] = []
     started = time.perf_counter()
@@ -132,6 +135,8 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
             frames += 1
             detected += result.lane.detected
             counts[result.lane.source] += 1
+            warnings += sum(event.startswith("departure warning") for event in result.lane.events)
+            lane_changes += sum(event.startswith("lane change") for event in result.lane.events)
             work_ms += sum(result.timings_ms.values())
             dropped = result.dropped
             if result.latency_ms is not None:
@@ -139,7 +144,8 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
         elapsed_s = time.perf_counter() - started
     return RunSummary(frames=frames, detected=detected, measured=counts["sliding_window"] + counts["look_ahead"],
                       predicted=counts["predicted"], none=counts["none"], elapsed_s=elapsed_s, work_ms=work_ms,
-                      dropped=dropped, latency_ms=latency_summary(latencies_ms), lost=getattr(source, "lost", None))
+                      dropped=dropped, latency_ms=latency_summary(latencies_ms), lost=getattr(source, "lost", None),
+                      departure_warnings=warnings, lane_changes=lane_changes)
 
 
 def track(video: Path | str, config: LanetrackConfig | Path | str | None = None, *, frames: int | None = None,

@@ -38,6 +38,7 @@ LEFT_COLOR, RIGHT_COLOR = (255, 80, 0), (0, 80, 255)  # BGR: blue left, red righ
 WINDOW_COLOR, BAND_COLOR, FIT_COLOR = (0, 255, 0), (0, 120, 0), (0, 255, 255)
 HISTORY_COLOR = (0, 110, 110)  # recent filtered fits, dim, under the current one
 STATUS_COLORS = {"predicted": (0, 200, 255), "none": (0, 0, 255)}
+WARNING_COLOR = (0, 0, 255)
 
 
 @lru_cache(maxsize=4)
@@ -124,6 +125,8 @@ def hud_lines(estimate: LaneEstimate, fps: float | None, dropped: int = 0) -> li
         lines.append((f"Vehicle: {describe_offset(m.offset_m)}", WHITE))
         status = f"Lane {m.lane_width_m:.2f} m  conf {estimate.confidence:.2f}  {estimate.source}"
         lines.append((status, STATUS_COLORS.get(estimate.source, WHITE)))
+    if estimate.departure is not None:
+        lines.append((f"LANE DEPARTURE {estimate.departure.upper()}", WARNING_COLOR))
     if fps is not None:
         lines.append((f"{fps:.0f} FPS" + (f"  {dropped} dropped" if dropped else ""), WHITE))
     return lines
@@ -134,7 +137,7 @@ class Hud:
     text reads on any background (cheaper than outlining every glyph).
 
     The numbers are redrawn every `refresh_frames` frames, and at once when the status (lane
-    lost, or the source of the estimate) changes: values that change 25 times a second cannot be
+    lost, the source of the estimate, a departure warning) changes: values that change 25 times a second cannot be
     read, and rasterizing the text once per refresh costs a fifth of doing it every frame at 5.
     Between refreshes the same text layer is laid over each new frame's panel.
     """
@@ -150,7 +153,7 @@ class Hud:
 
     def draw(self, image: np.ndarray, estimate: LaneEstimate, fps: float | None, dropped: int = 0) -> None:
         """Onto `image`, in place (`dropped`: frames a live source dropped so far)."""
-        status = (estimate.measurement is None, estimate.source, fps is None, dropped > 0)
+        status = (estimate.measurement is None, estimate.source, estimate.departure, fps is None, dropped > 0)
         if self._text is None or status != self._status or self._age >= self.refresh_frames:
             self._text, self._status, self._age = render_hud_text(hud_lines(estimate, fps, dropped)), status, 0
         self._age += 1

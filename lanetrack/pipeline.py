@@ -79,10 +79,11 @@ class Detector(Protocol):
     def reset(self) -> None: ...
 
 
-def detector_for(config: LanetrackConfig, birdseye: Birdseye) -> Detector:
+def detector_for(config: LanetrackConfig, birdseye: Birdseye, fps: float) -> Detector:
     """The detector the config asks for: where another detector plugs in. The one there is:
-    histogram, sliding windows and look-ahead search, then the Kalman tracker."""
-    return LaneTracker(birdseye, config.search, config.tracking)
+    histogram, sliding windows and look-ahead search, then the Kalman tracker (`fps`, the
+    video's frame rate, for its time to line crossing)."""
+    return LaneTracker(birdseye, config.search, config.tracking, fps)
 
 
 class Pipeline:
@@ -94,7 +95,7 @@ class Pipeline:
         self.config, self.info = config, info
         self.camera = camera_for(config, info.size)
         self.birdseye = build_birdseye(self.camera, config.perspective)
-        self.detector = detector_for(config, self.birdseye)
+        self.detector = detector_for(config, self.birdseye, info.fps)
         self.rows = quad_rows(config.perspective, info.height, TELEMETRY_ROW_STEP)
         self.frame_shape = (info.height, info.width, 3)  # what every input frame must be
 

@@ -48,6 +48,9 @@ class FrameRecord:
     left_base_m: float | None
     right_base_m: float | None
     confidence: float
+    lane_index: int
+    departure: str | None
+    time_to_crossing_s: float | None
     events: tuple[str, ...]
     timings_ms: dict[str, float]
     latency_ms: float | None
@@ -87,6 +90,9 @@ def frame_record(result: FrameResult) -> FrameRecord:
         left_base_m=_finite(m.left_base_m, 4) if m else None,
         right_base_m=_finite(m.right_base_m, 4) if m else None,
         confidence=_finite(lane.confidence, 4) or 0.0,
+        lane_index=lane.lane_index,
+        departure=lane.departure,
+        time_to_crossing_s=_finite(lane.time_to_crossing_s, 3),
         events=(*lane.events, *result.events),
         timings_ms={stage: round(ms, 3) for stage, ms in result.timings_ms.items()},
         latency_ms=_finite(result.latency_ms, 3),

@@ -59,8 +59,8 @@ def run(tracker: LaneTracker, mask: np.ndarray):
 
 def test_filter_halves_the_error_of_raw_fits(birdseye):
     rng = np.random.default_rng(7)
-    tracked = LaneTracker(birdseye, SearchConfig(), TrackingConfig())
-    raw = LaneTracker(birdseye, SearchConfig(), TrackingConfig(enabled=False))
+    tracked = LaneTracker(birdseye, SearchConfig(), TrackingConfig(), 25.0)
+    raw = LaneTracker(birdseye, SearchConfig(), TrackingConfig(enabled=False), 25.0)
     errors = {"tracked": [], "raw": []}
     for frame in range(120):
         truth = truth_fits(frame)
@@ -75,7 +75,7 @@ def test_filter_halves_the_error_of_raw_fits(birdseye):
 
 def test_blank_noise_and_false_line_frames_are_bridged(birdseye):
     rng = np.random.default_rng(11)
-    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig())
+    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig(), 25.0)
     for frame in range(80):
         truth = truth_fits(frame)
         if 20 <= frame <= 24:
@@ -101,7 +101,7 @@ def test_blank_noise_and_false_line_frames_are_bridged(birdseye):
 def test_lost_lane_restarts_search_and_recovers(birdseye):
     rng = np.random.default_rng(5)
     cfg = TrackingConfig(max_lost_frames=3, hold_frames=3)
-    tracker = LaneTracker(birdseye, SearchConfig(), cfg)
+    tracker = LaneTracker(birdseye, SearchConfig(), cfg, 25.0)
     events, sources = [], []
     for frame in range(30):
         blank = 8 <= frame < 16
@@ -116,7 +116,7 @@ def test_lost_lane_restarts_search_and_recovers(birdseye):
 
 def test_one_line_lost_is_held_at_the_lane_width(birdseye):
     rng = np.random.default_rng(2)
-    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig())
+    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig(), 25.0)
     for frame in range(40):
         left, right = truth_fits(frame)
         fits = [left, right] if frame < 20 else [left]
@@ -131,7 +131,7 @@ def test_one_line_lost_is_held_at_the_lane_width(birdseye):
 
 
 def test_reset_forgets_the_lane(birdseye):
-    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig())
+    tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig(), 25.0)
     run(tracker, render(truth_fits(0), 0, np.random.default_rng(0)))
     tracker.reset()
     assert all(not line.initialized for line in tracker.lines.values())
