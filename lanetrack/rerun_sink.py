@@ -65,7 +65,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_BILEVEL_HEADER = (1, 0, 0, 0, 0)  # bit depth 1, grayscale, deflate, filter method 0, no interlace
 PNG_ROW_UNFILTERED = 0  # each row's filter-type byte: the bits are sent as they are
 MASK_ZLIB_LEVEL = 1  # the packed mask is mostly zero bytes: level 1 is 3x faster than 6 for 1.4x the size
-WARN_WORDS = ("lost", "restarted")
+WARN_WORDS = ("lost", "restarted", "departure warning")
 SIDES = ("left", "right")
 CLEAR = rr.Clear(recursive=False)  # gaps a series (built once: it is logged on every frame without a lane)
 # Per-frame components built here straight as Arrow, constant ones once: EncodedImage's own conversion
@@ -84,6 +84,11 @@ RADIUS, TIMINGS, FPS, LATENCY = "metrics/radius_m", "timings_ms", "metrics/fps",
 RADIUS_SERIES = ("lane", "left", "right")
 LATENCY_SERIES = ("latency", "p50", "p95", "max")  # the frame's, then over the last LATENCY_WINDOW_FRAMES
 LATENCY_WINDOW_FRAMES = 250
+LANE_STATE = "metrics/lane"  # lane_index and the departure warning (-1 left, +1 right, 0 none)
+LANE_SERIES = ("lane_index", "departure")
+DEPARTURE_VALUES = {"left": -1.0, "right": 1.0, None: 0.0}
+# The first frame's stage times (warm-up: caches, allocations) would squash the stage-ms plot.
+WARM_UP_TIMINGS = "warm_up/timings_ms"
 SCALAR_FIELDS = ("curvature_1pm", "offset_m", "lane_width_m", "confidence")
 METRIC_PATHS = {name: f"metrics/{name}" for name in SCALAR_FIELDS}  # one entity per telemetry field
 
@@ -104,17 +109,21 @@ def blueprint() -> rrb.Blueprint:
                 column_shares=[3, 1],
             ),
             rrb.Horizontal(
-                rrb.TimeSeriesView(origin=RADIUS, name="Radius (m)",
-                                   axis_y=rrb.ScalarAxis(range=(0, STRAIGHT_RADIUS_M))),
-                rrb.TimeSeriesView(origin=METRIC_PATHS["curvature_1pm"], name="Curvature (1/m)"),
-                rrb.TimeSeriesView(contents=[METRIC_PATHS["offset_m"], METRIC_PATHS["lane_width_m"]],
-                                   name="Offset, lane width (m)"),
-                rrb.TimeSeriesView(origin=METRIC_PATHS["confidence"], name="Confidence",
-                                   axis_y=rrb.ScalarAxis(range=(0, 1))),
-                rrb.Tabs(rrb.TimeSeriesView(origin=TIMINGS, name="Stage ms"),
-                         rrb.TimeSeriesView(origin=LATENCY, name="Latency ms"),
-                         rrb.TimeSeriesView(origin=FPS, name="FPS")),
+                rrb.Grid(
+                    rrb.TimeSeriesView(origin=RADIUS, name="Radius (m)",
+                                       axis_y=rrb.ScalarAxis(range=(0, STRAIGHT_RADIUS_M))),
+                    rrb.TimeSeriesView(origin=METRIC_PATHS["curvature_1pm"], name="Curvature (1/m)"),
+                    rrb.TimeSeriesView(contents=[METRIC_PATHS["offset_m"], METRIC_PATHS["lane_width_m"]],
+                                       name="Offset, lane width (m)"),
+                    rrb.TimeSeriesView(origin=METRIC_PATHS["confidence"], name="Confidence",
+                                       axis_y=rrb.ScalarAxis(range=(0, 1))),
+                    rrb.TimeSeriesView(origin=LANE_STATE, name="Lane index, departure (-1 left, +1 right)"),
+                    rrb.Tabs(rrb.TimeSeriesView(origin=TIMINGS, name="Stage ms"),
+                             rrb.TimeSeriesView(origin=LATENCY, name="Latency ms"),
+                             rrb.TimeSeriesView(origin=FPS, name="FPS")),
+                ),
                 rrb.TextLogView(origin=EVENTS, name="Events"),
+                column_shares=[3, 2],  # the events' messages need the width
             ),
             row_shares=[3, 2],
         ),
@@ -282,6 +291,8 @@ class RerunSink(Sink):
         rec.log(RADIUS, rr.SeriesLines(names=list(RADIUS_SERIES)), static=True)
         rec.log(TIMINGS, rr.SeriesLines(names=list(STAGES)), static=True)
         rec.log(LATENCY, rr.SeriesLines(names=list(LATENCY_SERIES)), static=True)
+        rec.log(WARM_UP_TIMINGS, rr.SeriesLines(names=list(STAGES)), static=True)
+        rec.log(LANE_STATE, rr.SeriesLines(names=list(LANE_SERIES)), static=True)
         for name, path in METRIC_PATHS.items():
             rec.log(path, rr.SeriesLines(names=name), static=True)
 
@@ -316,9 +327,10 @@ class RerunSink(Sink):
         rec.log(LANE, [_line_strips([strips[i] for i in present])], LANE_STYLES[present])
         series = {
             RADIUS: [record.radius_m, record.left_radius_m, record.right_radius_m],
-            TIMINGS: [record.timings_ms.get(stage) for stage in STAGES],
+            WARM_UP_TIMINGS if self.frames_logged == 0 else TIMINGS: [record.timings_ms.get(stage) for stage in STAGES],
             FPS: [result.fps],
             LATENCY: self._latency_series(record.latency_ms),
+            LANE_STATE: [record.lane_index, DEPARTURE_VALUES[record.departure]],
             **{path: [getattr(record, name)] for name, path in METRIC_PATHS.items()},
         }
         for path, values in series.items():

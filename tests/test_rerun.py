@@ -36,8 +36,10 @@ from lanetrack.rerun_sink import (
     MINIMAP,
     OVERLAY,
     QUAD,
+    LANE_STATE,
     RADIUS,
     TIMINGS,
+    WARM_UP_TIMINGS,
     RerunSink,
     bilevel_png,
 )
@@ -54,7 +56,7 @@ REAL_FRAMES = 40
 MAX_KIB_PER_FRAME = 150
 STARTUP_TIMEOUT_S = 60
 STOP_TIMEOUT_S = 20
-PER_FRAME = [INPUT, LANE, OVERLAY, MASK, MINIMAP, RADIUS, TIMINGS, FPS, *METRIC_PATHS.values()]
+PER_FRAME = [INPUT, LANE, OVERLAY, MASK, MINIMAP, RADIUS, FPS, LANE_STATE, *METRIC_PATHS.values()]
 
 
 def road(pipeline: Pipeline, index: int) -> np.ndarray:
@@ -131,6 +133,9 @@ def test_every_entity_has_one_row_per_frame(recording):
     path, _, _ = recording
     for entity in PER_FRAME:
         assert read_entity(path, f"/{entity}")["frame"] == list(range(N_FRAMES)), entity
+    # the first frame's stage times (warm-up) apart, so they do not squash the stage-ms plot
+    assert read_entity(path, f"/{WARM_UP_TIMINGS}")["frame"] == [0]
+    assert read_entity(path, f"/{TIMINGS}")["frame"] == list(range(1, N_FRAMES))
     assert {f"/{QUAD}", f"/{INPUT}"} <= static_entities(path)  # the quad, and the input's scale
 
 
@@ -146,7 +151,9 @@ def test_series_equal_the_telemetry(recording):
     assert [radius[i] for i in known] == [
         [records[i]["radius_m"], records[i]["left_radius_m"], records[i]["right_radius_m"]] for i in known]
     timings = read_entity(path, f"/{TIMINGS}")["Scalars:scalars"]
-    assert timings[5] == list(records[5]["timings_ms"].values())
+    assert timings[4] == list(records[5]["timings_ms"].values())  # from frame 1 on
+    lane = read_entity(path, f"/{LANE_STATE}")["Scalars:scalars"]
+    assert lane == [[r["lane_index"], {"left": -1.0, "right": 1.0, None: 0.0}[r["departure"]]] for r in records]
 
 
 def test_events_are_logged_as_text(recording):
