@@ -20,8 +20,9 @@ def signed_curvature(coeffs: np.ndarray, y_px: float, xm_per_px: float, ym_per_p
     """Signed curvature (1/m) of x = f(y) at canvas row y_px; positive bends right. The fit is
     rescaled to meters (x and y) first; plain float arithmetic, as the tracker calls it several
     times a frame."""
-    a = float(coeffs[0]) * xm_per_px / ym_per_px**2
-    b = float(coeffs[1]) * xm_per_px / ym_per_px
+    aspect = xm_per_px / ym_per_px  # divided first: ym_per_px**2 can underflow to zero
+    a = float(coeffs[0]) * aspect / ym_per_px
+    b = float(coeffs[1]) * aspect
     slope = 2 * a * (y_px * ym_per_px) + b
     return 2 * a / (1 + slope * slope) ** 1.5
 

@@ -149,7 +149,7 @@ def test_any_pair_of_polynomials_measures_finite(left, right, vehicle_y, ym, xm)
 def test_the_tracker_on_random_masks_reports_finite_lanes(seed, noise, n_lines, steps):
     rng = np.random.default_rng(seed)
     birdseye = Pipeline(CONFIG, SMALL).birdseye
-    tracker = LaneTracker(birdseye, CONFIG.search, CONFIG.tracking)
+    tracker = LaneTracker(birdseye, CONFIG.search, CONFIG.tracking, 25.0)
     shape = birdseye.work_size[::-1]
     for _ in range(steps):
         fits = [np.array([rng.uniform(-1e-3, 1e-3), rng.uniform(-1, 1), rng.uniform(-200, 1500)])
