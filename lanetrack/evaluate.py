@@ -32,6 +32,7 @@ SETTLE_RUN_FRAMES = 5  # frames in a row within SETTLE_PX that count as settled
 WARNING_HORIZON_S = 2.0
 MAX_LAG_FRAMES = 40  # a quadratic fit sees curves coming: its curvature can lead by a second
 DEFAULT_VEHICLE_WIDTH_M = 1.8
+CONFIDENCE_BINS = 10
 
 # Acceptance targets of the tracker on synthetic clips (issue 4).
 TARGETS = {
@@ -95,6 +96,29 @@ class DepartureScore:
 
 
 @dataclass(frozen=True)
+class ConfidenceBin:
+    """Frames whose confidence is in [low, high) and the share of them whose lane is right
+    (every boundary of the truth matched within the TuSimple tolerance): a calibrated confidence
+    has `share_right` within its bin."""
+
+    low: float
+    high: float
+    frames: int
+    share_right: float
+
+
+def reliability(judged: list[tuple[float, bool]]) -> list[ConfidenceBin]:
+    """The reliability table: (confidence, right) pairs in CONFIDENCE_BINS bins."""
+    out = []
+    for index in range(CONFIDENCE_BINS):
+        low, high = index / CONFIDENCE_BINS, (index + 1) / CONFIDENCE_BINS
+        inside = [right for conf, right in judged if low <= conf < high or (high == 1.0 and conf == 1.0)]
+        if inside:
+            out.append(ConfidenceBin(low, high, len(inside), float(np.mean(inside))))
+    return out
+
+
+@dataclass(frozen=True)
 class EvalReport:
     frames: int
     detection_rate: float
@@ -110,6 +134,7 @@ class EvalReport:
     curvature_lag_frames: float | None = None
     lane_changes: LaneChangeScore | None = None
     departures: DepartureScore | None = None
+    confidence: list[ConfidenceBin] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -292,6 +317,7 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
 
     errors = {lane: {"near": [], "far": []} for lane in LANES}
     per_frame_accuracy = []
+    judged: list[tuple[float, bool]] = []  # (confidence, lane right) per frame
     lane_counts = {lane: {"fp": 0, "pred": 0, "fn": 0, "gt": 0} for lane in LANES}
     for frame, t in truth.items():
         rows = t.get("rows") or []
@@ -299,6 +325,7 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
         e = estimate.get(frame)
         samples = set(rows[::row_step])
         frame_hits = frame_total = 0
+        right = bool(e is not None and e.get("detected"))  # every lane of the truth matched
         for lane in LANES:
             true_pts = _points(t, lane)
             est_pts = _points(e, lane) if e is not None and e.get("detected") else {}
@@ -310,6 +337,7 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
                        and abs(est_pts[row] - true_pts[row]) <= TUSIMPLE_PIXEL_THRESHOLD)
             frame_hits, frame_total = frame_hits + hits, frame_total + len(sampled)
             matched = bool(sampled) and hits >= TUSIMPLE_MATCH_FRACTION * len(sampled)
+            right = right and (matched or not sampled)
             counts = lane_counts[lane]
             if sampled:
                 counts["gt"] += 1
@@ -319,6 +347,8 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
                 counts["fp"] += not matched
         if frame_total:
             per_frame_accuracy.append(frame_hits / frame_total)
+        if e is not None:
+            judged.append((float(e.get("confidence") or 0.0), right))
 
     curvature = _pairs(truth, estimate, "curvature_1pm")
     radius = [(est, true) for est, true in _pairs(truth, estimate, "radius_m") if true < RADIUS_EVAL_MAX_M]
@@ -351,6 +381,7 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
         curvature_lag_frames=curvature_lag(truth, estimate),
         lane_changes=score_lane_changes(truth, estimate),
         departures=score_departures(truth, estimate, vehicle_width_m),
+        confidence=reliability(judged),
     )
 
 
@@ -388,6 +419,8 @@ def format_report(report: EvalReport) -> str:
                      f" {changes.settle_frames} frames")
     departures = report.departures
     leads = ", ".join("none" if lead is None else f"{lead:.2f}" for lead in departures.leads_s)
+    bins = ", ".join(f"{b.low:.1f}-{b.high:.1f}: {b.share_right:.0%} of {b.frames}" for b in report.confidence or [])
+    lines.append(f"confidence -> share right   {bins or 'n/a'}")
     lines.append(f"departure warnings          {departures.onsets} wheel crossings, warned [{leads}] s"
                  f" before, {departures.false_warnings} false")
     failures = report.failures()

@@ -30,7 +30,13 @@ RESIDUAL_REFERENCE_PX = 8.0  # fit residual at which measurement noise doubles
 MAX_NOISE_INFLATION = 100.0
 INITIAL_RATE_VARIANCE = 100.0  # a new line's rates are unknown: 10x their process noise (std)
 HOLD_NOISE_INFLATION = 4.0  # a held line's pseudo-measurement counts this much less
-CONFIDENCE_DECAY = 0.8  # per frame without an accepted measurement
+# The confidence is the probability that the reported lane is right (every boundary within the
+# TuSimple tolerance): logistic in `LaneTracker.confidence_features`, with the weights (bias
+# first) fitted on the synthetic scenes by tests/fit_confidence.py, which prints them and the
+# reliability table on scenes of other seeds.
+CONFIDENCE_WEIGHTS = np.array([-3.389, 18.587, 4.138, -3.008, -2.863, -4.917])
+STALE_FRAMES_COUNTED = 10  # frames since the staler line's measurement, counted up to this
+LAG_COUNTED = 5.0  # the filters' innovation bias (standard deviations), counted up to this
 # After a lane change the far line of the new lane is first guessed one lane width beyond the
 # crossed line; the real lane may be narrower or wider by this much (canvas px, std).
 LANE_CHANGE_POSITION_STD_PX = 40.0
@@ -409,21 +415,37 @@ class LaneTracker:
         source: Source = result.method if (accepted["left"] or accepted["right"]) else "predicted"
         time_to_crossing_s = self._departure(left, right, events)
         measurement = self._measure(left.coeffs, right.coeffs)
-        confidence = float(np.mean([self._line_confidence(ln) for ln in (left, right)]))
-        if check_pair(left.coeffs, right.coeffs, self.birdseye, self.cfg) is not None:
-            confidence *= 0.5
+        z = CONFIDENCE_WEIGHTS[0] + CONFIDENCE_WEIGHTS[1:] @ self.confidence_features(accepted)
+        confidence = float(1.0 / (1.0 + np.exp(-z)))
         return LaneEstimate(source, left.coeffs, right.coeffs, measurement, confidence,
                             (accepted["left"], accepted["right"]), tuple(events),
                             (tuple(left.history), tuple(right.history)),
                             self.lane_index, self.departure, time_to_crossing_s)
 
-    def _line_confidence(self, line: Line) -> float:
+    def confidence_features(self, accepted: dict[str, bool]) -> np.ndarray:
+        """What the confidence is computed from, each about 0..1: the weaker line's last fit
+        (support and scatter), the share of lines measured this frame, how long ago the staler
+        line was measured, whether the two filtered lines fail the lane checks, and how far the
+        filters lag (their innovation bias)."""
+        left, right = self.lines["left"], self.lines["right"]
+        stale = max(left.frames_since_update, right.frames_since_update)
+        lag = max(float(np.abs(left.bias).max()), float(np.abs(right.bias).max()))
+        return np.array([
+            min(self._fit_quality(left), self._fit_quality(right)),
+            (accepted["left"] + accepted["right"]) / 2,
+            min(stale, STALE_FRAMES_COUNTED) / STALE_FRAMES_COUNTED,
+            float(check_pair(left.coeffs, right.coeffs, self.birdseye, self.cfg) is not None),
+            min(lag, LAG_COUNTED) / LAG_COUNTED,
+        ])
+
+    def _fit_quality(self, line: Line) -> float:
+        """0..1: the last accepted fit's support (square root of its share of a well-supported
+        fit) over its scatter."""
         fit = line.last_fit
         if fit is None:
             return 0.0
         support = min(1.0, fit.support_px / self.cfg.well_supported_pixels)
-        quality = 1.0 / (1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2)
-        return float(np.sqrt(support) * quality * CONFIDENCE_DECAY**line.frames_since_update)
+        return float(np.sqrt(support) / (1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2))
 
     def _raw_estimate(self, result: SearchResult) -> LaneEstimate:
         """The per-frame detector's answer: fits as measured, no sanity checks."""

@@ -92,10 +92,11 @@ def test_blank_noise_and_false_line_frames_are_bridged(birdseye):
         assert max_error(lane.left, truth[0]) < 20 and max_error(lane.right, truth[1]) < 20, frame
         if frame in (20, 21, 22, 23, 24, 40, 60):
             assert lane.source == "predicted", frame
-            assert lane.confidence < 0.9
+            assert lane.confidence < previous_confidence, frame  # no measurement: less sure
         elif frame > 26:
             assert lane.source == "look_ahead", frame
         assert lane.measurement is not None and np.isfinite(lane.measurement.radius_m)
+        previous_confidence = lane.confidence
 
 
 def test_lost_lane_restarts_search_and_recovers(birdseye):

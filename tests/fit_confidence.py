@@ -1,0 +1,88 @@
+"""Fit the tracker's confidence (lanetrack.line.CONFIDENCE_WEIGHTS) on the synthetic scenes.
+
+The confidence is meant as the probability that the reported lane is right (every boundary of
+the truth within the TuSimple tolerance). This renders each case below at 640x360, tracks it,
+records `LaneTracker.confidence_features` and whether the frame's lane is right, fits a logistic
+regression on the scenes' own seeds and prints the weights and the reliability table on the same
+scenes with other seeds (held out). The cases include scenes the tracker gets wrong (paint almost
+gone, deep shadows over faded paint), so that wrong lanes are in the data:
+
+    python tests/fit_confidence.py            # minutes: 30 clips of 100 frames
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lanetrack.config import CONFIG_DIR, load_config
+from lanetrack.evaluate import evaluate
+from lanetrack.pipeline import Pipeline
+from lanetrack.sources import Frame
+from lanetrack.synth import SCENARIOS, renderer_for, scenario
+from lanetrack.video import VideoInfo
+
+CONFIG = load_config(CONFIG_DIR / "udacity.toml")
+SIZE = (640, 360)
+FRAMES = 100
+HELD_OUT_SEED_OFFSET = 100
+L2 = 1e-2
+HARD_CASES = [("worn_paint", {"paint_contrast": 0.12, "paint_wear": 0.8}),
+              ("shadows_concrete", {"shadows": 0.7, "paint_contrast": 0.3}),
+              ("gentle_curves", {"camera_yaw_deg": 4.0}), ("mixed", {"camera_yaw_deg": -3.5}),
+              ("tight_curves", {"curvature_scale": 2.5})]
+
+
+def collect(name: str, seed_offset: int, **overrides) -> tuple[np.ndarray, np.ndarray]:
+    """Features and rightness of the detected frames of one case."""
+    base = scenario(name, size=SIZE, duration_s=FRAMES / 25.0, **overrides)
+    scene = scenario(name, size=SIZE, duration_s=FRAMES / 25.0, seed=base.seed + seed_offset, **overrides)
+    renderer, pipeline = renderer_for(scene, CONFIG), Pipeline(CONFIG, VideoInfo(*SIZE, scene.fps, FRAMES))
+    features, right = [], []
+    for index in range(FRAMES):
+        rendered = renderer.frame(index)
+        result = pipeline.process(Frame(index, index / scene.fps, rendered.image, 0.0))
+        if not result.lane.detected:
+            continue
+        features.append(pipeline.detector.confidence_features(dict(zip(("left", "right"), result.lane.accepted))))
+        report = evaluate([rendered.truth], [result.record.to_dict()])
+        right.append(report.confidence[0].share_right == 1.0)
+    return np.array(features), np.array(right, float)
+
+
+def dataset(seed_offset: int) -> tuple[np.ndarray, np.ndarray]:
+    parts = [collect(name, seed_offset) for name in SCENARIOS]
+    parts += [collect(name, seed_offset, **overrides) for name, overrides in HARD_CASES]
+    return np.vstack([x for x, _ in parts]), np.concatenate([y for _, y in parts])
+
+
+def fit_logistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Weights (bias first) of a logistic regression, by Newton steps with a small L2 penalty."""
+    design = np.c_[np.ones(len(x)), x]
+    weights = np.zeros(design.shape[1])
+    for _ in range(50):
+        p = 1 / (1 + np.exp(-design @ weights))
+        gradient = design.T @ (p - y) + L2 * weights
+        hessian = (design * (p * (1 - p))[:, None]).T @ design + L2 * np.eye(len(weights))
+        weights -= np.linalg.solve(hessian, gradient)
+    return weights
+
+
+def main() -> None:
+    x, y = dataset(0)
+    weights = fit_logistic(x, y)
+    print("CONFIDENCE_WEIGHTS =", np.round(weights, 3).tolist())
+    x_test, y_test = dataset(HELD_OUT_SEED_OFFSET)
+    confidence = 1 / (1 + np.exp(-(np.c_[np.ones(len(x_test)), x_test] @ weights)))
+    print(f"held out: {len(y_test)} frames, {y_test.mean():.1%} right")
+    print("| confidence | frames | share right |\n|---|---|---|")
+    for low in np.arange(0, 1, 0.1):
+        inside = (confidence >= low) & (confidence < low + 0.1 + 1e-9 * (low > 0.85))
+        if inside.any():
+            print(f"| {low:.1f}-{low + 0.1:.1f} | {inside.sum()} | {y_test[inside].mean():.1%} |")
+    high, wrong = confidence >= 0.8, y_test == 0
+    print(f"confidence >= 0.8: right {y_test[high].mean():.1%} of {high.sum()};"
+          f" wrong frames below 0.3: {(wrong & (confidence < 0.3)).sum()} of {wrong.sum()}")
+
+
+if __name__ == "__main__":
+    main()
