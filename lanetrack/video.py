@@ -2,8 +2,8 @@
 H.264 MP4 sink that writes to a temporary file and only takes the final name when complete.
 
 Decoding and encoding run in ffmpeg subprocesses; a thread on each side keeps the pipes full
-while the Python side processes a frame, so the three overlap. Both run in their own session, so
-a Ctrl+C in the terminal reaches only lanetrack, which stops them itself: the decoder is killed,
+while the Python side processes a frame, so the three overlap. Both run in their own process
+group, so a Ctrl+C in the terminal reaches only lanetrack, which stops them itself: the decoder is killed,
 the encoder is given the end of its input, so a partial video is finished (playable).
 
 ffmpeg's own messages are kept, not printed: a video that cannot be read or written fails with
@@ -169,7 +169,7 @@ class FrameReader(Iterator[np.ndarray]):
                    *(["-frames:v", str(limit)] if limit is not None else []),
                    "-f", "rawvideo", "-pix_fmt", "bgr24", "-vcodec", "rawvideo", "-"]
         self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                         stderr=subprocess.PIPE, start_new_session=True)
+                                         stderr=subprocess.PIPE, process_group=0)
         self._stdout, stderr = _pipe(self._process.stdout), _pipe(self._process.stderr)
         self._log = _DecoderLog(stderr)
         self._log.header_done.wait()
@@ -293,7 +293,7 @@ class _Encoder:
                    "-pix_fmt", "bgr24", "-r", f"{info.fps}", "-i", "-", "-an", "-vcodec", codec,
                    "-pix_fmt", "yuv420p", *pad, "-preset", preset, "-crf", str(crf), str(target)]
         self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                         stderr=subprocess.PIPE, start_new_session=True)
+                                         stderr=subprocess.PIPE, process_group=0)
         self._stdin, self._stderr = _pipe(self._process.stdin), _pipe(self._process.stderr)
         self._log: list[str] = []
         self._log_thread = threading.Thread(target=self._read_log, name="lanetrack-encode-log", daemon=True)
