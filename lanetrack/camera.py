@@ -89,6 +89,16 @@ class CameraModel:
         matrix[1] *= sy
         return CameraModel(matrix, self.dist.copy(), (int(size[0]), int(size[1])), self.rms_px)
 
+    def to_dict(self) -> dict[str, object]:
+        """The lens in the calibration file's format (`load` reads it back)."""
+        return {
+            "camera_matrix": self.matrix.round(6).tolist(),
+            "dist_coeffs": self.dist.round(8).tolist(),
+            "dist_model": "k1 k2 p1 p2 k3",
+            "image_size": list(self.size),
+            "rms_px": round(float(self.rms_px or 0.0), 4),
+        }
+
     def undistort_maps(self) -> tuple[np.ndarray, np.ndarray]:
         """Fixed-point remap maps (CV_16SC2) from the undistorted image to the input, built once."""
         return cv2.initUndistortRectifyMap(self.matrix, self.dist, None, self.matrix, self.size, cv2.CV_16SC2)
@@ -125,14 +135,9 @@ class CalibrationResult:
     per_image_rms_px: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> str:
-        cam = self.camera
         return json.dumps(
             {
-                "camera_matrix": cam.matrix.round(6).tolist(),
-                "dist_coeffs": cam.dist.round(8).tolist(),
-                "dist_model": "k1 k2 p1 p2 k3",
-                "image_size": list(cam.size),
-                "rms_px": round(float(cam.rms_px or 0.0), 4),
+                **self.camera.to_dict(),
                 "board_inner_corners": list(self.board),
                 "used": self.used,
                 "rejected": self.rejected,

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from lanetrack.birdseye import build_birdseye, quad_rows, road_pose, x_at_rows
+from lanetrack.birdseye import TELEMETRY_ROW_STEP, build_birdseye, quad_rows, road_pose, x_at_rows
 from lanetrack.camera import CameraModel, camera_for
 from lanetrack.config import LanetrackConfig, PerspectiveConfig
 from lanetrack.measure import radius_from_curvature
@@ -51,6 +51,7 @@ MAX_RANGE_M = 250.0  # road drawn up to here, fading into haze
 NEWTON_STEPS = 3
 TRUTH_RANGE_M = (0.5, 150.0)  # centerline span projected for the ground truth
 TRUTH_STEP_M = 0.05
+TRUTH_TOP_M = 20.0  # a synthetic camera's truth rows start where the road is this far ahead
 MIN_DEPTH_M = 0.3  # vehicle corners closer than this to the image plane are not drawn
 
 # Curvature profile segments (meters).
@@ -71,6 +72,9 @@ GRAVEL = np.float32([0.45, 0.47, 0.48])
 YELLOW = np.float32([0.18, 0.72, 0.90])
 WHITE = np.float32([0.90, 0.90, 0.88])
 HAZE = np.float32([0.80, 0.76, 0.72])
+HOOD = np.float32([0.10, 0.10, 0.12])
+HOOD_SHEEN = np.float32([0.22, 0.20, 0.18])  # the sky reflected near the hood's edge
+HOOD_SHEEN_PX = 12.0  # at 720 rows
 ZENITH = np.float32([0.78, 0.55, 0.35])
 TREES = np.float32([0.16, 0.26, 0.18])
 TEXTURE_TILE_PX, TEXTURE_RES_M = 512, 0.02
@@ -195,6 +199,14 @@ class CameraMount:
     yaw_deg: float
 
 
+def _yawed(right0: np.ndarray, forward0: np.ndarray, up: np.ndarray, yaw_deg: float) -> np.ndarray:
+    """Road axes of a camera turned `yaw_deg` to the right about the road's up axis."""
+    yaw = math.radians(yaw_deg)
+    forward = math.cos(yaw) * forward0 - math.sin(yaw) * right0
+    right = math.cos(yaw) * right0 + math.sin(yaw) * forward0
+    return np.column_stack([right, forward, up])
+
+
 def camera_mount(camera: CameraModel, perspective: PerspectiveConfig, *,
                  yaw_deg: float | None = None) -> CameraMount:
     """The mount that makes the perspective preset valid for this camera.
@@ -211,10 +223,83 @@ def camera_mount(camera: CameraModel, perspective: PerspectiveConfig, *,
         lane = camera.inverse_matrix @ birdseye.undistorted_from_canvas[:, 1]
         lane = -lane if lane @ forward0 < 0 else lane
         yaw_deg = math.degrees(math.atan2(-(lane @ right0), lane @ forward0))
-    yaw = math.radians(yaw_deg)
-    forward = math.cos(yaw) * forward0 - math.sin(yaw) * right0
-    right = math.cos(yaw) * right0 + math.sin(yaw) * forward0
-    return CameraMount(np.column_stack([right, forward, up]), pose.height_m, pose.pitch_deg, yaw_deg)
+    return CameraMount(_yawed(right0, forward0, up, yaw_deg), pose.height_m, pose.pitch_deg, yaw_deg)
+
+
+@dataclass(frozen=True)
+class Rig:
+    """What a clip is filmed with: the lens at the clip's size, its mount, the input rows the
+    ground truth lists, and the first row of the car's hood in each column (None: no hood)."""
+
+    camera: CameraModel
+    mount: CameraMount
+    rows: np.ndarray
+    hood_top: np.ndarray | None = None
+
+
+def preset_rig(scene: Scene, config: LanetrackConfig) -> Rig:
+    """The config's camera at the mount its perspective preset implies; truth rows from the quad top."""
+    camera = camera_for(config, scene.size)
+    mount = camera_mount(camera, config.perspective, yaw_deg=scene.camera_yaw_deg)
+    return Rig(camera, mount, quad_rows(config.perspective, scene.size[1]))
+
+
+@dataclass(frozen=True)
+class SyntheticCamera:
+    """A camera of the project's own design, lens and mount given outright (not derived from a
+    preset), so a clip tests the whole new-camera path (`lanetrack setup`, then `process`) against
+    exact ground truth. Pitch is positive looking down, yaw positive looking right of the lane."""
+
+    description: str
+    size: tuple[int, int]
+    focal_px: float
+    principal_point: tuple[float, float]
+    dist: tuple[float, float, float, float, float]
+    height_m: float
+    pitch_deg: float
+    yaw_deg: float
+    hood_fraction: float  # of the image height the hood covers in the middle column (0: none)
+    hood_sag: float  # how much lower (fraction of the height) the hood's edge is at the sides
+
+    def model(self, size: tuple[int, int] | None = None) -> CameraModel:
+        """The lens at its own size, or scaled to `size` (same aspect ratio)."""
+        (cx, cy), f = self.principal_point, self.focal_px
+        matrix = np.array([[f, 0, cx], [0, f, cy], [0, 0, 1]], np.float64)
+        camera = CameraModel(matrix, np.array(self.dist, np.float64), self.size, 0.0)
+        return camera if size is None else camera.scaled_to(size)
+
+    def mount(self) -> CameraMount:
+        pitch = math.radians(self.pitch_deg)
+        forward0 = np.array([0.0, -math.sin(pitch), math.cos(pitch)])  # camera y points down
+        up = np.array([0.0, -math.cos(pitch), -math.sin(pitch)])
+        return CameraMount(_yawed(np.array([1.0, 0.0, 0.0]), forward0, up, self.yaw_deg),
+                           self.height_m, self.pitch_deg, self.yaw_deg)
+
+    def rig(self, size: tuple[int, int]) -> Rig:
+        """Truth rows from the first row of the TELEMETRY_ROW_STEP grid below the road point
+        TRUTH_TOP_M ahead (the grid the TuSimple accuracy samples) down to the bottom."""
+        camera, mount = self.model(size), self.mount()
+        w, h = size
+        ahead = mount.rotation @ np.array([0.0, TRUTH_TOP_M, -self.height_m])
+        pinhole = ahead[:2] / ahead[2] * np.diag(camera.matrix)[:2] + camera.matrix[:2, 2]
+        top = float(camera.distort_points(pinhole)[0, 1])
+        rows = np.arange(int(math.ceil(top / TELEMETRY_ROW_STEP)) * TELEMETRY_ROW_STEP, h)
+        side = (np.arange(w) - w / 2) / (w / 2)
+        hood_top = np.round(h * (1 - self.hood_fraction + self.hood_sag * side ** 2)).astype(int)
+        return Rig(camera, mount, rows, hood_top if self.hood_fraction else None)
+
+
+CAMERAS: dict[str, SyntheticCamera] = {
+    # Unlike the Udacity camera (58 deg across, 1.19 m up, 1.8 deg up, 1.7 deg right, no hood).
+    "wide": SyntheticCamera(
+        description="wide-angle dashcam, 80 deg across, 1.45 m up, looking 3.5 deg down and 2 deg"
+                    " left, the hood in its bottom rows",
+        size=(1280, 720), focal_px=760.0, principal_point=(652.0, 366.0),
+        dist=(-0.16, 0.035, 0.0005, -0.0004, -0.003),
+        height_m=1.45, pitch_deg=3.5, yaw_deg=-2.0, hood_fraction=0.07, hood_sag=0.03,
+    ),
+}
+PRESET_CAMERA = "preset"  # the config's camera, mounted as its perspective preset implies
 
 
 @dataclass(frozen=True)
@@ -328,11 +413,12 @@ def _footprints(values: np.ndarray) -> np.ndarray:
 class Renderer:
     """Renders the frames of one scene; `frame(i)` is deterministic for a scene and seed."""
 
-    def __init__(self, scene: Scene, camera: CameraModel, perspective: PerspectiveConfig) -> None:
+    def __init__(self, scene: Scene, rig: Rig) -> None:
         self.scene = scene
-        self.camera = camera.scaled_to(scene.size)
-        self.mount = camera_mount(self.camera, perspective, yaw_deg=scene.camera_yaw_deg)
-        self.rows = quad_rows(perspective, scene.size[1])
+        self.camera = rig.camera
+        self.mount = rig.mount
+        self.rows = rig.rows
+        self._hood = self._hood_layer(rig.hood_top)
         rng = np.random.default_rng(scene.seed)
         length = scene.speed_mps * scene.duration_s * 1.1 + MAX_RANGE_M * 1.3 + 50
         self.road = build_road(*curvature_knots(scene, length, rng))
@@ -424,6 +510,17 @@ class Renderer:
         r2 = ((xs - w / 2) / (w / 2)) ** 2 + ((ys - h / 2) / (h / 2)) ** 2
         self._vignette = np.repeat((1 - VIGNETTE * r2 / 2).astype(np.float32)[..., None], 3, axis=2)
         self._noise = self._noise_bank(np.random.default_rng(self.scene.seed))
+
+    def _hood_layer(self, hood_top: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The hood's pixels (mask) and colors: fixed in every frame, like a real hood."""
+        if hood_top is None:
+            return None
+        w, h = self.scene.size
+        below = np.arange(h)[:, None] - hood_top[None, :]
+        mask = below >= 0
+        sheen = np.exp(-np.maximum(below, 0) / (HOOD_SHEEN_PX * h / 720)).astype(np.float32)[..., None]
+        color = HOOD + sheen * (HOOD_SHEEN - HOOD)
+        return mask, cv2.convertScaleAbs(color, alpha=255.0)
 
     def _noise_bank(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
         """Sensor noise: one tall Gaussian buffer, a different row window per frame (cheap)."""
@@ -637,6 +734,10 @@ class Renderer:
         np.copyto(image[self._top:], self._paint_road(s_rel, d, s_v, boxes), where=self._road)
         frame = cv2.convertScaleAbs(image, alpha=255.0)
         occluded = self._draw_vehicles(frame, boxes)
+        if self._hood is not None:
+            hood, color = self._hood
+            np.copyto(frame, color, where=hood[..., None])
+            occluded[hood] = 255
         exposure = 1 + scene.brightness_variation * (
             0.7 * math.sin(2 * math.pi * time_s / 7.0 + self._exposure_phase[0])
             + 0.3 * math.sin(2 * math.pi * time_s / 2.3 + self._exposure_phase[1]))
@@ -701,16 +802,21 @@ class RenderSummary:
     seconds: float
 
 
-def renderer_for(scene: Scene, config: LanetrackConfig) -> Renderer:
-    """A renderer for the camera and perspective preset of a lanetrack config."""
-    return Renderer(scene, camera_for(config, scene.size), config.perspective)
+def renderer_for(scene: Scene, config: LanetrackConfig, camera: str = PRESET_CAMERA) -> Renderer:
+    """A renderer for one of CAMERAS, or (PRESET_CAMERA) for the camera and perspective preset of
+    a lanetrack config; KeyError lists the names."""
+    if camera == PRESET_CAMERA:
+        return Renderer(scene, preset_rig(scene, config))
+    if camera not in CAMERAS:
+        raise KeyError(f"unknown camera {camera!r}; choose from {', '.join([PRESET_CAMERA, *CAMERAS])}")
+    return Renderer(scene, CAMERAS[camera].rig(scene.size))
 
 
 def render_clip(scene: Scene, config: LanetrackConfig, video: Path | str, truth: Path | str, *,
-                overwrite: bool = False) -> RenderSummary:
+                overwrite: bool = False, camera: str = PRESET_CAMERA) -> RenderSummary:
     """Render a scene to an H.264 MP4 and its ground-truth JSONL (both complete or neither)."""
     started = time.perf_counter()
-    renderer = renderer_for(scene, config)
+    renderer = renderer_for(scene, config, camera)
     info = VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count)
     # the truth writer is the outer context, so an encoder failure (raised as the video sink
     # exits) reaches it too and neither file is kept

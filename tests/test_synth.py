@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from lanetrack.birdseye import build_birdseye, quad_rows
-from lanetrack.camera import camera_for
+from lanetrack.camera import CameraModel, camera_for
 from lanetrack.config import load_config
-from lanetrack.synth import SCENARIOS, Renderer, Scene, render_clip, renderer_for, scenario
+from lanetrack.synth import CAMERAS, SCENARIOS, Renderer, Scene, render_clip, renderer_for, scenario
 from lanetrack.telemetry import read_records
 from lanetrack.video import read_frames
 
@@ -37,14 +37,16 @@ def line_center(image: np.ndarray, row: int, x: float) -> float | None:
     return lo + float((weight[3] * np.arange(hi - lo)).sum() / mass[3])
 
 
-def check_truth_matches_pixels(renderer: Renderer, frames: list[int]) -> int:
+def check_truth_matches_pixels(renderer: Renderer, frames: list[int], last_row: int | None = None) -> int:
+    """Truth x against the paint's centroid, on rows down to `last_row` (the measuring window
+    must not reach into a hood)."""
     checked = 0
     for index in frames:
         rendered = renderer.frame(index)
         truth = rendered.truth
         for key in ("left_x", "right_x"):
             for row, x in list(zip(truth["rows"], truth[key]))[3:-3:4]:
-                if x is None:
+                if x is None or (last_row is not None and row > last_row):
                     continue
                 measured = line_center(rendered.image, row, x)
                 if measured is None:
@@ -151,3 +153,68 @@ def test_render_clip_writes_h264_and_one_truth_record_per_frame(tmp_path):
     assert (info.width, info.height) == (320, 180) and sum(1 for _ in frames) == 10
     records = read_records(summary.truth)
     assert [r["frame"] for r in records] == list(range(10))
+
+
+def _wide(name: str = "easy_straight", **overrides):
+    return renderer_for(scenario(name, size=SMALL, **{**CLEAN, **overrides}), CONFIG, "wide")
+
+
+def test_wide_camera_truth_matches_rendered_lines():
+    renderer = _wide("tight_curves", duration_s=6.0)
+    hood_top = SMALL[1] * (1 - CAMERAS["wide"].hood_fraction)
+    assert check_truth_matches_pixels(renderer, [0, 60, 120], last_row=int(hood_top) - 5) > 60
+
+
+def test_wide_camera_is_its_own_lens_and_mount_and_the_lane_meets_where_they_say():
+    """A straight lane's lines (truth, undistorted) meet at the vanishing point the camera's pitch
+    and yaw put it at, and the hood hides the bottom rows, the same in every frame."""
+    spec = CAMERAS["wide"]
+    renderer = _wide(drift_m=0.0)
+    camera, (w, h) = renderer.camera, SMALL
+    assert camera.size == SMALL and not camera.is_ideal
+    fx, cx, cy = camera.matrix[0, 0], camera.matrix[0, 2], camera.matrix[1, 2]
+    pitch, yaw = math.radians(spec.pitch_deg), math.radians(spec.yaw_deg)
+    expected = (cx - fx * math.tan(yaw) / math.cos(pitch), cy - fx * math.tan(pitch))
+    first, later = renderer.frame(0), renderer.frame(20)
+    lines = []
+    for key in ("left_x", "right_x"):
+        points = np.array([(x, row) for row, x in zip(first.truth["rows"], first.truth[key]) if x is not None])
+        undistorted = camera.undistort_points(points)
+        slope, intercept = np.polyfit(undistorted[:, 1], undistorted[:, 0], 1)  # straight once undistorted
+        assert np.abs(np.polyval([slope, intercept], undistorted[:, 1]) - undistorted[:, 0]).max() < 0.05
+        lines.append((slope, intercept))
+    (s1, c1), (s2, c2) = lines
+    row = (c2 - c1) / (s1 - s2)
+    assert (s1 * row + c1, row) == pytest.approx(expected, abs=0.1)
+    hood_top = round(h * (1 - spec.hood_fraction + spec.hood_sag))  # its lowest edge, at the sides
+    hood = first.image[hood_top + 2:].astype(int) - later.image[hood_top + 2:].astype(int)
+    road = first.image[hood_top - 60: hood_top - 10].astype(int) - later.image[hood_top - 60: hood_top - 10].astype(int)
+    assert np.abs(hood).mean() < 0.3 * np.abs(road).mean()  # the road moves, the hood does not
+    rows = first.truth["rows"]
+    assert rows[0] % 10 == 0 and rows[-1] == h - 1  # on the grid telemetry and TuSimple sample
+    assert first.truth["left_x"][-1] is None and first.truth["right_x"][-1] is None  # under the hood
+
+
+def test_wide_camera_differs_from_the_udacity_mount():
+    udacity = renderer_for(scenario("easy_straight", size=SMALL, **CLEAN), CONFIG).mount
+    spec, mount = CAMERAS["wide"], _wide().mount
+    assert mount.height_m == spec.height_m and abs(mount.height_m - udacity.height_m) > 0.2
+    assert abs(mount.pitch_deg - udacity.pitch_deg) > 3 and abs(mount.yaw_deg - udacity.yaw_deg) > 3
+    udacity_camera = camera_for(CONFIG, SMALL)
+    wide = CAMERAS["wide"].model(SMALL)
+    assert wide.matrix[0, 0] < 0.8 * udacity_camera.matrix[0, 0]
+    assert not np.allclose(wide.dist, udacity_camera.dist)
+
+
+def test_synth_command_with_a_camera_writes_its_calibration(tmp_path):
+    from lanetrack_cli.cli import main
+
+    video = tmp_path / "wide.mp4"
+    assert main(["synth", "easy_straight", "--camera", "wide", "--size", "320x180", "--duration", "0.2",
+                 "-o", str(video)]) == 0
+    calibration = CameraModel.load(tmp_path / "wide.camera.json")
+    assert np.allclose(calibration.scaled_to((320, 180)).matrix, CAMERAS["wide"].model((320, 180)).matrix)
+    assert np.allclose(calibration.dist, CAMERAS["wide"].dist)
+    assert len(read_records(tmp_path / "wide.truth.jsonl")) == 5
+    assert main(["synth", "easy_straight", "--camera", "wide", "--size", "320x180", "--duration", "0.2",
+                 "-o", str(video)]) == 1  # outputs exist: refused before rendering

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from pydantic import ValidationError
 
 from .common import add_config_options, config_from_args
 from ..errors import UserError
-from lanetrack.outputs import check_distinct
-from lanetrack.synth import SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
+from lanetrack.outputs import check_distinct, check_target, write_text_output
+from lanetrack.synth import CAMERAS, PRESET_CAMERA, SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -34,6 +35,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--fps", type=float, default=None)
     parser.add_argument("--curvature-scale", type=float, default=None, help="multiplies every curvature")
     parser.add_argument("--lane-width", type=float, default=None, help="meters between line centers")
+    cameras = "; ".join(f"{name}: {camera.description}" for name, camera in CAMERAS.items())
+    parser.add_argument("--camera", choices=[PRESET_CAMERA, *CAMERAS], default=PRESET_CAMERA,
+                        help=f"{PRESET_CAMERA} (default): the config's camera at the mount its perspective"
+                             f" preset implies; {cameras}. A named camera's calibration is written"
+                             " to <name>.camera.json beside the MP4")
     add_config_options(parser)
     parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
     parser.set_defaults(run=run)
@@ -50,9 +56,15 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     video = args.output or config.output.directory / f"{args.scenario}.mp4"
     truth = args.truth or video.with_name(f"{video.stem}.truth.jsonl")
-    check_distinct({"-o": video, "--truth": truth}, {})
-    summary = render_clip(scene, config, video, truth, overwrite=args.overwrite)
+    calibration = None if args.camera == PRESET_CAMERA else video.with_name(f"{video.stem}.camera.json")
+    check_distinct({"-o": video, "--truth": truth, "the calibration": calibration}, {})
+    if calibration is not None:
+        check_target(calibration, args.overwrite)  # refused before the render, not after it
+    summary = render_clip(scene, config, video, truth, overwrite=args.overwrite, camera=args.camera)
+    if calibration is not None:
+        lens = json.dumps(CAMERAS[args.camera].model().to_dict(), indent=2) + "\n"
+        write_text_output(calibration, lens, overwrite=args.overwrite)
     rate = summary.frames / scene.fps / summary.seconds
-    print(f"wrote {summary.video} and {summary.truth}: {summary.frames} frames in {summary.seconds:.1f} s"
-          f" ({rate:.2f}x real time)")
+    written = ", ".join(str(p) for p in (summary.video, summary.truth, calibration) if p is not None)
+    print(f"wrote {written}: {summary.frames} frames in {summary.seconds:.1f} s ({rate:.2f}x real time)")
     return 0
