@@ -170,12 +170,17 @@ def vehicle_point(camera: CameraModel, canvas_from_undistorted: np.ndarray, xm_p
     """Canvas point of the vehicle (camera), where offset, width and curvature are measured.
 
     Calibrated: the road point under the camera (behind the canvas bottom), mapped through the
-    plane-induced homography H K. Uncalibrated: the image's bottom-center, the usual assumption
-    of a camera mounted on the car's center line.
+    plane-induced homography H K. Uncalibrated: the image's bottom row, in the column of the
+    lane's vanishing point: the road line through the camera parallel to the lane meets the lane
+    lines there and the camera's nadir far below the image, so near the car it is that column
+    (to a fraction of a pixel for a camera within a few degrees of level), wherever the camera
+    looks; the image center is that only for a camera that looks straight down the lane.
     """
     if camera.is_ideal:
         w, h = camera.size
-        point = cv2.perspectiveTransform(np.array([[[w / 2, h]]], np.float64), canvas_from_undistorted)
+        lane_direction = np.linalg.inv(canvas_from_undistorted)[:, 1]  # the canvas's y axis at infinity
+        column = lane_direction[0] / lane_direction[2] if abs(lane_direction[2]) > 1e-12 else w / 2
+        point = cv2.perspectiveTransform(np.array([[[column, h]]], np.float64), canvas_from_undistorted)
         return float(point[0, 0, 0]), float(point[0, 0, 1])
     pose = road_pose(camera, canvas_from_undistorted, xm_per_px, ym_per_px)
     foot = -pose.height_m * pose.rotation[:, 2]
