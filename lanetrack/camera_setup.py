@@ -128,7 +128,8 @@ def measure_setup(frames: list[np.ndarray], camera: CameraModel, *, lane_width_m
     # a dashed boundary is missed on some frames without making the geometry less sure
     confidence = (vanishing.consistent / len(frames)) * (sum(boundaries.frames) / (2 * len(frames)))
     best = int(np.argmax([0 if f is None else f[1].sum() for f in per_frame]))
-    inliers = per_frame[best][1] if per_frame[best] is not None else np.zeros(len(segments[best]), bool)
+    shown = per_frame[best]
+    inliers = shown[1] if shown is not None else np.zeros(len(segments[best]), bool)
     return SetupResult(size, len(frames), vanishing, pitch, yaw, float(matrix[0, 0]), focal_assumed, hood,
                        boundaries, perspective, ym_source, ym_per_px, round(confidence, 3),
                        best, frames[best], segments[best], inliers)
@@ -143,7 +144,7 @@ def _y_scale(frames: list[np.ndarray], camera: CameraModel, perspective: Perspec
     # the canvas does not depend on ym: any value serves for the warp
     birdseye = build_birdseye(camera, perspective.model_copy(update={"ym_per_px": 1.0}))
     canvases = [cv2.cvtColor(birdseye.warp(f), cv2.COLOR_BGR2GRAY) for f in frames]
-    columns = tuple(x * birdseye.work_scale for x in (perspective.dst[1][0], perspective.dst[2][0]))
+    columns = (perspective.dst[1][0] * birdseye.work_scale, perspective.dst[2][0] * birdseye.work_scale)
     found = rg.dash_period_px(canvases, columns)
     if found is not None:
         period_work, count = found
@@ -227,7 +228,7 @@ def preview_image(result: SetupResult, birdseye_frame: np.ndarray) -> np.ndarray
 def describe(result: SetupResult) -> list[str]:
     """What was found, one finding a line (what `lanetrack setup` prints)."""
     vp, b = result.vanishing, result.boundaries
-    w, h = result.size
+    h = result.size[1]
     focal = (f"assuming a focal length of {result.focal_px:.0f} px" if result.focal_assumed
              else f"calibrated focal length {result.focal_px:.0f} px")
     pitch = f"{abs(result.pitch_deg):.2f} deg {'down' if result.pitch_deg >= 0 else 'up'}"
@@ -236,15 +237,15 @@ def describe(result: SetupResult) -> list[str]:
             else "none in view")
     quad = ", ".join(f"({x:.0f}, {y:.0f})" for x, y in result.perspective.src)
     return [
-        f"vanishing point  ({vp.x:.1f}, {vp.y:.1f}) px, on {vp.consistent} of {result.frames} sampled frames"
-        f" (spread {vp.spread_px[0]:.1f} px across, {vp.spread_px[1]:.1f} px up/down)",
+        (f"vanishing point  ({vp.x:.1f}, {vp.y:.1f}) px, on {vp.consistent} of {result.frames} sampled frames"
+         f" (spread {vp.spread_px[0]:.1f} px across, {vp.spread_px[1]:.1f} px up/down)"),
         f"horizon          row {vp.y:.0f} of {h}",
         f"camera           pitch {pitch}, yaw {yaw} ({focal}; roll taken as 0)",
         f"hood             {hood}",
-        f"ego lane         x {b.left_x:.0f} and {b.right_x:.0f} at row {b.row:.0f} ({result.lane_width_px:.0f} px),"
-        f" seen on {b.frames[0]} and {b.frames[1]} of {result.frames} frames",
+        (f"ego lane         x {b.left_x:.0f} and {b.right_x:.0f} at row {b.row:.0f} ({result.lane_width_px:.0f} px),"
+         f" seen on {b.frames[0]} and {b.frames[1]} of {result.frames} frames"),
         f"quad (src)       {quad}",
-        f"scales           xm_per_px {result.perspective.xm_per_px:.6f}, ym_per_px {result.ym_per_px:.5f}"
-        f" ({result.ym_source})",
+        (f"scales           xm_per_px {result.perspective.xm_per_px:.6f}, ym_per_px {result.ym_per_px:.5f}"
+         f" ({result.ym_source})"),
         f"confidence       {result.confidence:.2f}",
     ]

@@ -283,7 +283,7 @@ class SyntheticCamera:
         ahead = mount.rotation @ np.array([0.0, TRUTH_TOP_M, -self.height_m])
         pinhole = ahead[:2] / ahead[2] * np.diag(camera.matrix)[:2] + camera.matrix[:2, 2]
         top = float(camera.distort_points(pinhole)[0, 1])
-        rows = np.arange(int(math.ceil(top / TELEMETRY_ROW_STEP)) * TELEMETRY_ROW_STEP, h)
+        rows = np.arange(math.ceil(top / TELEMETRY_ROW_STEP) * TELEMETRY_ROW_STEP, h)
         side = (np.arange(w) - w / 2) / (w / 2)
         hood_top = np.round(h * (1 - self.hood_fraction + self.hood_sag * side ** 2)).astype(int)
         return Rig(camera, mount, rows, hood_top if self.hood_fraction else None)
@@ -515,7 +515,7 @@ class Renderer:
         """The hood's pixels (mask) and colors: fixed in every frame, like a real hood."""
         if hood_top is None:
             return None
-        w, h = self.scene.size
+        h = self.scene.size[1]
         below = np.arange(h)[:, None] - hood_top[None, :]
         mask = below >= 0
         sheen = np.exp(-np.maximum(below, 0) / (HOOD_SHEEN_PX * h / 720)).astype(np.float32)[..., None]

@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from lanetrack_cli.cli import main
 
 from lanetrack.birdseye import build_birdseye, road_pose
 from lanetrack.camera import CameraModel
@@ -17,7 +18,6 @@ from lanetrack.evaluate import evaluate
 from lanetrack.synth import CAMERAS, render_clip, scenario
 from lanetrack.telemetry import frame_record, read_records
 from lanetrack.video import VideoInfo, VideoSink
-from lanetrack_cli.cli import main
 
 SIZE = (640, 360)
 

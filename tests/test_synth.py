@@ -170,7 +170,7 @@ def test_wide_camera_is_its_own_lens_and_mount_and_the_lane_meets_where_they_say
     and yaw put it at, and the hood hides the bottom rows, the same in every frame."""
     spec = CAMERAS["wide"]
     renderer = _wide(drift_m=0.0)
-    camera, (w, h) = renderer.camera, SMALL
+    camera, h = renderer.camera, SMALL[1]
     assert camera.size == SMALL and not camera.is_ideal
     fx, cx, cy = camera.matrix[0, 0], camera.matrix[0, 2], camera.matrix[1, 2]
     pitch, yaw = math.radians(spec.pitch_deg), math.radians(spec.yaw_deg)

@@ -9,18 +9,27 @@ import time
 from pathlib import Path
 
 import cv2
+import numpy as np
 from tqdm import tqdm
 
-from ..errors import UserError
 from lanetrack.birdseye import build_birdseye
 from lanetrack.camera import CameraModel
 from lanetrack.camera_setup import (
-    DEFAULT_DASH_PERIOD_M, SAMPLE_FRAMES, describe, measure_setup, preset_toml, preview_image, sample_indices,
+    DEFAULT_DASH_PERIOD_M,
+    SAMPLE_FRAMES,
+    SetupResult,
+    describe,
+    measure_setup,
+    preset_toml,
+    preview_image,
+    sample_indices,
 )
 from lanetrack.config import load_config
-from lanetrack.outputs import check_target, finish, temporary_path, write_text_output
+from lanetrack.outputs import OutputFile, check_distinct, write_error
 from lanetrack.road_geometry import RoadGeometryError
 from lanetrack.video import read_frames
+
+from ..errors import UserError
 
 
 def _positive(text: str) -> float:
@@ -72,35 +81,44 @@ def _sampled_frames(path: Path, quiet: bool) -> tuple[list, tuple[int, int], int
     return kept, info.size, seen
 
 
-def _write_png(path: Path, image, overwrite: bool) -> None:
-    """Encoded first, then written to the temporary file and renamed (never half a PNG)."""
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise UserError(f"{path}: could not encode the preview")
-    check_target(path, overwrite)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_path(path)
-    try:
-        tmp.write_bytes(data.tobytes())
-    except BaseException as exc:
-        finish(tmp, path, type(exc), 0)
-        raise
-    finish(tmp, path, None, 1)
-
-
 def run(args: argparse.Namespace) -> int:
     preview = args.preview or args.output.with_name(f"{args.output.stem}.preview.png")
-    for target in (args.output, preview):
-        check_target(target, args.overwrite)
     if args.output.suffix.lower() != ".toml":
         raise UserError(f"--output {args.output}: a preset is a .toml file")
     if preview.suffix.lower() != ".png":
         raise UserError(f"--preview {preview}: the preview is a .png file")
+    check_distinct({"-o": args.output, "--preview": preview}, {"VIDEO": args.input, "--calibration": args.calibration})
+    camera = None if args.calibration is None else CameraModel.load(args.calibration)
+    outputs = [OutputFile(args.output, overwrite=args.overwrite), OutputFile(preview, overwrite=args.overwrite)]
+    try:
+        result, image, seen, seconds = _set_up(args, camera, outputs[0])
+        ok, png = cv2.imencode(".png", image)
+        if not ok:
+            raise UserError(f"{preview}: could not encode the preview")
+        outputs[1].tmp.write_bytes(png.tobytes())
+    except BaseException as exc:
+        for output in outputs:
+            output.finish(type(exc), 0)
+        if isinstance(exc, OSError):
+            raise write_error(preview, exc) from None
+        raise
+    for output in outputs:
+        output.finish(None, 1)
+    w, h = result.size
+    print(f"{args.input.name}: {w}x{h}, {result.frames} frames sampled of {seen}, {seconds:.1f} s")
+    for line in describe(result):
+        print(f"  {line}")
+    print(f"wrote {args.output}, {preview}")
+    print(f"next: lanetrack process {args.input} --config {args.output}")
+    return 0
+
+
+def _set_up(args: argparse.Namespace, lens: CameraModel | None,
+            preset: OutputFile) -> tuple[SetupResult, np.ndarray, int, float]:
+    """Measure, write the preset to its temporary file and read it back as `process` will."""
     started = time.perf_counter()
     frames, size, seen = _sampled_frames(args.input, args.quiet)
-    camera = CameraModel.ideal(size)
-    if args.calibration is not None:
-        camera = CameraModel.load(args.calibration).scaled_to(size)
+    camera = CameraModel.ideal(size) if lens is None else lens.scaled_to(size)
     try:
         result = measure_setup(frames, camera, lane_width_m=args.lane_width, dash_period_m=args.dash_period)
     except RoadGeometryError as exc:
@@ -109,14 +127,8 @@ def run(args: argparse.Namespace) -> int:
     if args.calibration is not None:
         calibration = Path(os.path.relpath(args.calibration.resolve(), args.output.resolve().parent)).as_posix()
     text = preset_toml(result, args.output.stem, calibration, args.lane_width)
-    write_text_output(args.output, text, overwrite=args.overwrite)
-    config = load_config(args.output)  # what `process --config` will read, warp included
+    preset.tmp.write_text(text, encoding="utf-8")
+    config = load_config(preset.tmp)  # beside the final name: the calibration path resolves the same
     birdseye = build_birdseye(camera, config.perspective)
-    _write_png(preview, preview_image(result, birdseye.warp(frames[result.preview_index])), args.overwrite)
-    print(f"{args.input.name}: {size[0]}x{size[1]}, {result.frames} frames sampled of {seen},"
-          f" {time.perf_counter() - started:.1f} s")
-    for line in describe(result):
-        print(f"  {line}")
-    print(f"wrote {args.output}, {preview}")
-    print(f"next: lanetrack process {args.input} --config {args.output}")
-    return 0
+    image = preview_image(result, birdseye.warp(frames[result.preview_index]))
+    return result, image, seen, time.perf_counter() - started

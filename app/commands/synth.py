@@ -8,10 +8,11 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from .common import add_config_options, config_from_args
-from ..errors import UserError
 from lanetrack.outputs import check_distinct, check_target, write_text_output
 from lanetrack.synth import CAMERAS, PRESET_CAMERA, SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
+
+from ..errors import UserError
+from .common import add_config_options, config_from_args
 
 
 def _size(text: str) -> tuple[int, int]:
