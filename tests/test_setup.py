@@ -13,10 +13,10 @@ from lanetrack_cli.cli import main
 from lanetrack.birdseye import build_birdseye, road_pose
 from lanetrack.camera import CameraModel
 from lanetrack.config import config_to_toml, load_config
-from lanetrack.engine import run_video
 from lanetrack.evaluate import evaluate
+from lanetrack.loop import track
 from lanetrack.synth import CAMERAS, render_clip, scenario
-from lanetrack.telemetry import frame_record, read_records
+from lanetrack.telemetry import read_records
 from lanetrack.video import VideoInfo, VideoSink
 
 SIZE = (640, 360)
@@ -35,7 +35,7 @@ def wide_clip(tmp_path_factory):
 
 
 def _score(video, truth, preset):
-    telemetry = [frame_record(result) for result in run_video(video, load_config(preset), draw=False)]
+    telemetry = [result.record.to_dict() for result in track(video, load_config(preset))]
     return evaluate(read_records(truth), telemetry)
 
 
