@@ -14,6 +14,7 @@ max(width, height) px (`CameraModel.ideal`'s), which the preset flags as a guess
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from lanetrack import road_geometry as rg
 from lanetrack.birdseye import build_birdseye, derive_ym_per_px
 from lanetrack.camera import CameraModel
-from lanetrack.config import PerspectiveConfig
+from lanetrack.config import LanetrackConfig, PerspectiveConfig
 
 SAMPLE_FRAMES = 60
 MIN_SAMPLED_FRAMES = 8
@@ -30,6 +31,7 @@ NEAR_BAND = 0.4  # boundaries are taken from segments below this fraction of the
 DEFAULT_DASH_PERIOD_M = 12.0  # 3 m dash + 9 m gap (10 ft + 30 ft on US highways is 12.2 m)
 DST_PERSPECTIVE = PerspectiveConfig()  # dst rectangle, canvas size and work scale of the default preset
 PREVIEW_HEIGHT = 540
+MIN_MEASURED_SHARE = 0.5  # below this share of measured frames a run warns that its preset may not fit
 
 
 @dataclass(frozen=True)
@@ -156,6 +158,26 @@ def _y_scale(frames: list[np.ndarray], camera: CameraModel, perspective: Perspec
     ym = derive_ym_per_px(ideal, canvas_from_undistorted, perspective.xm_per_px)
     return ym, (f"GUESSED from an assumed focal length of {ideal.matrix[0, 0]:.0f} px (no dashed line to"
                 " measure; calibrate the camera or measure it)")
+
+
+def fit_warnings(config: LanetrackConfig, size: tuple[int, int], frames: int, measured: int,
+                 video: Path | str) -> list[str]:
+    """Why a preset may not fit the video it just ran on, each with the way out: lanes measured
+    on fewer than MIN_MEASURED_SHARE of the frames, or a calibration made at another size
+    scaled onto it (a sign of another camera)."""
+    hint = f"make a preset from this video with: lanetrack setup {video} -o my_camera.toml"
+    out = []
+    if frames and measured < MIN_MEASURED_SHARE * frames:
+        out.append(f"lanes measured on only {measured} of {frames} frames ({100 * measured / frames:.0f}%):"
+                   f" the preset {config.name!r} may not fit this camera; {hint}")
+    calibration = config.camera.calibration
+    if calibration is not None:
+        calibrated = CameraModel.load(calibration).size
+        if tuple(calibrated) != tuple(size):
+            out.append(f"the calibration {calibration.name} is for {calibrated[0]}x{calibrated[1]} frames and was"
+                       f" scaled onto this {size[0]}x{size[1]} video: right for a resized copy of the same camera,"
+                       f" wrong for another one (calibrate it, or {hint})")
+    return out
 
 
 def _fmt_point(point: tuple[float, float]) -> str:

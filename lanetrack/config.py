@@ -253,10 +253,34 @@ class OutputConfig(StageConfig):
     crf: int = Field(23, ge=0, le=51, description="x264 quality: lower is better and larger")
 
 
+class HoughConfig(StageConfig):
+    """The Hough detector (`detector = "hough"`): Canny edges and probabilistic Hough segments in
+    the bird's-eye view; pixel sizes are work pixels unless named canvas."""
+
+    canny: tuple[int, int] = Field((50, 150), description="Canny's low and high gradient thresholds")
+    roi_margin: float = Field(0.1, ge=0, le=0.5,
+                              description="region of interest: this share of the width beyond each lane line's column")
+    votes: int = Field(20, ge=1, description="accumulator votes a Hough segment needs")
+    min_length_px: int = Field(20, ge=2, description="shortest Hough segment")
+    max_gap_px: int = Field(10, ge=0, description="longest gap bridged within a segment")
+    min_angle_deg: float = Field(45.0, ge=0, le=90, description="flatter segments (from horizontal) are not lane lines")
+    spread_px: float = Field(60.0, gt=0, description="canvas px from its side's median a segment may cross the bottom")
+    smoothing: float = Field(0.7, ge=0, lt=1, description="weight of the previous line in the exponential average")
+    hold_frames: int = Field(10, ge=0, description="frames a side without segments keeps its last line")
+
+    @field_validator("canny")
+    @classmethod
+    def _ordered(cls, v: tuple[int, int]) -> tuple[int, int]:
+        return _check_range(v, 10_000)
+
+
 class LanetrackConfig(StageConfig):
     """The whole pipeline's configuration: one section per stage."""
 
     name: str = Field("custom", description="the preset's name (in benchmark reports)")
+    detector: Literal["tracker", "hough"] = Field(
+        "tracker", description="tracker: sliding windows, look-ahead and the Kalman tracker; hough: straight"
+                               " Hough lines, smoothed (the quick option for a camera without a good preset)")
     camera: CameraConfig = CameraConfig()
     threshold: ThresholdConfig = ThresholdConfig()
     perspective: PerspectiveConfig = PerspectiveConfig()
@@ -264,6 +288,7 @@ class LanetrackConfig(StageConfig):
     tracking: TrackingConfig = TrackingConfig()
     overlay: OverlayConfig = OverlayConfig()
     output: OutputConfig = OutputConfig()
+    hough: HoughConfig = HoughConfig()
 
 
 def _format_validation_error(error: ValidationError, file_label: str, overrides: list[tuple[str, list[str]]]) -> str:
@@ -362,7 +387,7 @@ def config_to_toml(config: LanetrackConfig) -> str:
         setting = f"# {key} = (unset)" if value is None else f"{key} = {json.dumps(value)}"
         return f"{setting}  # {model.model_fields[key].description}"
 
-    lines = [line(LanetrackConfig, "name", config.name)]
+    lines = [line(LanetrackConfig, "name", config.name), line(LanetrackConfig, "detector", config.detector)]
     for section, model in config:
         if isinstance(model, BaseModel):
             lines += ["", f"[{section}]  # {(type(model).__doc__ or '').splitlines()[0]}"]

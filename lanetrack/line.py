@@ -23,7 +23,7 @@ from lanetrack.config import SearchConfig, TrackingConfig
 from lanetrack.measure import LaneMeasurement, evaluate, lane_widths_m, measure_lane, signed_curvature
 from lanetrack.search import LineFit, SearchResult, Side, look_ahead_search, sliding_window_search
 
-Source = Literal["sliding_window", "look_ahead", "predicted", "none"]
+Source = Literal["sliding_window", "look_ahead", "hough", "predicted", "none"]
 STATE_DIM = 6
 COEFFS = 3
 RESIDUAL_REFERENCE_PX = 8.0  # fit residual at which measurement noise doubles

@@ -44,7 +44,7 @@ class RunSummary:
 
     frames: int
     detected: int  # both boundaries reported (measured or predicted)
-    measured: int  # a measurement was used (sliding_window or look_ahead)
+    measured: int  # a measurement was used (sliding_window, look_ahead or hough)
     predicted: int  # the tracker's prediction only
     none: int  # no lane
     elapsed_s: float
@@ -119,7 +119,7 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
     ended, so an interrupted run keeps what it wrote) and close the source when it can be. A live
     source that is lost ends its frames normally, so every sink is finished; the summary says
     why (`lost`)."""
-    counts = {"sliding_window": 0, "look_ahead": 0, "predicted": 0, "none": 0}
+    counts = {"sliding_window": 0, "look_ahead": 0, "hough": 0, "predicted": 0, "none": 0}
     frames = detected = dropped = warnings = lane_changes = 0
     work_ms = 0.0
     latencies_ms: list[float] = []
@@ -142,7 +142,8 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
             if result.latency_ms is not None:
                 latencies_ms.append(result.latency_ms)
         elapsed_s = time.perf_counter() - started
-    return RunSummary(frames=frames, detected=detected, measured=counts["sliding_window"] + counts["look_ahead"],
+    measured = counts["sliding_window"] + counts["look_ahead"] + counts["hough"]
+    return RunSummary(frames=frames, detected=detected, measured=measured,
                       predicted=counts["predicted"], none=counts["none"], elapsed_s=elapsed_s, work_ms=work_ms,
                       dropped=dropped, latency_ms=latency_summary(latencies_ms), lost=getattr(source, "lost", None),
                       departure_warnings=warnings, lane_changes=lane_changes)

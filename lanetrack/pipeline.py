@@ -27,6 +27,7 @@ from lanetrack.birdseye import (
 )
 from lanetrack.camera import camera_for
 from lanetrack.config import LanetrackConfig
+from lanetrack.hough import HoughDetector, edge_mask
 from lanetrack.line import LaneEstimate, LaneTracker
 from lanetrack.search import SearchResult
 from lanetrack.sources import Frame
@@ -80,10 +81,21 @@ class Detector(Protocol):
 
 
 def detector_for(config: LanetrackConfig, birdseye: Birdseye, fps: float) -> Detector:
-    """The detector the config asks for: where another detector plugs in. The one there is:
-    histogram, sliding windows and look-ahead search, then the Kalman tracker (`fps`, the
-    video's frame rate, for its time to line crossing)."""
+    """The detector the config asks for: "tracker" (histogram, sliding windows and look-ahead
+    search, then the Kalman tracker; `fps`, the video's frame rate, for its time to line
+    crossing) or "hough" (lanetrack.hough: straight lines, smoothed)."""
+    if config.detector == "hough":
+        return HoughDetector(birdseye, config.hough, config.tracking)
     return LaneTracker(birdseye, config.search, config.tracking, fps)
+
+
+def prepare_frame(birdseye: Birdseye, config: LanetrackConfig, image: np.ndarray,
+                  timings_ms: dict[str, float]) -> np.ndarray:
+    """The stateless half of a frame's work, for the configured detector: the bird's-eye
+    threshold mask, or the Hough detector's edge mask (same size)."""
+    if config.detector == "hough":
+        return edge_mask(birdseye, config.hough, image, timings_ms)
+    return prepare_mask(birdseye, config.threshold, image, timings_ms)
 
 
 class Pipeline:
@@ -115,7 +127,7 @@ class Pipeline:
         if frame.image.shape != self.frame_shape:
             raise ValueError(f"frame {frame.index} has shape {frame.image.shape},"
                              f" expected {self.info.height}x{self.info.width}x3")
-        return prepare_mask(self.birdseye, self.config.threshold, frame.image, timings_ms)
+        return prepare_frame(self.birdseye, self.config, frame.image, timings_ms)
 
     def detect(self, frame: Frame, mask: np.ndarray, timings_ms: dict[str, float]) -> FrameResult:
         """Search and track a prepared frame, and measure its boundaries (frames in order)."""

@@ -18,7 +18,7 @@ from lanetrack.config import SearchConfig
 from lanetrack.measure import evaluate
 
 Side = Literal["left", "right"]
-SearchMethod = Literal["sliding_window", "look_ahead"]
+SearchMethod = Literal["sliding_window", "look_ahead", "hough"]
 
 
 @dataclass(frozen=True)

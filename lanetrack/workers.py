@@ -30,7 +30,7 @@ from lanetrack.birdseye import build_birdseye
 from lanetrack.camera import camera_for
 from lanetrack.config import LanetrackConfig
 from lanetrack.heap import keep_frame_buffers_in_heap
-from lanetrack.threshold import prepare_mask
+from lanetrack.pipeline import prepare_frame
 
 START_TIMEOUT_S = 60.0  # importing numpy and OpenCV takes 0.5 s here; a loaded machine, longer
 STOP_TIMEOUT_S = 5.0
@@ -153,7 +153,7 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
                 timings: dict[str, float] = {}
                 try:
                     frame = ring_frames[slot] if shared_index is None else shared[shared_index]
-                    mask_slots[slot] = prepare_mask(birdseye, config.threshold, frame, timings)
+                    mask_slots[slot] = prepare_frame(birdseye, config, frame, timings)
                     conn.send(("done", timings))
                 except Exception as error:  # noqa: BLE001 - raised by the caller, in frame order
                     conn.send(("error", _portable(error)))

@@ -15,6 +15,20 @@ def add_config_options(parser: argparse.ArgumentParser) -> None:
                         help="override one config value, e.g. --set search.margin=80 (repeatable)")
 
 
+def add_detector_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--detector", choices=("tracker", "hough"), default=None,
+                        help="tracker (default): sliding windows, look-ahead and the Kalman tracker; hough:"
+                             " straight Hough lines, smoothed (quick, for a camera without a good preset)")
+
+
+def fit_warnings_of(args: argparse.Namespace, config: LanetrackConfig, size: tuple[int, int], frames: int,
+                    measured: int) -> list[str]:
+    """The preset-does-not-fit warnings of a run on a video file (lanetrack.camera_setup)."""
+    from lanetrack.camera_setup import fit_warnings
+
+    return fit_warnings(config, size, frames, measured, args.input)
+
+
 def add_input_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", nargs="?", type=Path, default=SAMPLE_VIDEO,
                         help="video file (any format ffmpeg reads; default: the embedded sample)")
@@ -23,6 +37,9 @@ def add_input_argument(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace, flags: dict[str, str] | None = None) -> LanetrackConfig:
     """The --config preset with the --set overrides, then `flags`: a flag as typed ("--crf 99") ->
     the `section.key=value` it stands for (errors name the flag)."""
+    flags = dict(flags or {})
+    if getattr(args, "detector", None):  # the commands that run a detector have --detector
+        flags[f"--detector {args.detector}"] = f"detector={args.detector}"
     return load_config(args.config, args.overrides, flags)
 
 

@@ -9,7 +9,7 @@ from contextlib import closing
 
 from ..cli import EXIT_ERROR
 from ..errors import UserError
-from .common import add_config_options, config_from_args, positive_int
+from .common import add_config_options, add_detector_option, config_from_args, fit_warnings_of, positive_int
 from .rerun_options import add_rerun_options, open_rerun_sink
 from .source_options import add_source_options, input_file, input_label, source_options
 from lanetrack.live_source import is_realtime, open_source
@@ -29,6 +29,7 @@ def add_parser(subparsers) -> None:
     )
     add_source_options(parser)
     add_config_options(parser)
+    add_detector_option(parser)
     parser.add_argument("--fast", action="store_true", help="as fast as possible, not at the video's frame rate")
     parser.add_argument("--frames", type=positive_int, default=None, metavar="N", help="play only the first N frames")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --save file")
@@ -60,6 +61,8 @@ def run(args: argparse.Namespace) -> int:
         print(summary.describe_realtime())
     print(f"{summary.frames} frames streamed in {summary.elapsed_s:.1f} s ({summary.fps:.1f} FPS)"
           + (f", recorded to {sink.final_path}" if sink.final_path else ""))
+    for warning in fit_warnings_of(args, config, info.size, summary.frames, summary.measured):
+        print(f"lanetrack live: warning: {warning}", file=sys.stderr)
     if summary.lost:
         print(f"lanetrack live: error: {summary.lost}", file=sys.stderr)
         return EXIT_ERROR

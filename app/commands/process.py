@@ -10,7 +10,9 @@ from tqdm import tqdm
 
 from ..cli import EXIT_ERROR
 from ..errors import UserError
-from .common import add_config_options, add_threads_option, config_from_args, positive_int
+from .common import (
+    add_config_options, add_detector_option, add_threads_option, config_from_args, fit_warnings_of, positive_int,
+)
 from .rerun_options import add_rerun_options, open_rerun_sink
 from .source_options import add_source_options, input_file, input_label, source_options
 from lanetrack.config import X264_PRESETS as PRESETS, LanetrackConfig
@@ -37,6 +39,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--no-video", action="store_true",
                         help="no MP4 and no drawing: telemetry (and Rerun) only")
     add_config_options(parser)
+    add_detector_option(parser)
     parser.add_argument("--telemetry", type=Path, default=None, metavar="FILE.jsonl",
                         help="write one JSON object per frame")
     parser.add_argument("--tusimple", type=Path, default=None, metavar="FILE.json",
@@ -144,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     if is_realtime(args.input, options):
         print(summary.describe_realtime())
     print(summary.describe())
+    for warning in fit_warnings_of(args, config, job.info.size, summary.frames, summary.measured):
+        print(f"lanetrack process: warning: {warning}", file=sys.stderr)
     if (loss := job.frames.loss_report()) is not None:
         print(f"lanetrack process: warning: {loss}", file=sys.stderr)
     if written := job.files():
