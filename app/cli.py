@@ -21,7 +21,7 @@ EXIT_ERROR = 1
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .commands import bench, calibrate, config_cmd, eval, live, process, setup, synth
+    from .commands import batch, bench, calibrate, config_cmd, eval, live, process, setup, synth
 
     parser = argparse.ArgumentParser(
         prog="lanetrack",
@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {version('lanetrack')}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for command in (process, live, bench, setup, synth, eval, calibrate, config_cmd):
+    for command in (process, batch, live, bench, setup, synth, eval, calibrate, config_cmd):
         command.add_parser(subparsers)
     return parser
 

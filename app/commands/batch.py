@@ -1,0 +1,170 @@
+"""`lanetrack batch`: many videos, on a local process pool or on Ray, into one output folder."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from collections.abc import Generator, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from .common import add_config_options, config_from_args, positive_int
+from ..errors import UserError
+from lanetrack.batch import (
+    BatchInputError,
+    FramesDone,
+    RunnerEvent,
+    VideoJob,
+    expand_inputs,
+    finished_summary,
+    plan_jobs,
+    write_batch_summary,
+)
+from lanetrack.batch_pool import run_pool
+from lanetrack.batch_ray import LOCAL, RayMissingError, import_ray, run_ray
+from lanetrack.engine import usable_cores
+from lanetrack.video import VideoError, probe
+
+PROBE_THREADS = 8  # ffmpeg probes at once while counting the batch's frames (they wait on I/O)
+EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "batch", help="many videos: telemetry, summaries and annotated MP4s, on all cores or on Ray",
+        description="Process many videos into OUTDIR: per video the annotated MP4, the telemetry JSONL and"
+                    " a summary JSON (relative paths kept), and summary.json + summary.csv for the batch.",
+    )
+    parser.add_argument("inputs", nargs="+", metavar="INPUT",
+                        help="video file, folder (searched recursively), glob pattern (quoted) or @list.txt")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUTDIR", help="output folder")
+    add_config_options(parser)
+    parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                        help="videos at a time, one core each (default: the usable cores; with --ray ADDRESS:"
+                             " as many as the cluster runs)")
+    parser.add_argument("--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS",
+                        help="run the videos as Ray tasks: on a local Ray instance, or on the cluster at"
+                             " ADDRESS ('auto', 'ray://HOST:10001'); needs pip install 'lanetrack[ray]'")
+    parser.add_argument("--no-video", action="store_true", help="telemetry and summaries only, no annotated MP4")
+    again = parser.add_mutually_exclusive_group()
+    again.add_argument("--resume", dest="force", action="store_false", default=False,
+                       help="skip videos whose outputs are complete, redo the rest (default)")
+    again.add_argument("--force", dest="force", action="store_true", help="redo every video")
+    parser.add_argument("--frames", type=positive_int, default=None, metavar="N",
+                        help="only the first N frames of each video")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar or per-video lines")
+    parser.set_defaults(run=run)
+
+
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM stops the batch like Ctrl+C: finished videos kept, the summary written."""
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _expected_frames(jobs: list[VideoJob], limit: int | None) -> list[int]:
+    """Each video's frame count from its container (0 when it cannot be read: its task says why)."""
+
+    def count(job: VideoJob) -> int:
+        try:
+            frames = probe(job.input).frame_count or 0
+        except VideoError:
+            return 0
+        return frames if limit is None else min(frames, limit)
+
+    with ThreadPoolExecutor(PROBE_THREADS) as pool:
+        return list(pool.map(count, jobs))
+
+
+def _line(row: dict[str, Any]) -> str:
+    if row["status"] == "failed":
+        return f"failed  {row['output']}: {row['error']}"
+    return (f"done    {row['output']}: {row['frames']} frames ({row['measured_frames']} measured,"
+            f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    if args.ray is not None:
+        try:
+            import_ray()
+        except RayMissingError as error:
+            raise UserError(str(error)) from None
+    try:
+        videos = expand_inputs(args.inputs, args.output)
+    except BatchInputError as error:
+        raise UserError(str(error)) from None
+    jobs = plan_jobs(videos, args.output, config, video=not args.no_video, frames=args.frames)
+    previous = {} if args.force else {i: s for i, job in enumerate(jobs) if (s := finished_summary(job))}
+    todo = [i for i in range(len(jobs)) if i not in previous]
+    say = (lambda text: None) if args.quiet else (lambda text: tqdm.write(text, file=sys.stderr))
+    if previous:
+        say(f"skipping {len(previous)} of {len(jobs)} videos: complete in {args.output} (--force redoes them)")
+    workers = args.workers if args.workers is not None or args.ray not in (None, LOCAL) else usable_cores()
+    started_at, started = datetime.now(UTC), time.perf_counter()
+    results: dict[int, dict[str, Any]] = {}
+    interrupted = False
+    if todo:
+        todo_jobs = [jobs[i] for i in todo]
+        expected = _expected_frames(todo_jobs, args.frames)
+        events: Generator[RunnerEvent, None, None] = (run_pool(todo_jobs, min(workers, len(todo))) if args.ray is None
+                                         else run_ray(todo_jobs, args.ray, workers))
+        bar = tqdm(total=sum(expected), unit="frame", desc="batch", disable=args.quiet or None, file=sys.stderr)
+        try:
+            with _terminate_as_interrupt(), bar:
+                for event in events:
+                    if isinstance(event, FramesDone):
+                        bar.update(event.count)
+                        continue
+                    row = event.summary
+                    results[todo[event.index]] = row
+                    bar.total += (row.get("frames") or 0) - expected[event.index]  # the container's count was an estimate
+                    bar.refresh()
+                    say(_line(row))
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            events.close()  # stops the workers (on an interrupt: the running videos keep .partial outputs)
+    wall_s = time.perf_counter() - started
+    rows = []
+    for index, job in enumerate(jobs):
+        if index in results:
+            rows.append(results[index])
+        elif index in previous:
+            rows.append({**previous[index], "status": "skipped"})
+        elif interrupted and (late := finished_summary(job)) is not None:  # it finished while the batch stopped
+            rows.append(late)
+    counts = {status: sum(row["status"] == status for row in rows) for status in ("done", "failed", "skipped")}
+    frames = sum(row.get("frames") or 0 for index, row in results.items())
+    batch = {
+        "started": started_at.isoformat(timespec="seconds"), "wall_s": round(wall_s, 3),
+        "runner": "local" if args.ray is None else f"ray {args.ray}", "workers": workers,
+        "videos": len(jobs), **counts, "not_finished": len(jobs) - len(rows), "interrupted": interrupted,
+        "frames": frames, "fps": round(frames / wall_s, 1) if frames else None,
+        "preset": config.name, "video": not args.no_video,
+    }
+    json_path, csv_path = write_batch_summary(args.output, rows, batch)
+    print(f"{len(jobs)} videos: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
+          + (f", {batch['not_finished']} not finished (interrupted; run the same command again to finish them)"
+             if interrupted else "")
+          + (f"; {frames} frames in {wall_s:.1f} s ({batch['fps']} FPS)" if frames else ""))
+    print(f"wrote {json_path}, {csv_path}")
+    if interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_FAILED if counts["failed"] else 0
+

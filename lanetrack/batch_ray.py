@@ -1,0 +1,116 @@
+"""The Ray batch runner: the same per-video task (`batch.run_task`) as a Ray task, one CPU each.
+
+Tasks write their outputs themselves, so on a cluster the inputs and OUTDIR must be on a
+filesystem every node sees at the same path; only the summaries come back to the driver.
+Progress goes through a small counter actor the tasks add their frames to (fire and forget);
+stopping cancels the running tasks, which Ray does by raising KeyboardInterrupt in them, so
+their videos keep `.partial` outputs like on the local pool.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Generator, Sequence
+from typing import Any
+
+from lanetrack.batch import (
+    PROGRESS_INTERVAL_S,
+    FramesDone,
+    RunnerEvent,
+    VideoDone,
+    VideoJob,
+    failed_summary,
+    one_core,
+    run_task,
+)
+
+STOP_TIMEOUT_S = 30.0  # for cancelled tasks to finish their partial outputs
+LOCAL = "local"  # the address that starts a Ray instance on this machine
+
+
+class RayMissingError(RuntimeError):
+    """--ray without Ray installed."""
+
+
+class FrameCounter:
+    """Frames done by all tasks since the driver last took them (a Ray actor)."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+
+    def add(self, frames: int) -> None:
+        self.frames += frames
+
+    def take(self) -> int:
+        frames, self.frames = self.frames, 0
+        return frames
+
+
+def video_task(job: VideoJob, counter: Any) -> dict[str, Any]:
+    """`run_task` on a Ray worker, reporting its frames to the `counter` actor."""
+    one_core()
+    return run_task(job, lambda frames: counter.add.remote(frames))
+
+
+def import_ray() -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise RayMissingError("--ray needs Ray: pip install 'lanetrack[ray]'") from None
+    return ray
+
+
+def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Generator[RunnerEvent, None, None]:
+    """Run `jobs` as Ray tasks on a local instance (`address` LOCAL, `workers` CPUs) or on the
+    cluster at `address` ('auto', 'ray://HOST:10001'); at most `workers` at a time when given.
+    A Ray already initialized in this process is used as it is (and left running)."""
+    ray = import_ray()
+    started_here = not ray.is_initialized()
+    if started_here:
+        quiet: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
+        if address == LOCAL:
+            ray.init(num_cpus=workers, include_dashboard=False, **quiet)
+        else:
+            ray.init(address=address, **quiet)
+    try:
+        yield from _run(ray, jobs, workers)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _run(ray: Any, jobs: Sequence[VideoJob], workers: int | None) -> Generator[RunnerEvent, None, None]:
+    counter = ray.remote(num_cpus=0)(FrameCounter).remote()
+    task = ray.remote(num_cpus=1)(video_task)
+    todo = list(range(len(jobs)))[::-1]
+    running: dict[Any, int] = {}
+
+    def submit() -> None:
+        while todo and (workers is None or len(running) < workers):
+            index = todo.pop()
+            running[task.remote(jobs[index], counter)] = index
+
+    submit()
+    try:
+        while running:
+            ready, _ = ray.wait(list(running), num_returns=len(running), timeout=PROGRESS_INTERVAL_S)
+            if frames := ray.get(counter.take.remote()):
+                yield FramesDone(frames)
+            for ref in ready:
+                index = running.pop(ref)
+                try:
+                    summary = ray.get(ref)
+                except ray.exceptions.RayError as error:  # the worker or its node died
+                    summary = failed_summary(jobs[index], f"Ray task failed: {_first_line(error)}")
+                yield VideoDone(index, summary)
+            submit()
+    finally:
+        for ref in running:
+            ray.cancel(ref)
+        if running:
+            ray.wait(list(running), num_returns=len(running), timeout=STOP_TIMEOUT_S)
+
+
+def _first_line(error: BaseException) -> str:
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return lines[-1] if lines else type(error).__name__

@@ -1,0 +1,203 @@
+"""`lanetrack batch`: input expansion and layout, the local pool and a real local Ray on small
+generated videos, failures isolated to their rows, resume after SIGTERM."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import imageio_ffmpeg
+import numpy as np
+import pytest
+
+from lanetrack_cli.cli import main
+from lanetrack.batch import BatchInputError, VideoStats, event_kind, expand_inputs
+from lanetrack.config import PROJECT_ROOT, load_config
+from lanetrack.synth import render_clip, scenario
+from lanetrack.telemetry import read_records
+from lanetrack.video import VideoInfo, VideoSink, probe
+
+SIZE = (160, 90)  # the Udacity preset scaled down: the batch machinery, not the tracker, is under test
+GOOD = ("fleet/car1/front.mp4", "fleet/car2/front.mp4", "fleet/car2/rear.mp4")
+
+
+def _render(path: Path, seed: int, duration_s: float = 0.5) -> None:
+    scene = scenario("easy_straight", size=SIZE, duration_s=duration_s, seed=seed)
+    render_clip(scene, load_config(), path, path.with_suffix(".truth.jsonl"))
+    path.with_suffix(".truth.jsonl").unlink()
+
+
+@pytest.fixture(scope="module")
+def videos(tmp_path_factory) -> Path:
+    """Three good clips in nested folders, and the three bad kinds beside them."""
+    root = tmp_path_factory.mktemp("inputs")
+    for seed, name in enumerate(GOOD):
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        _render(root / name, seed)
+    bad = root / "bad"
+    bad.mkdir()
+    (bad / "corrupt.mp4").write_bytes(np.random.default_rng(0).integers(0, 256, 20_000, np.uint8).tobytes())
+    # a valid MP4 with a video stream and no frames in it
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-f", "lavfi", "-i", "color=size=160x90",
+                    "-frames:v", "0", "-c:v", "libx264", str(bad / "zero.mp4")], check=True)
+    with VideoSink(bad / "square.mp4", VideoInfo(96, 96, 25.0, 5)) as sink:  # 1:1, the preset is 16:9
+        for value in range(5):
+            sink.write(np.full((96, 96, 3), 40 * value, np.uint8))
+    return root
+
+
+def _batch(*args: object) -> int:
+    return main(["batch", *map(str, args)])
+
+
+def _rows(outdir: Path) -> dict[str, dict]:
+    return {row["output"]: row for row in json.loads((outdir / "summary.json").read_text())["videos"]}
+
+
+def _without_timings(path: Path) -> list[dict]:
+    return [{k: v for k, v in record.items() if k != "timings_ms"} for record in read_records(path)]
+
+
+def test_inputs_keep_their_relative_paths(videos, tmp_path, monkeypatch):
+    monkeypatch.chdir(videos)
+    (tmp_path / "list.txt").write_text(f"# a comment\n{videos / GOOD[0]}\n\n")
+    listed = expand_inputs([f"@{tmp_path / 'list.txt'}"])
+    assert [(v.path, v.relative) for v in listed] == [(videos / GOOD[0], Path("front.mp4"))]
+
+    folder = expand_inputs(["fleet"])
+    assert [v.relative.as_posix() for v in folder] == ["car1/front.mp4", "car2/front.mp4", "car2/rear.mp4"]
+    globbed = expand_inputs(["fleet/*/front.mp4", "fleet/car2/rear.mp4", "fleet"])  # each video once
+    assert [v.relative.as_posix() for v in globbed] == ["car1/front.mp4", "car2/front.mp4", "rear.mp4"]
+    # the output folder inside an input folder is not searched (a second run would find its MP4s)
+    assert [v.relative.as_posix() for v in expand_inputs(["fleet"], outdir="fleet/car2")] == ["car1/front.mp4"]
+
+    with pytest.raises(BatchInputError, match="would write the same outputs"):
+        expand_inputs(["fleet/car1", "fleet/car2"])  # two front.mp4 at the top of OUTDIR
+    with pytest.raises(BatchInputError, match="input not found: nope.mp4"):
+        expand_inputs(["nope.mp4"])
+    with pytest.raises(BatchInputError, match="no videos match"):
+        expand_inputs(["fleet/*.avi"])
+
+
+def test_stats_fold_the_telemetry():
+    records = [
+        {"source": "sliding_window", "offset_m": -0.2, "lane_width_m": 3.6, "curvature_1pm": 0.001,
+         "events": ["left measurement rejected: far from prediction (d2=31)"]},
+        {"source": "predicted", "offset_m": 0.1, "lane_width_m": 3.8, "curvature_1pm": -0.002,
+         "events": ["right line lost", "right measurement rejected: scattered pixels (residual 9 px)"]},
+        {"source": "none", "offset_m": None, "lane_width_m": None, "curvature_1pm": None,
+         "events": ["lane lost: search restarted"]},
+    ]
+    stats = VideoStats()
+    for record in records:
+        stats.add(record)
+    figures = stats.figures()
+    assert (figures["measured_frames"], figures["predicted_frames"], figures["none_frames"]) == (1, 1, 1)
+    assert figures["offset_abs_mean_m"] == pytest.approx(0.15)
+    assert figures["offset_abs_p95_m"] == pytest.approx(0.195)
+    assert figures["lane_width_median_m"] == pytest.approx(3.7)
+    assert (figures["curvature_min_1pm"], figures["curvature_max_1pm"]) == (-0.002, 0.001)
+    assert figures["events"] == {"measurement rejected": 2, "line lost": 1, "lane lost": 1}
+    assert event_kind("left line recovered") == "line recovered"
+
+
+@pytest.fixture(scope="module")
+def local_batch(videos, tmp_path_factory) -> tuple[Path, int, str]:
+    """The whole input folder through the local pool: OUTDIR, exit status, stderr."""
+    outdir = tmp_path_factory.mktemp("local") / "out"
+    result = subprocess.run([sys.executable, "-m", "lanetrack", "batch", str(videos), "-o", str(outdir),
+                             "--workers", "2"], check=False, cwd=PROJECT_ROOT, capture_output=True, text=True)
+    return outdir, result.returncode, result.stderr
+
+
+def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
+    outdir, status, err = local_batch
+    assert status == 1
+    rows = _rows(outdir)
+    assert {name for name, row in rows.items() if row["status"] == "done"} == set(GOOD)
+    failed = {name: row["error"] for name, row in rows.items() if row["status"] == "failed"}
+    assert set(failed) == {"bad/corrupt.mp4", "bad/zero.mp4", "bad/square.mp4"}
+    assert "aspect ratio" in failed["bad/square.mp4"]
+    assert "cannot read video" in failed["bad/corrupt.mp4"] and "zero.mp4" in failed["bad/zero.mp4"]
+    assert all(reason and "\n" not in reason for reason in failed.values())
+    for name in GOOD:
+        row, stem = rows[name], outdir / Path(name).with_suffix("")
+        assert probe(f"{stem}_lanes.mp4").frame_count == row["frames"] == probe(videos / name).frame_count
+        records = read_records(f"{stem}.jsonl")
+        assert len(records) == row["frames"]
+        assert row["measured_frames"] == sum(r["source"] in ("sliding_window", "look_ahead") for r in records)
+        assert json.loads(Path(f"{stem}.summary.json").read_text())["status"] == "done"
+    for name in failed:  # a failed video has its summary and no other output
+        stem = outdir / Path(name).with_suffix("")
+        assert json.loads(Path(f"{stem}.summary.json").read_text())["status"] == "failed"
+        assert not Path(f"{stem}_lanes.mp4").exists() and not Path(f"{stem}.jsonl").exists()
+    csv_lines = (outdir / "summary.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("input,output,status,error,frames,measured_frames")
+    assert len(csv_lines) == 1 + len(rows)
+    assert "failed  bad/square.mp4: video is 96x96" in err and "done    fleet/car1/front.mp4" in err
+
+    # run again: the done ones are skipped, the failed ones tried again
+    assert _batch(videos, "-o", outdir) == 1
+    statuses = {name: row["status"] for name, row in _rows(outdir).items()}
+    assert statuses == {**dict.fromkeys(GOOD, "skipped"), **dict.fromkeys(failed, "failed")}
+
+
+def test_ray_runs_the_same_task(videos, local_batch, tmp_path):
+    ray = pytest.importorskip("ray")
+    local, on_ray = local_batch[0] / "fleet", tmp_path / "ray"
+    fleet = videos / "fleet"
+    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+    try:
+        assert _batch(fleet, "-o", on_ray, "--no-video", "--ray") == 0
+    finally:
+        ray.shutdown()
+    summary = json.loads((on_ray / "summary.json").read_text())
+    assert summary["batch"]["runner"] == "ray local" and summary["batch"]["done"] == 3
+    for name in ("car1/front", "car2/front", "car2/rear"):
+        assert _without_timings(on_ray / f"{name}.jsonl") == _without_timings(local / f"{name}.jsonl")
+        assert not (on_ray / f"{name}_lanes.mp4").exists()
+
+
+def test_ray_missing_is_one_line(videos, tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` meets when Ray is not installed
+    assert _batch(videos / "fleet", "-o", tmp_path / "out", "--ray") == 1
+    assert capsys.readouterr().err == "lanetrack batch: error: --ray needs Ray: pip install 'lanetrack[ray]'\n"
+    assert not (tmp_path / "out").exists()
+
+
+def test_resume_after_sigterm(tmp_path):
+    inputs, outdir = tmp_path / "in", tmp_path / "out"
+    inputs.mkdir()
+    names = [f"clip{i}" for i in range(3)]
+    for seed, name in enumerate(names):
+        _render(inputs / f"{name}.mp4", seed, duration_s=1.6)
+    command = [sys.executable, "-m", "lanetrack", "batch", str(inputs), "-o", str(outdir), "--workers", "1", "--quiet"]
+    batch = subprocess.Popen(command, cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (outdir / "clip0.summary.json").exists() and batch.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(batch.pid, signal.SIGTERM)
+    out, err = batch.communicate(timeout=60)
+    assert batch.returncode == 130, err
+    first = _rows(outdir)
+    assert "interrupted" in out and first and set(first) < {f"{name}.mp4" for name in names}
+    assert all(row["status"] == "done" for row in first.values())
+    unfinished = [name for name in names if f"{name}.mp4" not in first]
+    for name in unfinished:  # no final outputs; the video it was on left its frames .partial
+        assert not (outdir / f"{name}.summary.json").exists() and not (outdir / f"{name}.jsonl").exists()
+
+    again = subprocess.run(command, check=False, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    rows = _rows(outdir)
+    assert {name: row["status"] for name, row in rows.items()} == {
+        **{f"{name}.mp4": "skipped" for name in names if name not in unfinished},
+        **{f"{name}.mp4": "done" for name in unfinished},
+    }
+    assert not list(outdir.glob("*.partial.*")) and not list(outdir.glob(".*"))
+    for name in names:
+        assert len(read_records(outdir / f"{name}.jsonl")) == probe(inputs / f"{name}.mp4").frame_count == 40
