@@ -305,7 +305,7 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
     """Process one video into its outputs and return its summary (also written as
     `job.summary`, last). A bad video returns a `failed` summary with the reason; a
     KeyboardInterrupt (the batch stopping) propagates, leaving partial outputs `.partial`."""
-    started = time.perf_counter()
+    started, started_at = time.perf_counter(), time.time()
     stats, reporter = VideoStats(), _Reporter(progress)
     summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None}
     try:
@@ -319,7 +319,7 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
     summary.update(
         duration_s=round(stats.frames / fps, 3) if fps else None,
         fps=round(stats.frames / wall_s, 1) if stats.frames and summary["status"] == "done" else None,
-        wall_s=round(wall_s, 3), preset=job.config.name, fingerprint=job.fingerprint,
+        wall_s=round(wall_s, 3), started_at=round(started_at, 3), finished_at=round(time.time(), 3), preset=job.config.name, fingerprint=job.fingerprint,
         outputs={"video": str(job.video) if job.video is not None else None, "telemetry": str(job.telemetry)},
     )
     if summary["status"] == "done":

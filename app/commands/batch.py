@@ -6,7 +6,7 @@ import argparse
 import signal
 import sys
 import time
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -98,6 +98,37 @@ def _line(row: dict[str, Any]) -> str:
             f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS")
 
 
+def _run_jobs(args: argparse.Namespace, jobs: list[VideoJob], workers: int | None,
+              say: Callable[[str], None]) -> tuple[dict[int, dict[str, Any]], bool]:
+    """Run `jobs` on the chosen runner under one progress bar: their summaries by index, and
+    whether the batch was interrupted."""
+    expected = _expected_frames(jobs, args.frames)
+    # longest first: the last videos to finish are short ones, so no core idles long at the end
+    order = sorted(range(len(jobs)), key=lambda i: -expected[i])
+    ordered = [jobs[i] for i in order]
+    events: Generator[RunnerEvent, None, None] = (
+        run_pool(ordered, min(workers or 1, len(jobs))) if args.ray is None else run_ray(ordered, args.ray, workers)
+    )
+    results: dict[int, dict[str, Any]] = {}
+    bar = tqdm(total=sum(expected), unit="frame", desc="batch", disable=args.quiet or None, file=sys.stderr)
+    try:
+        with _terminate_as_interrupt(), bar:
+            for event in events:
+                if isinstance(event, FramesDone):
+                    bar.update(event.count)
+                    continue
+                index, row = order[event.index], event.summary
+                results[index] = row
+                bar.total += (row.get("frames") or 0) - expected[index]  # the container's count is an estimate
+                bar.refresh()
+                say(_line(row))
+    except KeyboardInterrupt:
+        return results, True
+    finally:
+        events.close()  # stops the workers (after an interrupt, the running videos keep .partial outputs)
+    return results, False
+
+
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.ray is not None:
@@ -117,29 +148,10 @@ def run(args: argparse.Namespace) -> int:
         say(f"skipping {len(previous)} of {len(jobs)} videos: complete in {args.output} (--force redoes them)")
     workers = args.workers if args.workers is not None or args.ray not in (None, LOCAL) else usable_cores()
     started_at, started = datetime.now(UTC), time.perf_counter()
-    results: dict[int, dict[str, Any]] = {}
-    interrupted = False
+    results, interrupted = {}, False
     if todo:
-        todo_jobs = [jobs[i] for i in todo]
-        expected = _expected_frames(todo_jobs, args.frames)
-        events: Generator[RunnerEvent, None, None] = (run_pool(todo_jobs, min(workers, len(todo))) if args.ray is None
-                                         else run_ray(todo_jobs, args.ray, workers))
-        bar = tqdm(total=sum(expected), unit="frame", desc="batch", disable=args.quiet or None, file=sys.stderr)
-        try:
-            with _terminate_as_interrupt(), bar:
-                for event in events:
-                    if isinstance(event, FramesDone):
-                        bar.update(event.count)
-                        continue
-                    row = event.summary
-                    results[todo[event.index]] = row
-                    bar.total += (row.get("frames") or 0) - expected[event.index]  # the container's count was an estimate
-                    bar.refresh()
-                    say(_line(row))
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            events.close()  # stops the workers (on an interrupt: the running videos keep .partial outputs)
+        done, interrupted = _run_jobs(args, [jobs[i] for i in todo], workers, say)
+        results = {todo[index]: row for index, row in done.items()}
     wall_s = time.perf_counter() - started
     rows = []
     for index, job in enumerate(jobs):
@@ -150,12 +162,17 @@ def run(args: argparse.Namespace) -> int:
         elif interrupted and (late := finished_summary(job)) is not None:  # it finished while the batch stopped
             rows.append(late)
     counts = {status: sum(row["status"] == status for row in rows) for status in ("done", "failed", "skipped")}
-    frames = sum(row.get("frames") or 0 for index, row in results.items())
+    frames = sum(row.get("frames") or 0 for row in results.values())
+    # from the first video's start to the last one's end: the runner's own start (Ray's, the
+    # workers' imports) and the frame counting are left out
+    spans = [(row["started_at"], row["finished_at"]) for row in results.values() if "started_at" in row]
+    working_s = max(end for _, end in spans) - min(start for start, _ in spans) if spans else None
     batch = {
         "started": started_at.isoformat(timespec="seconds"), "wall_s": round(wall_s, 3),
         "runner": "local" if args.ray is None else f"ray {args.ray}", "workers": workers,
         "videos": len(jobs), **counts, "not_finished": len(jobs) - len(rows), "interrupted": interrupted,
         "frames": frames, "fps": round(frames / wall_s, 1) if frames else None,
+        "processing_fps": round(frames / working_s, 1) if frames and working_s else None,
         "preset": config.name, "video": not args.no_video,
     }
     json_path, csv_path = write_batch_summary(args.output, rows, batch)
