@@ -23,6 +23,7 @@ import io
 import json
 import math
 import os
+import resource
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
@@ -301,11 +302,18 @@ def _one_line(error: BaseException) -> str:
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process (all threads) and of its finished children (the ffmpeg
+    decoder and encoder of the videos done so far)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
     """Process one video into its outputs and return its summary (also written as
     `job.summary`, last). A bad video returns a `failed` summary with the reason; a
     KeyboardInterrupt (the batch stopping) propagates, leaving partial outputs `.partial`."""
-    started, started_at = time.perf_counter(), time.time()
+    started, started_at, cpu_started = time.perf_counter(), time.time(), _cpu_s()
     stats, reporter = VideoStats(), _Reporter(progress)
     summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None}
     try:
@@ -319,7 +327,9 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
     summary.update(
         duration_s=round(stats.frames / fps, 3) if fps else None,
         fps=round(stats.frames / wall_s, 1) if stats.frames and summary["status"] == "done" else None,
-        wall_s=round(wall_s, 3), started_at=round(started_at, 3), finished_at=round(time.time(), 3), preset=job.config.name, fingerprint=job.fingerprint,
+        wall_s=round(wall_s, 3), cpu_s=round(_cpu_s() - cpu_started, 3),
+        started_at=round(started_at, 3), finished_at=round(time.time(), 3),
+        preset=job.config.name, fingerprint=job.fingerprint,
         outputs={"video": str(job.video) if job.video is not None else None, "telemetry": str(job.telemetry)},
     )
     if summary["status"] == "done":
@@ -332,6 +342,23 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
                 path.unlink(missing_ok=True)
     write_text_output(job.summary, json.dumps(summary, indent=1) + "\n", overwrite=True)
     return summary
+
+
+def run_figures(rows: Sequence[dict[str, Any]], wall_s: float) -> dict[str, Any]:
+    """The batch figures of the videos one run processed: frames, FPS over the whole run
+    (`wall_s`) and from the first video's start to the last one's end (leaving out the start of
+    the workers or of Ray), and the CPU seconds (workers and their ffmpeg processes) per hour of
+    video, what a fleet costs."""
+    frames = sum(row.get("frames") or 0 for row in rows)
+    spans = [(row["started_at"], row["finished_at"]) for row in rows if "started_at" in row]
+    working_s = max(end for _, end in spans) - min(start for start, _ in spans) if spans else 0.0
+    done = [row for row in rows if row["status"] == "done"]
+    cpu_s, video_s = sum(row["cpu_s"] for row in done), sum(row["duration_s"] or 0 for row in done)
+    return {
+        "frames": frames, "fps": round(frames / wall_s, 1) if frames and wall_s else None,
+        "processing_fps": round(frames / working_s, 1) if frames and working_s else None,
+        "cpu_s": round(cpu_s, 1), "cpu_s_per_video_hour": round(3600 * cpu_s / video_s) if video_s else None,
+    }
 
 
 def _csv_cell(value: Any) -> Any:

@@ -136,6 +136,9 @@ def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
         stem = outdir / Path(name).with_suffix("")
         assert json.loads(Path(f"{stem}.summary.json").read_text())["status"] == "failed"
         assert not Path(f"{stem}_lanes.mp4").exists() and not Path(f"{stem}.jsonl").exists()
+    batch = json.loads((outdir / "summary.json").read_text())["batch"]
+    assert (batch["done"], batch["failed"], batch["frames"]) == (3, 3, sum(rows[name]["frames"] for name in GOOD))
+    assert batch["cpu_s_per_video_hour"] > 0 and batch["processing_fps"] > 0
     csv_lines = (outdir / "summary.csv").read_text().splitlines()
     assert csv_lines[0].startswith("input,output,status,error,frames,measured_frames")
     assert len(csv_lines) == 1 + len(rows)

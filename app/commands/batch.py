@@ -15,8 +15,6 @@ from typing import Any
 
 from tqdm import tqdm
 
-from .common import add_config_options, config_from_args, positive_int
-from ..errors import UserError
 from lanetrack.batch import (
     BatchInputError,
     FramesDone,
@@ -25,12 +23,16 @@ from lanetrack.batch import (
     expand_inputs,
     finished_summary,
     plan_jobs,
+    run_figures,
     write_batch_summary,
 )
 from lanetrack.batch_pool import run_pool
 from lanetrack.batch_ray import LOCAL, RayMissingError, import_ray, run_ray
 from lanetrack.engine import usable_cores
 from lanetrack.video import VideoError, probe
+
+from ..errors import UserError
+from .common import add_config_options, config_from_args, positive_int
 
 PROBE_THREADS = 8  # ffmpeg probes at once while counting the batch's frames (they wait on I/O)
 EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
@@ -162,24 +164,19 @@ def run(args: argparse.Namespace) -> int:
         elif interrupted and (late := finished_summary(job)) is not None:  # it finished while the batch stopped
             rows.append(late)
     counts = {status: sum(row["status"] == status for row in rows) for status in ("done", "failed", "skipped")}
-    frames = sum(row.get("frames") or 0 for row in results.values())
-    # from the first video's start to the last one's end: the runner's own start (Ray's, the
-    # workers' imports) and the frame counting are left out
-    spans = [(row["started_at"], row["finished_at"]) for row in results.values() if "started_at" in row]
-    working_s = max(end for _, end in spans) - min(start for start, _ in spans) if spans else None
+    figures = run_figures(list(results.values()), wall_s)
     batch = {
         "started": started_at.isoformat(timespec="seconds"), "wall_s": round(wall_s, 3),
         "runner": "local" if args.ray is None else f"ray {args.ray}", "workers": workers,
         "videos": len(jobs), **counts, "not_finished": len(jobs) - len(rows), "interrupted": interrupted,
-        "frames": frames, "fps": round(frames / wall_s, 1) if frames else None,
-        "processing_fps": round(frames / working_s, 1) if frames and working_s else None,
+        **figures,
         "preset": config.name, "video": not args.no_video,
     }
     json_path, csv_path = write_batch_summary(args.output, rows, batch)
     print(f"{len(jobs)} videos: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
           + (f", {batch['not_finished']} not finished (interrupted; run the same command again to finish them)"
              if interrupted else "")
-          + (f"; {frames} frames in {wall_s:.1f} s ({batch['fps']} FPS)" if frames else ""))
+          + (f"; {figures['frames']} frames in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
     print(f"wrote {json_path}, {csv_path}")
     if interrupted:
         return EXIT_INTERRUPTED
