@@ -36,7 +36,7 @@ import numpy as np
 
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine import LaneEngine
-from lanetrack.outputs import partial_path, write_text_output
+from lanetrack.outputs import OutputFile, partial_path, write_error, write_text_output
 from lanetrack.telemetry import TelemetryWriter, frame_record
 from lanetrack.video import VideoSink, read_frames
 
@@ -47,7 +47,7 @@ PROGRESS_INTERVAL_S = 0.25  # how often a task reports the frames it has done
 MEASURED_SOURCES = ("sliding_window", "look_ahead")
 SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
 CSV_COLUMNS = (
-    "input", "output", "status", "error", "frames", "measured_frames", "predicted_frames", "none_frames",
+    "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
     "duration_s", "offset_abs_mean_m", "offset_abs_p95_m", "lane_width_median_m", "curvature_min_1pm",
     "curvature_max_1pm", "events_total", "events", "fps", "preset",
 )
@@ -266,8 +266,9 @@ class _Reporter:
         self.pending, self.last = 0, time.monotonic()
 
 
-def _track(job: VideoJob, stats: VideoStats, reporter: _Reporter) -> float:
-    """Run the tracker over the video into its outputs; returns the video's frame rate."""
+def _track(job: VideoJob, stats: VideoStats, reporter: _Reporter) -> tuple[float, str | None]:
+    """Run the tracker over the video into its outputs; returns the video's frame rate and the
+    decoder's report of lost frames or errors, if any."""
     info, frames = read_frames(job.input, limit=job.frames)
     engine = LaneEngine(job.config, info, threads=1, draw=job.video is not None)
     cfg = job.config.output
@@ -285,19 +286,13 @@ def _track(job: VideoJob, stats: VideoStats, reporter: _Reporter) -> float:
                 sink.write(result.annotated)
             stats.add(record)
             reporter.frame()
-        if stats.frames == 0:
-            raise _VideoFailed("no frames decoded")
-    return info.fps
-
-
-class _VideoFailed(Exception):
-    """A video that ran but cannot count as done."""
+    return info.fps, frames.loss_report()
 
 
 def _one_line(error: BaseException) -> str:
     """The reason of a failure on one line; errors not written for users also get their type."""
     text = " ".join(str(error).split())
-    if isinstance(error, _VideoFailed | OSError | ValueError | RuntimeError) and text:
+    if isinstance(error, OSError | ValueError | RuntimeError) and text:
         return text
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
@@ -315,9 +310,10 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
     KeyboardInterrupt (the batch stopping) propagates, leaving partial outputs `.partial`."""
     started, started_at, cpu_started = time.perf_counter(), time.time(), _cpu_s()
     stats, reporter = VideoStats(), _Reporter(progress)
-    summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None}
+    summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None,
+                               "warning": None}
     try:
-        fps = _track(job, stats, reporter)
+        fps, summary["warning"] = _track(job, stats, reporter)
     except Exception as error:  # noqa: BLE001 - any failure of one video is that video's row, not the batch's
         summary.update(status="failed", error=_one_line(error))
         fps = None
@@ -367,11 +363,22 @@ def _csv_cell(value: Any) -> Any:
     return "" if value is None else value
 
 
-def write_batch_summary(outdir: Path | str, rows: Sequence[dict[str, Any]], batch: dict[str, Any]) -> tuple[Path, Path]:
-    """`summary.json` (the batch figures and every row) and `summary.csv` (one row per video)."""
-    outdir = Path(outdir)
-    json_path, csv_path = outdir / SUMMARY_JSON, outdir / SUMMARY_CSV
-    write_text_output(json_path, json.dumps({"batch": batch, "videos": list(rows)}, indent=1) + "\n", overwrite=True)
+def claim_batch(outdir: Path | str) -> OutputFile:
+    """Claim OUTDIR's `summary.json` for this batch, before any work: a second batch on the same
+    folder is refused (naming the first one's pid) instead of redoing the same videos beside it."""
+    return OutputFile(Path(outdir) / SUMMARY_JSON, overwrite=True)
+
+
+def write_batch_summary(claim: OutputFile, rows: Sequence[dict[str, Any]], batch: dict[str, Any]) -> tuple[Path, Path]:
+    """`summary.json` (the batch figures and every row; into the file `claim_batch` claimed) and
+    `summary.csv` (one row per video) beside it."""
+    json_path, csv_path = claim.path, claim.path.with_name(SUMMARY_CSV)
+    try:
+        claim.tmp.write_text(json.dumps({"batch": batch, "videos": list(rows)}, indent=1) + "\n", encoding="utf-8")
+    except OSError as exc:
+        claim.finish(OSError, 0)
+        raise write_error(json_path, exc) from None
+    claim.finish(None, 1)
     text = io.StringIO()
     writer = csv.DictWriter(text, CSV_COLUMNS, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()

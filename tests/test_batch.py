@@ -14,9 +14,9 @@ from pathlib import Path
 import imageio_ffmpeg
 import numpy as np
 import pytest
-
 from lanetrack_cli.cli import main
-from lanetrack.batch import BatchInputError, VideoStats, event_kind, expand_inputs
+
+from lanetrack.batch import BatchInputError, VideoStats, claim_batch, event_kind, expand_inputs
 from lanetrack.config import PROJECT_ROOT, load_config
 from lanetrack.synth import render_clip, scenario
 from lanetrack.telemetry import read_records
@@ -140,7 +140,7 @@ def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
     assert (batch["done"], batch["failed"], batch["frames"]) == (3, 3, sum(rows[name]["frames"] for name in GOOD))
     assert batch["cpu_s_per_video_hour"] > 0 and batch["processing_fps"] > 0
     csv_lines = (outdir / "summary.csv").read_text().splitlines()
-    assert csv_lines[0].startswith("input,output,status,error,frames,measured_frames")
+    assert csv_lines[0].startswith("input,output,status,error,warning,frames,measured_frames")
     assert len(csv_lines) == 1 + len(rows)
     assert "failed  bad/square.mp4: video is 96x96" in err and "done    fleet/car1/front.mp4" in err
 
@@ -186,9 +186,9 @@ def test_resume_after_sigterm(tmp_path):
         time.sleep(0.02)
     os.kill(batch.pid, signal.SIGTERM)
     out, err = batch.communicate(timeout=60)
-    assert batch.returncode == 130, err
+    assert batch.returncode == 143, err
     first = _rows(outdir)
-    assert "interrupted" in out and first and set(first) < {f"{name}.mp4" for name in names}
+    assert "stopped by SIGTERM" in out and first and set(first) < {f"{name}.mp4" for name in names}
     assert all(row["status"] == "done" for row in first.values())
     unfinished = [name for name in names if f"{name}.mp4" not in first]
     for name in unfinished:  # no final outputs; the video it was on left its frames .partial
@@ -204,3 +204,14 @@ def test_resume_after_sigterm(tmp_path):
     assert not list(outdir.glob("*.partial.*")) and not list(outdir.glob(".*"))
     for name in names:
         assert len(read_records(outdir / f"{name}.jsonl")) == probe(inputs / f"{name}.mp4").frame_count == 40
+
+
+def test_a_second_batch_on_the_same_folder_is_refused(videos, tmp_path, capsys):
+    outdir = tmp_path / "out"
+    claim = claim_batch(outdir)  # a batch already running on it
+    try:
+        assert _batch(videos / "fleet", "-o", outdir) == 1
+    finally:
+        claim.release()
+    assert f"another run (pid {os.getpid()}) is writing {outdir / 'summary.json'}" in capsys.readouterr().err
+    assert not list(outdir.glob("**/*.jsonl"))

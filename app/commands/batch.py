@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
-from collections.abc import Callable, Generator, Iterator
+from collections.abc import Callable, Generator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -20,6 +18,7 @@ from lanetrack.batch import (
     FramesDone,
     RunnerEvent,
     VideoJob,
+    claim_batch,
     expand_inputs,
     finished_summary,
     plan_jobs,
@@ -29,13 +28,14 @@ from lanetrack.batch import (
 from lanetrack.batch_pool import run_pool
 from lanetrack.batch_ray import LOCAL, RayMissingError, import_ray, run_ray
 from lanetrack.engine import usable_cores
+from lanetrack.signals import describe, exit_status
 from lanetrack.video import VideoError, probe
 
 from ..errors import UserError
 from .common import add_config_options, config_from_args, positive_int
 
 PROBE_THREADS = 8  # ffmpeg probes at once while counting the batch's frames (they wait on I/O)
-EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
+EXIT_FAILED = 1  # a video failed
 
 
 def add_parser(subparsers) -> None:
@@ -65,20 +65,6 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(run=run)
 
 
-@contextmanager
-def _terminate_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops the batch like Ctrl+C: finished videos kept, the summary written."""
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def _expected_frames(jobs: list[VideoJob], limit: int | None) -> list[int]:
     """Each video's frame count from its container (0 when it cannot be read: its task says why)."""
 
@@ -96,14 +82,15 @@ def _expected_frames(jobs: list[VideoJob], limit: int | None) -> list[int]:
 def _line(row: dict[str, Any]) -> str:
     if row["status"] == "failed":
         return f"failed  {row['output']}: {row['error']}"
+    warning = f"; warning: {row['warning']}" if row.get("warning") else ""
     return (f"done    {row['output']}: {row['frames']} frames ({row['measured_frames']} measured,"
-            f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS")
+            f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS{warning}")
 
 
 def _run_jobs(args: argparse.Namespace, jobs: list[VideoJob], workers: int | None,
-              say: Callable[[str], None]) -> tuple[dict[int, dict[str, Any]], bool]:
+              say: Callable[[str], None]) -> tuple[dict[int, dict[str, Any]], KeyboardInterrupt | None]:
     """Run `jobs` on the chosen runner under one progress bar: their summaries by index, and
-    whether the batch was interrupted."""
+    the stop signal that interrupted the batch, if one did."""
     expected = _expected_frames(jobs, args.frames)
     # longest first: the last videos to finish are short ones, so no core idles long at the end
     order = sorted(range(len(jobs)), key=lambda i: -expected[i])
@@ -114,7 +101,7 @@ def _run_jobs(args: argparse.Namespace, jobs: list[VideoJob], workers: int | Non
     results: dict[int, dict[str, Any]] = {}
     bar = tqdm(total=sum(expected), unit="frame", desc="batch", disable=args.quiet or None, file=sys.stderr)
     try:
-        with _terminate_as_interrupt(), bar:
+        with bar:
             for event in events:
                 if isinstance(event, FramesDone):
                     bar.update(event.count)
@@ -124,11 +111,11 @@ def _run_jobs(args: argparse.Namespace, jobs: list[VideoJob], workers: int | Non
                 bar.total += (row.get("frames") or 0) - expected[index]  # the container's count is an estimate
                 bar.refresh()
                 say(_line(row))
-    except KeyboardInterrupt:
-        return results, True
+    except KeyboardInterrupt as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.signals)
+        return results, stop
     finally:
         events.close()  # stops the workers (after an interrupt, the running videos keep .partial outputs)
-    return results, False
+    return results, None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -143,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
     except BatchInputError as error:
         raise UserError(str(error)) from None
     jobs = plan_jobs(videos, args.output, config, video=not args.no_video, frames=args.frames)
+    claim = claim_batch(args.output)
     previous = {} if args.force else {i: s for i, job in enumerate(jobs) if (s := finished_summary(job))}
     todo = [i for i in range(len(jobs)) if i not in previous]
     say = (lambda text: None) if args.quiet else (lambda text: tqdm.write(text, file=sys.stderr))
@@ -150,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
         say(f"skipping {len(previous)} of {len(jobs)} videos: complete in {args.output} (--force redoes them)")
     workers = args.workers if args.workers is not None or args.ray not in (None, LOCAL) else usable_cores()
     started_at, started = datetime.now(UTC), time.perf_counter()
-    results, interrupted = {}, False
+    results: dict[int, dict[str, Any]] = {}
+    interrupted = None
     if todo:
         done, interrupted = _run_jobs(args, [jobs[i] for i in todo], workers, say)
         results = {todo[index]: row for index, row in done.items()}
@@ -168,17 +157,17 @@ def run(args: argparse.Namespace) -> int:
     batch = {
         "started": started_at.isoformat(timespec="seconds"), "wall_s": round(wall_s, 3),
         "runner": "local" if args.ray is None else f"ray {args.ray}", "workers": workers,
-        "videos": len(jobs), **counts, "not_finished": len(jobs) - len(rows), "interrupted": interrupted,
+        "videos": len(jobs), **counts, "not_finished": len(jobs) - len(rows), "interrupted": interrupted is not None,
         **figures,
         "preset": config.name, "video": not args.no_video,
     }
-    json_path, csv_path = write_batch_summary(args.output, rows, batch)
+    json_path, csv_path = write_batch_summary(claim, rows, batch)
     print(f"{len(jobs)} videos: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
-          + (f", {batch['not_finished']} not finished (interrupted; run the same command again to finish them)"
-             if interrupted else "")
+          + (f", {batch['not_finished']} not finished ({describe(interrupted)}: the same command finishes them)"
+             if interrupted is not None else "")
           + (f"; {figures['frames']} frames in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
     print(f"wrote {json_path}, {csv_path}")
-    if interrupted:
-        return EXIT_INTERRUPTED
+    if interrupted is not None:
+        return exit_status(interrupted)
     return EXIT_FAILED if counts["failed"] else 0
 
