@@ -27,7 +27,6 @@ import resource
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,16 +34,18 @@ from typing import Any
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine import LaneEngine
+from lanetrack.loop import RunSummary, run
 from lanetrack.outputs import OutputFile, partial_path, write_error, write_text_output
-from lanetrack.telemetry import TelemetryWriter, frame_record
-from lanetrack.video import VideoSink, read_frames
+from lanetrack.overlay import LaneAnnotator
+from lanetrack.pipeline import FrameResult, Pipeline
+from lanetrack.sinks import AnnotatedVideoSink, Sink, TelemetrySink
+from lanetrack.sources import video_frames
+from lanetrack.telemetry import FrameRecord
 
 VIDEO_SUFFIXES = frozenset({
     ".mp4", ".m4v", ".mov", ".mkv", ".avi", ".webm", ".mpg", ".mpeg", ".ts", ".mts", ".m2ts", ".wmv", ".flv",
 })
 PROGRESS_INTERVAL_S = 0.25  # how often a task reports the frames it has done
-MEASURED_SOURCES = ("sliding_window", "look_ahead")
 SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
 CSV_COLUMNS = (
     "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
@@ -212,33 +213,35 @@ def _rounded(value: float | None, decimals: int) -> float | None:
     return None if value is None or not math.isfinite(value) else round(float(value), decimals)
 
 
-class VideoStats:
-    """Folds one video's telemetry records into its summary figures."""
+class VideoStats(Sink):
+    """A sink that folds one video's telemetry into its summary figures (the counts of frames
+    by the source of their estimate come with the run's `RunSummary`)."""
 
     def __init__(self) -> None:
-        self.frames = 0
-        self.sources: Counter[str] = Counter()
         self.events: Counter[str] = Counter()
         self._offsets: list[float] = []
         self._widths: list[float] = []
         self._curvatures: list[float] = []
 
-    def add(self, record: dict[str, Any]) -> None:
-        self.frames += 1
-        self.sources[record["source"]] += 1
-        self.events.update(event_kind(event) for event in record["events"])
-        for values, key in ((self._offsets, "offset_m"), (self._widths, "lane_width_m"),
-                            (self._curvatures, "curvature_1pm")):
-            if record[key] is not None:
-                values.append(record[key])
+    def open(self) -> None:
+        pass
+
+    def write(self, result: FrameResult) -> None:
+        self.add(result.record)
+
+    def close(self, failure: type[BaseException] | None = None) -> None:
+        pass
+
+    def add(self, record: FrameRecord) -> None:
+        self.events.update(event_kind(event) for event in record.events)
+        for values, value in ((self._offsets, record.offset_m), (self._widths, record.lane_width_m),
+                              (self._curvatures, record.curvature_1pm)):
+            if value is not None:
+                values.append(value)
 
     def figures(self) -> dict[str, Any]:
         offsets = np.abs(self._offsets) if self._offsets else None
         return {
-            "frames": self.frames,
-            "measured_frames": sum(self.sources[source] for source in MEASURED_SOURCES),
-            "predicted_frames": self.sources["predicted"],
-            "none_frames": self.sources["none"],
             "offset_abs_mean_m": _rounded(float(offsets.mean()), 4) if offsets is not None else None,
             "offset_abs_p95_m": _rounded(float(np.percentile(offsets, 95)), 4) if offsets is not None else None,
             "lane_width_median_m": _rounded(float(np.median(self._widths)), 4) if self._widths else None,
@@ -249,16 +252,23 @@ class VideoStats:
         }
 
 
-class _Reporter:
-    """Hands `progress` the frames done at most every PROGRESS_INTERVAL_S (and the rest at the end)."""
+class ProgressSink(Sink):
+    """A sink that hands `progress` the frames done, at most every PROGRESS_INTERVAL_S; `flush`
+    hands it the rest (after the run, so an interrupt it raises never lands in a sink's close)."""
 
     def __init__(self, progress: Progress | None) -> None:
         self.progress, self.pending, self.last = progress, 0, time.monotonic()
 
-    def frame(self) -> None:
+    def open(self) -> None:
+        pass
+
+    def write(self, result: FrameResult) -> None:
         self.pending += 1
         if self.progress is not None and time.monotonic() - self.last >= PROGRESS_INTERVAL_S:
             self.flush()
+
+    def close(self, failure: type[BaseException] | None = None) -> None:
+        pass
 
     def flush(self) -> None:
         if self.progress is not None and self.pending:
@@ -266,27 +276,20 @@ class _Reporter:
         self.pending, self.last = 0, time.monotonic()
 
 
-def _track(job: VideoJob, stats: VideoStats, reporter: _Reporter) -> tuple[float, str | None]:
-    """Run the tracker over the video into its outputs; returns the video's frame rate and the
-    decoder's report of lost frames or errors, if any."""
-    info, frames = read_frames(job.input, limit=job.frames)
-    engine = LaneEngine(job.config, info, threads=1, draw=job.video is not None)
-    cfg = job.config.output
-    with ExitStack() as stack:
-        stack.callback(frames.close)
-        telemetry = stack.enter_context(TelemetryWriter(job.telemetry, overwrite=True))
-        sink = None
-        if job.video is not None:
-            sink = stack.enter_context(VideoSink(job.video, info, codec=cfg.codec, preset=cfg.preset,
-                                                 crf=cfg.crf, overwrite=True))
-        for result in engine.run(frames):
-            record = frame_record(result)
-            telemetry.write(record)
-            if sink is not None:
-                sink.write(result.annotated)
-            stats.add(record)
-            reporter.frame()
-    return info.fps, frames.loss_report()
+def _track(job: VideoJob, sinks: list[Sink]) -> tuple[RunSummary, float, str | None]:
+    """The library's run loop over the video, one frame at a time, into its outputs and `sinks`:
+    the run's summary, the video's frame rate, and the decoder's report of lost frames or errors."""
+    info, source = video_frames(job.input, limit=job.frames)
+    pipeline = Pipeline(job.config, info)
+    outputs: list[Sink] = [TelemetrySink(job.telemetry, overwrite=True)]
+    annotator = None
+    if job.video is not None:
+        cfg = job.config.output
+        outputs.append(AnnotatedVideoSink(job.video, info, codec=cfg.codec, preset=cfg.preset, crf=cfg.crf,
+                                          overwrite=True))
+        annotator = LaneAnnotator(job.config, pipeline.birdseye)
+    summary = run(source, pipeline, [*outputs, *sinks], annotator=annotator)
+    return summary, info.fps, source.loss_report()
 
 
 def _one_line(error: BaseException) -> str:
@@ -309,20 +312,24 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
     `job.summary`, last). A bad video returns a `failed` summary with the reason; a
     KeyboardInterrupt (the batch stopping) propagates, leaving partial outputs `.partial`."""
     started, started_at, cpu_started = time.perf_counter(), time.time(), _cpu_s()
-    stats, reporter = VideoStats(), _Reporter(progress)
+    stats, reporter = VideoStats(), ProgressSink(progress)
     summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None,
-                               "warning": None}
+                               "warning": None, "frames": None, "measured_frames": None,
+                               "predicted_frames": None, "none_frames": None}
     try:
-        fps, summary["warning"] = _track(job, stats, reporter)
+        ran, video_fps, summary["warning"] = _track(job, [stats, reporter])
     except Exception as error:  # noqa: BLE001 - any failure of one video is that video's row, not the batch's
         summary.update(status="failed", error=_one_line(error))
-        fps = None
+        ran = None
     reporter.flush()
     wall_s = time.perf_counter() - started
+    if ran is not None:
+        summary.update(frames=ran.frames, measured_frames=ran.measured, predicted_frames=ran.predicted,
+                       none_frames=ran.none)
     summary.update(stats.figures())
     summary.update(
-        duration_s=round(stats.frames / fps, 3) if fps else None,
-        fps=round(stats.frames / wall_s, 1) if stats.frames and summary["status"] == "done" else None,
+        duration_s=round(ran.frames / video_fps, 3) if ran is not None else None,
+        fps=round(ran.fps, 1) if ran is not None else None,
         wall_s=round(wall_s, 3), cpu_s=round(_cpu_s() - cpu_started, 3),
         started_at=round(started_at, 3), finished_at=round(time.time(), 3),
         preset=job.config.name, fingerprint=job.fingerprint,

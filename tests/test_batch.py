@@ -19,7 +19,7 @@ from lanetrack_cli.cli import main
 from lanetrack.batch import BatchInputError, VideoStats, claim_batch, event_kind, expand_inputs
 from lanetrack.config import PROJECT_ROOT, load_config
 from lanetrack.synth import render_clip, scenario
-from lanetrack.telemetry import read_records
+from lanetrack.telemetry import FrameRecord, read_records
 from lanetrack.video import VideoInfo, VideoSink, probe
 
 SIZE = (160, 90)  # the Udacity preset scaled down: the batch machinery, not the tracker, is under test
@@ -84,25 +84,26 @@ def test_inputs_keep_their_relative_paths(videos, tmp_path, monkeypatch):
         expand_inputs(["fleet/*.avi"])
 
 
+def _record(offset_m: float | None, lane_width_m: float | None, curvature_1pm: float | None,
+            events: tuple[str, ...]) -> FrameRecord:
+    return FrameRecord(frame=0, time_s=0.0, detected=offset_m is not None, source="look_ahead",
+                       curvature_1pm=curvature_1pm, radius_m=None, left_radius_m=None, right_radius_m=None,
+                       offset_m=offset_m, lane_width_m=lane_width_m, left_base_m=None, right_base_m=None,
+                       confidence=0.0, events=events, timings_ms={}, rows=(), left_x=(), right_x=())
+
+
 def test_stats_fold_the_telemetry():
-    records = [
-        {"source": "sliding_window", "offset_m": -0.2, "lane_width_m": 3.6, "curvature_1pm": 0.001,
-         "events": ["left measurement rejected: far from prediction (d2=31)"]},
-        {"source": "predicted", "offset_m": 0.1, "lane_width_m": 3.8, "curvature_1pm": -0.002,
-         "events": ["right line lost", "right measurement rejected: scattered pixels (residual 9 px)"]},
-        {"source": "none", "offset_m": None, "lane_width_m": None, "curvature_1pm": None,
-         "events": ["lane lost: search restarted"]},
-    ]
     stats = VideoStats()
-    for record in records:
-        stats.add(record)
+    stats.add(_record(-0.2, 3.6, 0.001, ("left measurement rejected: far from prediction (d2=31)",)))
+    stats.add(_record(0.1, 3.8, -0.002, ("right line lost", "right measurement rejected: scattered pixels (residual 9 px)")))
+    stats.add(_record(None, None, None, ("lane lost: search restarted",)))
     figures = stats.figures()
-    assert (figures["measured_frames"], figures["predicted_frames"], figures["none_frames"]) == (1, 1, 1)
     assert figures["offset_abs_mean_m"] == pytest.approx(0.15)
     assert figures["offset_abs_p95_m"] == pytest.approx(0.195)
     assert figures["lane_width_median_m"] == pytest.approx(3.7)
     assert (figures["curvature_min_1pm"], figures["curvature_max_1pm"]) == (-0.002, 0.001)
     assert figures["events"] == {"measurement rejected": 2, "line lost": 1, "lane lost": 1}
+    assert figures["events_total"] == 4
     assert event_kind("left line recovered") == "line recovered"
 
 

@@ -27,7 +27,7 @@ from lanetrack.batch import (
 )
 from lanetrack.batch_pool import run_pool
 from lanetrack.batch_ray import LOCAL, RayMissingError, import_ray, run_ray
-from lanetrack.engine import usable_cores
+from lanetrack.runner import usable_cores
 from lanetrack.signals import describe, exit_status
 from lanetrack.video import VideoError, probe
 
