@@ -292,7 +292,7 @@ def _track(job: VideoJob, sinks: list[Sink]) -> tuple[RunSummary, float, str | N
     return summary, info.fps, source.loss_report()
 
 
-def _one_line(error: BaseException) -> str:
+def one_line(error: BaseException) -> str:
     """The reason of a failure on one line; errors not written for users also get their type."""
     text = " ".join(str(error).split())
     if isinstance(error, OSError | ValueError | RuntimeError) and text:
@@ -316,10 +316,12 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
     summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None,
                                "warning": None, "frames": None, "measured_frames": None,
                                "predicted_frames": None, "none_frames": None}
+    fingerprint = None
     try:
+        fingerprint = job.fingerprint  # of the file as it is read (it may change while the batch runs)
         ran, video_fps, summary["warning"] = _track(job, [stats, reporter])
     except Exception as error:  # noqa: BLE001 - any failure of one video is that video's row, not the batch's
-        summary.update(status="failed", error=_one_line(error))
+        summary.update(status="failed", error=one_line(error))
         ran = None
     reporter.flush()
     wall_s = time.perf_counter() - started
@@ -332,7 +334,7 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
         fps=round(ran.fps, 1) if ran is not None else None,
         wall_s=round(wall_s, 3), cpu_s=round(_cpu_s() - cpu_started, 3),
         started_at=round(started_at, 3), finished_at=round(time.time(), 3),
-        preset=job.config.name, fingerprint=job.fingerprint,
+        preset=job.config.name, fingerprint=fingerprint,
         outputs={"video": str(job.video) if job.video is not None else None, "telemetry": str(job.telemetry)},
     )
     if summary["status"] == "done":

@@ -19,7 +19,16 @@ from collections.abc import Generator, Sequence
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
-from lanetrack.batch import FramesDone, RunnerEvent, VideoDone, VideoJob, failed_summary, one_core, run_task
+from lanetrack.batch import (
+    FramesDone,
+    RunnerEvent,
+    VideoDone,
+    VideoJob,
+    failed_summary,
+    one_core,
+    one_line,
+    run_task,
+)
 
 STOP_TIMEOUT_S = 30.0  # for a stopping worker to finish its partial outputs (x264 flushes its queue)
 
@@ -50,6 +59,8 @@ def _worker(conn: Connection) -> None:
             summary = run_task(job, progress)
         except KeyboardInterrupt:
             return
+        except Exception as error:  # noqa: BLE001 - its summary could not be written (a full disk, say)
+            summary = failed_summary(job, one_line(error))
         try:
             conn.send(("done", index, summary))
         except OSError:
