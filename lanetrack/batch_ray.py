@@ -10,6 +10,7 @@ their videos keep `.partial` outputs like on the local pool.
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Generator, Sequence
 from typing import Any
 
@@ -28,8 +29,8 @@ STOP_TIMEOUT_S = 30.0  # for cancelled tasks to finish their partial outputs
 LOCAL = "local"  # the address that starts a Ray instance on this machine
 
 
-class RayMissingError(RuntimeError):
-    """--ray without Ray installed."""
+class RaySetupError(RuntimeError):
+    """Ray cannot be used as asked: not installed, not an address, nothing answering there."""
 
 
 class FrameCounter:
@@ -56,8 +57,17 @@ def import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise RayMissingError("--ray needs Ray: pip install 'lanetrack[ray]'") from None
+        raise RaySetupError("--ray needs Ray: pip install 'lanetrack[ray]'") from None
     return ray
+
+
+def check_address(address: str) -> None:
+    """Refuse what cannot be a Ray address (most likely an input taken for one: `--ray` takes
+    the word after it when that is not an option)."""
+    if address in (LOCAL, "auto") or address.startswith("ray://") or re.fullmatch(r"[\w.-]+:\d+", address):
+        return
+    raise RaySetupError(f"--ray {address}: not a Ray address (give auto, ray://HOST:10001 or HOST:PORT;"
+                        " with no address, put --ray after the inputs)")
 
 
 def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Generator[RunnerEvent, None, None]:
@@ -68,10 +78,14 @@ def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Gene
     started_here = not ray.is_initialized()
     if started_here:
         quiet: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
-        if address == LOCAL:
-            ray.init(num_cpus=workers, include_dashboard=False, **quiet)
-        else:
-            ray.init(address=address, **quiet)
+        try:
+            if address == LOCAL:
+                ray.init(num_cpus=workers, include_dashboard=False, **quiet)
+            else:
+                ray.init(address=address, **quiet)
+        except Exception as error:  # noqa: BLE001 - Ray's errors for a missing cluster vary by version
+            raise RaySetupError(f"cannot {'start' if address == LOCAL else 'reach'} Ray at {address}:"
+                                f" {_first_line(error)}") from None
     try:
         yield from _run(ray, jobs, workers)
     finally:

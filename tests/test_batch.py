@@ -17,10 +17,11 @@ import pytest
 from lanetrack_cli.cli import main
 
 from lanetrack.batch import BatchInputError, VideoStats, claim_batch, event_kind, expand_inputs
-from lanetrack.config import PROJECT_ROOT, load_config
+from lanetrack.config import load_config
 from lanetrack.synth import render_clip, scenario
 from lanetrack.telemetry import FrameRecord, read_records
 from lanetrack.video import VideoInfo, VideoSink, probe
+from tests.conftest import PROJECT_ROOT
 
 SIZE = (160, 90)  # the Udacity preset scaled down: the batch machinery, not the tracker, is under test
 GOOD = ("fleet/car1/front.mp4", "fleet/car2/front.mp4", "fleet/car2/rear.mp4")
@@ -60,7 +61,8 @@ def _rows(outdir: Path) -> dict[str, dict]:
 
 
 def _without_timings(path: Path) -> list[dict]:
-    return [{k: v for k, v in record.items() if k != "timings_ms"} for record in read_records(path)]
+    """A telemetry file without what the clock measures (stage times, latency)."""
+    return [{k: v for k, v in record.items() if k not in ("timings_ms", "latency_ms")} for record in read_records(path)]
 
 
 def test_inputs_keep_their_relative_paths(videos, tmp_path, monkeypatch):
@@ -89,7 +91,7 @@ def _record(offset_m: float | None, lane_width_m: float | None, curvature_1pm: f
     return FrameRecord(frame=0, time_s=0.0, detected=offset_m is not None, source="look_ahead",
                        curvature_1pm=curvature_1pm, radius_m=None, left_radius_m=None, right_radius_m=None,
                        offset_m=offset_m, lane_width_m=lane_width_m, left_base_m=None, right_base_m=None,
-                       confidence=0.0, events=events, timings_ms={}, rows=(), left_x=(), right_x=())
+                       confidence=0.0, events=events, timings_ms={}, latency_ms=None, rows=(), left_x=(), right_x=())
 
 
 def test_stats_fold_the_telemetry():
@@ -172,6 +174,11 @@ def test_ray_missing_is_one_line(videos, tmp_path, monkeypatch, capsys):
     assert _batch(videos / "fleet", "-o", tmp_path / "out", "--ray") == 1
     assert capsys.readouterr().err == "lanetrack batch: error: --ray needs Ray: pip install 'lanetrack[ray]'\n"
     assert not (tmp_path / "out").exists()
+
+
+def test_an_input_taken_for_a_ray_address_is_one_line(videos, tmp_path, capsys):
+    assert _batch("--ray", videos / "fleet", videos / "bad", "-o", tmp_path / "out") == 1
+    assert capsys.readouterr().err.startswith(f"lanetrack batch: error: --ray {videos / 'fleet'}: not a Ray address")
 
 
 def test_resume_after_sigterm(tmp_path):

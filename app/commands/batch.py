@@ -26,7 +26,7 @@ from lanetrack.batch import (
     write_batch_summary,
 )
 from lanetrack.batch_pool import run_pool
-from lanetrack.batch_ray import LOCAL, RayMissingError, import_ray, run_ray
+from lanetrack.batch_ray import LOCAL, RaySetupError, check_address, import_ray, run_ray
 from lanetrack.runner import usable_cores
 from lanetrack.signals import describe, exit_status
 from lanetrack.video import VideoError, probe
@@ -123,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
     if args.ray is not None:
         try:
             import_ray()
-        except RayMissingError as error:
+            check_address(args.ray)
+        except RaySetupError as error:
             raise UserError(str(error)) from None
     try:
         videos = expand_inputs(args.inputs, args.output)
@@ -141,7 +142,11 @@ def run(args: argparse.Namespace) -> int:
     results: dict[int, dict[str, Any]] = {}
     interrupted = None
     if todo:
-        done, interrupted = _run_jobs(args, [jobs[i] for i in todo], workers, say)
+        try:
+            done, interrupted = _run_jobs(args, [jobs[i] for i in todo], workers, say)
+        except RaySetupError as error:
+            claim.release()
+            raise UserError(str(error)) from None
         results = {todo[index]: row for index, row in done.items()}
     wall_s = time.perf_counter() - started
     rows = []
