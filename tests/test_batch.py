@@ -19,7 +19,7 @@ from lanetrack_cli.cli import main
 from lanetrack.batch import BatchInputError, VideoStats, claim_batch, event_kind, expand_inputs
 from lanetrack.config import load_config
 from lanetrack.synth import render_clip, scenario
-from lanetrack.telemetry import FrameRecord, read_records
+from lanetrack.telemetry import RECORD_FIELDS, FrameRecord, read_records
 from lanetrack.video import VideoInfo, VideoSink, probe
 from tests.conftest import PROJECT_ROOT
 
@@ -88,10 +88,9 @@ def test_inputs_keep_their_relative_paths(videos, tmp_path, monkeypatch):
 
 def _record(offset_m: float | None, lane_width_m: float | None, curvature_1pm: float | None,
             events: tuple[str, ...]) -> FrameRecord:
-    return FrameRecord(frame=0, time_s=0.0, detected=offset_m is not None, source="look_ahead",
-                       curvature_1pm=curvature_1pm, radius_m=None, left_radius_m=None, right_radius_m=None,
-                       offset_m=offset_m, lane_width_m=lane_width_m, left_base_m=None, right_base_m=None,
-                       confidence=0.0, events=events, timings_ms={}, latency_ms=None, rows=(), left_x=(), right_x=())
+    """A record with these values and None in the fields the figures do not read."""
+    return FrameRecord(**{**dict.fromkeys(RECORD_FIELDS), "offset_m": offset_m, "lane_width_m": lane_width_m,
+                          "curvature_1pm": curvature_1pm, "events": events})
 
 
 def test_stats_fold_the_telemetry():
