@@ -40,7 +40,7 @@ from lanetrack.workers import SharedFrames, proc_memory_mb
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
 DEFAULT_REPEAT = 5
-JPEG_REFERENCE_QUALITY = 80  # the issue's own reference: a full-size quality-80 JPEG (2.1 ms then)
+JPEG_REFERENCE_QUALITY = 80  # the machine's speed: the time of one full-size quality-80 JPEG
 JPEG_REFERENCE_ROUNDS, JPEG_REFERENCE_ENCODES = 5, 10
 END_TO_END_ROUNDS = 3  # decode / copy / process interleaved, so drift hits all three alike
 TAIL_PERCENTILE = 95

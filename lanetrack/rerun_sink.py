@@ -69,8 +69,7 @@ WARN_WORDS = ("lost", "restarted", "departure warning")
 SIDES = ("left", "right")
 CLEAR = rr.Clear(recursive=False)  # gaps a series (built once: it is logged on every frame without a lane)
 # Per-frame components built here straight as Arrow, constant ones once: EncodedImage's own conversion
-# copies the bytes twice (an image's log call cost 0.18 ms instead of 0.06), LineStrips2D converts
-# each strip on its own.
+# copies the bytes twice, LineStrips2D converts each strip on its own.
 BLOB_TYPE = rr.components.BlobBatch(b"").as_arrow_array().type
 BLOB = rr.EncodedImage.descriptor_blob()
 STRIPS_TYPE = rr.components.LineStrip2DBatch([]).as_arrow_array().type
