@@ -4,18 +4,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from lanetrack.birdseye import build_birdseye
 from lanetrack.camera import CameraModel
 from lanetrack.config import CONFIG_DIR, load_config
+from lanetrack.synth import SAMPLE_SCENARIO, renderer_for, scenario
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DATA_DIR = PROJECT_ROOT.parent / "shared" / "data"
 UDACITY = DATA_DIR / "udacity"
 P1 = DATA_DIR / "p1"
 UDACITY_CLIP = UDACITY / "clips" / "project_video_first7s.mp4"
+GENERATED_FRAMES = (0, 12, 24)  # of the embedded sample's scene: a curve, shadows, concrete
 
 
 def require(path: Path) -> Path:
@@ -47,6 +50,22 @@ def udacity_images() -> list[Path]:
 @pytest.fixture(scope="session")
 def udacity_clip() -> Path:
     return require(UDACITY_CLIP)
+
+
+@pytest.fixture(scope="session")
+def generated_images(udacity_config) -> list[np.ndarray]:
+    """1280x720 road frames rendered by lanetrack.synth through the calibrated Udacity camera (its
+    lens included), so the checks made on the real test images run without ../shared/data too."""
+    renderer = renderer_for(scenario(SAMPLE_SCENARIO, duration_s=1.0), udacity_config)
+    return [renderer.frame(index).image for index in GENERATED_FRAMES]
+
+
+@pytest.fixture(params=["generated", "real"])
+def road_images(request) -> list[np.ndarray]:
+    """Input frames of a road: generated (always) and the real Udacity test images (when present)."""
+    if request.param == "generated":
+        return request.getfixturevalue("generated_images")
+    return [cv2.imread(str(path)) for path in request.getfixturevalue("udacity_images")]
 
 
 def draw_lane_mask(shape: tuple[int, int], scale: float, fits: list[np.ndarray], width_px: float = 14,

@@ -21,6 +21,7 @@ from lanetrack.config import CONFIG_DIR, LanetrackConfig, PerspectiveConfig, loa
 from lanetrack.loop import track
 from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.sources import frames_in_memory
+from lanetrack.synth import SAMPLE_SCENARIO, renderer_for, scenario
 from lanetrack.telemetry import write_records
 from lanetrack.video import VideoInfo
 
@@ -42,6 +43,7 @@ DRIFT_PX = 20  # peak sideways drift of the whole lane
 CYCLE_FRAMES = 600  # frames of one bend-and-drift cycle: real roads change curvature slowly
 NOISE_LEVEL = 8  # +- grey levels of per-pixel noise
 SYNTHETIC_YM_PER_PX = 30 / 720  # an ideal camera cannot derive it; the classic Udacity figure
+SYNTH_SIZE, SYNTH_DURATION_S = (640, 360), 2.0  # lanetrack.synth's clip: the preset's work resolution
 
 
 # Built-in defaults with no calibration: the ideal-camera path.
@@ -97,6 +99,17 @@ def udacity_records() -> list[dict[str, Any]]:
     return boundary_records(track(UDACITY_CLIP, load_config(CONFIG_DIR / "udacity.toml")))
 
 
+def synth_records() -> list[dict[str, Any]]:
+    """The calibrated path on generated frames: the Udacity preset on lanetrack.synth's sample
+    scene (lens included), rendered in memory."""
+    config = load_config("udacity")
+    scene = scenario(SAMPLE_SCENARIO, size=SYNTH_SIZE, duration_s=SYNTH_DURATION_S)
+    renderer = renderer_for(scene, config)
+    images = [renderer.frame(index).image for index in range(scene.frame_count)]
+    info = VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count)
+    return boundary_records(Pipeline(config, info).results(frames_in_memory(images, scene.fps)))
+
+
 def synthetic_records() -> list[dict[str, Any]]:
     """The uncalibrated (ideal camera) path: built-in defaults on the synthetic clip."""
     info, frames = synthetic_frames()
@@ -107,6 +120,7 @@ def synthetic_records() -> list[dict[str, Any]]:
 CASES: dict[str, tuple[Path | None, Callable[[], list[dict[str, Any]]]]] = {
     "udacity": (UDACITY_CLIP, udacity_records),
     "synthetic": (None, synthetic_records),
+    "synth": (None, synth_records),
 }
 
 

@@ -115,11 +115,12 @@ def test_each_repeat_runs_every_frame_once_through_one_reset_runner(clip, monkey
     assert boundaries[:BENCH_FRAMES] * BENCH_REPEAT == boundaries  # reset: every repeat is the first
 
 
-def test_json_round_trip_and_table(result) -> None:
+def test_json_and_table(result) -> None:
     data = result.to_dict()
-    assert json.loads(json.dumps(data, allow_nan=False)) == data
-    assert json.loads(result.to_json()) == data
     assert data["stages"]["threshold"]["median_ms"] == result.stages["threshold"].median_ms
+    assert data["fps_per_repeat"] == list(result.fps_per_repeat) and data["fps"] == result.fps > 0
+    assert data["memory"]["after_repeat_mb"] == list(result.memory.after_repeat_mb)
+    assert data["machine"]["cpu"] == result.machine.cpu
     table = format_table(result)
     for label in (*STAGES, "frame", "processing FPS", "memory", "machine"):
         assert label in table

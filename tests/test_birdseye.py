@@ -11,15 +11,16 @@ from lanetrack.camera import CameraModel
 from lanetrack.config import PerspectiveConfig
 
 
-def test_fused_remap_equals_undistort_then_warp(udacity_camera, udacity_images):
+def test_fused_remap_equals_undistort_then_warp(udacity_camera, road_images):
     cfg = PerspectiveConfig(work_scale=1.0)
     birdseye = build_birdseye(udacity_camera, cfg)
-    frame = cv2.imread(str(udacity_images[0]))
     map1, map2 = udacity_camera.undistort_maps()
-    reference = cv2.warpPerspective(cv2.remap(frame, map1, map2, cv2.INTER_LINEAR),
-                                    homography(cfg, udacity_camera.size), cfg.size)
-    difference = np.abs(birdseye.warp(frame).astype(int) - reference.astype(int))
-    assert difference.mean() < 1.5
+    for frame in road_images[:2]:
+        reference = cv2.warpPerspective(cv2.remap(frame, map1, map2, cv2.INTER_LINEAR),
+                                        homography(cfg, udacity_camera.size), cfg.size)
+        difference = np.abs(birdseye.warp(frame).astype(int) - reference.astype(int))
+        assert difference.mean() < 1.5
+        assert reference.std() > 10  # a road, not a blank image, was compared
 
 
 def test_point_transforms_round_trip(udacity_birdseye):

@@ -155,3 +155,17 @@ def test_p1_preset_runs_uncalibrated(tmp_path):
     assert sum(r["detected"] for r in records) >= 55
     widths = [r["lane_width_m"] for r in records if r["detected"]]
     assert 3.0 < sorted(widths)[len(widths) // 2] < 4.4
+
+
+def test_tusimple_predictions_match_the_telemetry(tmp_path):
+    predictions, telemetry = tmp_path / "pred.json", tmp_path / "t.jsonl"
+    assert main(["process", "--frames", "3", "--no-video", "--tusimple", str(predictions), "--telemetry",
+                 str(telemetry), "--quiet"]) == 0
+    lines = [json.loads(line) for line in predictions.read_text().splitlines()]
+    records = [json.loads(line) for line in telemetry.read_text().splitlines()]
+    assert [line["raw_file"] for line in lines] == ["sample.mp4#0", "sample.mp4#1", "sample.mp4#2"]
+    for line, record in zip(lines, records, strict=True):
+        assert set(line) == {"lanes", "h_samples", "raw_file", "run_time"} and line["run_time"] > 0
+        assert line["h_samples"] == record["rows"]
+        assert line["lanes"] == [[-2 if x is None else round(x, 1) for x in record[side]]
+                                 for side in ("left_x", "right_x")]

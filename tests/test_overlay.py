@@ -7,10 +7,10 @@ import cv2
 import numpy as np
 
 from lanetrack.birdseye import build_birdseye
-from lanetrack.camera import CameraModel
-from lanetrack.config import OverlayConfig, PerspectiveConfig, SearchConfig
+from lanetrack.camera import CameraModel, camera_for
+from lanetrack.config import SAMPLE_VIDEO, OverlayConfig, PerspectiveConfig, SearchConfig, load_config
 from lanetrack.line import LaneEstimate
-from lanetrack.loop import results
+from lanetrack.loop import results, track
 from lanetrack.measure import measure_lane
 from lanetrack.overlay import (
     HUD_PANEL_DIM,
@@ -139,3 +139,21 @@ def test_annotator_draws_a_real_frame_without_touching_it(udacity_images, udacit
     changed = np.any(result.annotated != frame, axis=2)
     assert 0.05 < changed.mean() < 0.6
     assert not changed[300, 640]  # the sky above the lane
+
+
+def test_undistorted_canvas_draws_on_the_undistorted_frame():
+    """overlay.canvas = "undistorted": the output is the undistorted frame with the lane on it
+    (the default draws on the input frame as it is)."""
+    plain = ["overlay.hud=false", "overlay.minimap=false"]
+    (on_input,) = track(SAMPLE_VIDEO, load_config("udacity", plain), frames=1, annotate=True)
+    undistorted_config = load_config("udacity", [*plain, "overlay.canvas=undistorted"])
+    (on_undistorted,) = track(SAMPLE_VIDEO, undistorted_config, frames=1, annotate=True)
+    frame = on_input.frame
+    undistorted = cv2.remap(frame, *camera_for(undistorted_config, (1280, 720)).undistort_maps(), cv2.INTER_LINEAR)
+    above_lane = slice(0, 440)  # the quad's top is row 460
+    assert np.array_equal(on_undistorted.annotated[above_lane], undistorted[above_lane])
+    assert np.array_equal(on_input.annotated[above_lane], frame[above_lane])
+    assert np.abs(undistorted[above_lane].astype(int) - frame[above_lane]).mean() > 1  # the lens shows
+    for result in (on_input, on_undistorted):  # the lane is drawn in both, in front of the car
+        b, g, r = result.annotated[680, 640].astype(int)
+        assert g > b + 40 and g > r + 40

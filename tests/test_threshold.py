@@ -93,11 +93,12 @@ def test_yellow_saturation_floor_is_exact():
     assert tuple(int(v) for v in floor[128:]) == YELLOW_SATURATION_FLOOR
 
 
-def test_yellow_prefilter_matches_full_conversion(udacity_images, udacity_birdseye):
-    for path in udacity_images:
-        image = udacity_birdseye.warp(cv2.imread(str(path)))
+def test_yellow_prefilter_matches_full_conversion(road_images, udacity_birdseye):
+    random_colors = np.random.default_rng(0).integers(0, 256, (512, 512, 3), dtype=np.uint8)
+    for index, image in enumerate([random_colors, *(udacity_birdseye.warp(frame) for frame in road_images)]):
         full = cv2.inRange(cv2.cvtColor(image, cv2.COLOR_BGR2LAB)[..., 2], 150, 255)
-        assert np.array_equal(yellow_mask(image, ThresholdConfig()), full), path.name
+        assert np.array_equal(yellow_mask(image, ThresholdConfig()), full), index
+        assert full.any()  # each image has yellow for the prefilter to keep
 
 
 @pytest.mark.parametrize("seed", range(4))
