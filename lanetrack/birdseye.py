@@ -51,8 +51,8 @@ def homography(cfg: PerspectiveConfig, input_size: tuple[int, int]) -> np.ndarra
     """Undistorted-image -> canvas homography; the src quad scales with the input size."""
     sx = input_size[0] / cfg.reference_size[0]
     sy = input_size[1] / cfg.reference_size[1]
-    src = np.float32(cfg.src) * np.float32([sx, sy])
-    return cv2.getPerspectiveTransform(src, np.float32(cfg.dst)).astype(np.float64)
+    src = np.array(cfg.src, np.float32) * np.array([sx, sy], np.float32)
+    return cv2.getPerspectiveTransform(src, np.array(cfg.dst, np.float32)).astype(np.float64)
 
 
 def _plane_in_camera(camera: CameraModel, canvas_from_undistorted: np.ndarray) -> np.ndarray:
@@ -148,7 +148,7 @@ def build_birdseye(camera: CameraModel, cfg: PerspectiveConfig) -> Birdseye:
         camera.matrix, camera.dist, np.eye(3), new_matrix, work_size, cv2.CV_16SC2
     )
     return Birdseye(
-        camera, canvas_from_undistorted, tuple(cfg.size), work_size[0] / cfg.size[0],
+        camera, canvas_from_undistorted, cfg.size, work_size[0] / cfg.size[0],
         cfg.xm_per_px, ym, map1, map2, vehicle_point(camera, canvas_from_undistorted, cfg.xm_per_px, ym),
         curve_rows(camera, canvas_from_undistorted, cfg.size[1]),
     )

@@ -14,7 +14,7 @@ import tomllib
 from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import Annotated, Any, Literal, TypeVar, get_args
 
 import numpy as np
 from pydantic import (
@@ -45,6 +45,7 @@ Byte = Annotated[int, Field(ge=0, le=255)]
 Range8 = tuple[int, int]  # inclusive (low, high) on 0..255
 Point = tuple[float, float]
 MIN_QUAD_AREA_PX = 1.0  # square pixels: a smaller quad has no usable homography
+RangeT = TypeVar("RangeT", tuple[int, int], tuple[float, float])
 X264Preset = Literal["ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow"]
 X264_PRESETS: tuple[str, ...] = get_args(X264Preset)  # fastest (largest file) first
 
@@ -59,7 +60,7 @@ class StageConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
-def _check_range(value: tuple[float, float], upper: float) -> tuple[float, float]:
+def _check_range(value: RangeT, upper: float) -> RangeT:
     low, high = value
     if not 0 <= low <= high <= upper:
         raise ValueError(f"expected 0 <= low <= high <= {upper}, got {list(value)}")

@@ -315,7 +315,7 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
         raise ValueError("the ground truth has no records")
     detected = sum(1 for f in truth if estimate.get(f, {}).get("detected"))
 
-    errors = {lane: {"near": [], "far": []} for lane in LANES}
+    errors: dict[str, dict[str, list[float]]] = {lane: {"near": [], "far": []} for lane in LANES}
     per_frame_accuracy = []
     judged: list[tuple[float, bool]] = []  # (confidence, lane right) per frame
     lane_counts = {lane: {"fp": 0, "pred": 0, "fn": 0, "gt": 0} for lane in LANES}

@@ -9,6 +9,7 @@ blended (band by band), so the cost does not grow with the frame size.
 from __future__ import annotations
 
 from functools import lru_cache
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import cv2
@@ -181,13 +182,14 @@ def minimap(mask: np.ndarray, birdseye: Birdseye, search: SearchResult, estimate
     reduced = cv2.resize(mask, (width, height), interpolation=cv2.INTER_AREA)
     view = cv2.cvtColor(reduced // 3, cv2.COLOR_GRAY2BGR)
     bands, measured, history, filtered = _fit_curves(birdseye, (
-        search.band_fits, [fit and fit.coeffs for fit in (search.left, search.right)],
+        search.band_fits, [None if fit is None else fit.coeffs for fit in (search.left, search.right)],
         [*estimate.history[0], *estimate.history[1]], [estimate.left, estimate.right]))
     margin = (search.band_margin, 0)
     edges = [None if band is None else (band - margin, band + margin) for band in bands]
-    marked = cv2.compare(reduced, 0, cv2.CMP_GT)
-    for side, pixels, band_edges, color in (("left", search.left_pixels, edges[0], LEFT_COLOR),
-                                            ("right", search.right_pixels, edges[1], RIGHT_COLOR)):
+    marked = cv2.compare(reduced, 0, cv2.CMP_GT)  # type: ignore[call-overload]  # the stubs lack scalars
+    sides: tuple[Side, Side] = ("left", "right")
+    for side, pixels, band_edges, color in zip(sides, (search.left_pixels, search.right_pixels), edges,
+                                               (LEFT_COLOR, RIGHT_COLOR), strict=True):
         if len(pixels):
             region = _search_region(marked.shape, search, side, band_edges, scale)
             cv2.copyTo(_solid(view.shape, view.dtype.str, color), cv2.bitwise_and(region, marked), view)
@@ -220,7 +222,7 @@ def _window_corners(window: Window, scale: float) -> tuple[tuple[int, int], tupl
             (round(window.x_high * scale), round(window.y_high * scale)))
 
 
-def _fit_curves(birdseye: Birdseye, groups: tuple[list, ...]) -> list[list[np.ndarray | None]]:
+def _fit_curves(birdseye: Birdseye, groups: tuple[Sequence[np.ndarray | None], ...]) -> list[list[np.ndarray | None]]:
     """Canvas curves (N x 2) of each group's fits, None where a fit is None, all evaluated in one
     call."""
     fits = [fit for group in groups for fit in group]

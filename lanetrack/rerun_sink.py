@@ -132,7 +132,7 @@ def blueprint() -> rrb.Blueprint:
 
 def perspective_quad(birdseye: Birdseye, perspective: PerspectiveConfig) -> np.ndarray:
     """The perspective quad as a closed polyline in input pixels (through the lens)."""
-    corners = np.float64(perspective.dst)
+    corners = np.array(perspective.dst, np.float64)
     edges = [np.linspace(a, b, QUAD_EDGE_SAMPLES, endpoint=False)
              for a, b in zip(corners, np.roll(corners, -1, axis=0))]
     canvas = np.vstack([*edges, corners[:1]])
@@ -200,7 +200,8 @@ def _line_strips(strips: list[np.ndarray]) -> rr.DescribedComponentBatch:
 
 # Colors, labels and radius of the lane strips by which sides are present, built once (half the
 # cost of building the archetype each frame).
-LANE_STYLES = {present: _lane_style(present) for present in ((), (0,), (1,), (0, 1))}
+LANE_STYLES: dict[tuple[int, ...], rr.LineStrips2D] = {present: _lane_style(present)
+                                                        for present in ((), (0,), (1,), (0, 1))}
 
 
 class RerunSink(Sink):
@@ -214,6 +215,9 @@ class RerunSink(Sink):
     `connect` to a running viewer. Closing flushes everything and disconnects; after a clean run
     it first calls `linger(self)` (the command line keeps a --serve stream up there until Ctrl+C).
     """
+
+    recording: rr.RecordingStream  # from `open` on
+    _writer: WriteBehind
 
     def __init__(self, config: LanetrackConfig, annotator: LaneAnnotator, *, save: Path | str | None = None,
                  spawn: bool = False, serve: bool = False, connect: str | None = None,
@@ -246,8 +250,6 @@ class RerunSink(Sink):
         self._series_frames: dict[str, list] = {}  # entity -> buffered (frame, time, values)
         self._buffered_frames = 0
         self._latencies_ms: deque[float] = deque(maxlen=LATENCY_WINDOW_FRAMES)
-        self.recording: rr.RecordingStream | None = None
-        self._writer: WriteBehind | None = None
 
     def _sinks(self) -> list[Any]:
         sinks: list[Any] = [rr.FileSink(self._tmp)] if self._tmp else []

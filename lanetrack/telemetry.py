@@ -12,7 +12,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Self
+from typing import TYPE_CHECKING, Any, Self, TextIO
 
 from lanetrack.outputs import OutputFile, write_error
 from lanetrack.signals import finalizing
@@ -113,7 +113,7 @@ class TelemetryWriter:
     def __init__(self, path: Path | str, *, overwrite: bool = False) -> None:
         self.path = Path(path)
         self._output = OutputFile(self.path, overwrite=overwrite)
-        self._file = None
+        self._file: TextIO  # opened on entering
         self.records_written = 0
         self.final_path: Path | None = None
 

@@ -61,7 +61,7 @@ def yellow_pixels(bgr: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig)
     same as converting every pixel.
     """
     floor = yellow_floor(cfg.lab_b[0])
-    candidates = cv2.compare(saturation, floor, cv2.CMP_GE)
+    candidates = cv2.compare(saturation, floor, cv2.CMP_GE)  # type: ignore[call-overload]  # stubs lack scalars
     if floor == 0 or cv2.countNonZero(candidates) > FULL_LAB_FRACTION * candidates.size:
         return _nonzero(_in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b))
     flat = _nonzero(candidates)
@@ -117,7 +117,7 @@ def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.
     lighter side makes a one-sided step, such as a shadow edge or the border of a concrete
     patch, fail, while a painted stripe passes."""
     road = road_beside(lightness, cfg, scale)
-    return cv2.compare(cv2.subtract(lightness, road), cfg.ridge_contrast, cv2.CMP_GE)
+    return cv2.compare(cv2.subtract(lightness, road), cfg.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
 
 
 def ridge_at(lightness: np.ndarray, flat: np.ndarray, cfg: ThresholdConfig, scale: float,

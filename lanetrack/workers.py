@@ -21,6 +21,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
 from typing import Self
 
 import cv2
@@ -46,7 +47,7 @@ class SharedBlock:
         size = count * int(np.prod(shape))
         self._memory = shared_memory.SharedMemory(create=True, size=max(1, size))
         # frombuffer holds the buffer: the mapping cannot be unmapped under an array taken from it
-        self.array = np.frombuffer(self._memory.buf, np.uint8, size).reshape(count, *shape)
+        self.array = np.frombuffer(self._memory.buf, np.uint8, size).reshape(count, *shape)  # type: ignore[arg-type]
 
     @property
     def name(self) -> str:
@@ -60,7 +61,7 @@ class SharedBlock:
         try:
             self._memory.close()
         except BufferError:  # arrays from it are alive: they keep the mapping, SharedMemory must let go
-            self._memory._buf = self._memory._mmap = None  # or its __del__ retries, and complains
+            self._memory._buf = self._memory._mmap = None  # type: ignore[attr-defined]  # or its __del__ retries
 
 
 class SharedFrames(Sequence[np.ndarray]):
@@ -138,7 +139,7 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the caller stops us
     cv2.setNumThreads(1)
     keep_frame_buffers_in_heap()
-    attached = {}
+    attached: dict[str, shared_memory.SharedMemory] = {}
     try:
         birdseye = build_birdseye(camera_for(config, size), config.perspective)
         ring_frames, mask_slots = (_attach(attached, *block) for block in (ring, masks))
@@ -152,7 +153,7 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
                 slot, shared_index = args
                 timings: dict[str, float] = {}
                 try:
-                    frame = ring_frames[slot] if shared_index is None else shared[shared_index]
+                    frame = ring_frames[slot] if shared_index is None else shared[shared_index]  # type: ignore[index]
                     mask_slots[slot] = prepare_frame(birdseye, config, frame, timings)
                     conn.send(("done", timings))
                 except Exception as error:  # noqa: BLE001 - raised by the caller, in frame order
@@ -170,7 +171,7 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
             memory.close()
 
 
-def _attach(attached: dict, name: str, count: int, shape: tuple) -> np.ndarray:
+def _attach(attached: dict[str, shared_memory.SharedMemory], name: str, count: int, shape: tuple) -> np.ndarray:
     """Arrays of a caller's SharedBlock, in this process (the caller owns and frees the block)."""
     if name not in attached:  # registered again with the caller's resource tracker: a no-op
         attached[name] = shared_memory.SharedMemory(name)
@@ -226,7 +227,8 @@ class PrepareWorkers:
         self._replies: dict[int, tuple] = {}  # done, not yet collected
         self._shared_name: str | None = None
         context = multiprocessing.get_context("spawn")  # fork is unsafe beside the reader threads
-        self._conns, self._processes = [], []
+        self._conns: list[Connection] = []
+        self._processes: list[BaseProcess] = []
         self._closer = weakref.finalize(self, _shut_down, self._conns, self._processes, [self._ring, self._masks])
         blocks = [(block.name, block.count, block.shape) for block in (self._ring, self._masks)]
         try:

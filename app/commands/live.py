@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         pipeline = Pipeline(config, info)
         annotator = LaneAnnotator(config, pipeline.birdseye)
         sink = open_rerun_sink(args, config, annotator, spawn_by_default=True)
+        assert sink is not None  # spawn_by_default: a viewer when no other output is asked for
         # in real time one frame at a time: frames prepared ahead would wait in the runner
         # instead of being dropped by the reader when the pipeline falls behind
         with ParallelRunner(pipeline, 1 if realtime else None) as runner:
