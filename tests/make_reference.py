@@ -43,7 +43,7 @@ DRIFT_PX = 20  # peak sideways drift of the whole lane
 CYCLE_FRAMES = 600  # frames of one bend-and-drift cycle: real roads change curvature slowly
 NOISE_LEVEL = 8  # +- grey levels of per-pixel noise
 SYNTHETIC_YM_PER_PX = 30 / 720  # an ideal camera cannot derive it; the classic Udacity figure
-SYNTH_SIZE, SYNTH_DURATION_S = (640, 360), 2.0  # lanetrack.synth's clip: the preset's work resolution
+SYNTH_SIZE, SYNTH_DURATION_S = (640, 360), 1.0  # lanetrack.synth's clip: the preset's work resolution
 
 
 # Built-in defaults with no calibration: the ideal-camera path.

@@ -8,12 +8,15 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 from tests.conftest import PROJECT_ROOT
 
 SECTION = re.compile(r"^## Python API\n(.*?)^## ", re.DOTALL | re.MULTILINE)
 EXAMPLE = re.compile(r"^```python\n(.*?)^```", re.DOTALL | re.MULTILINE)
 
 
+@pytest.mark.slow
 def test_readme_examples_run(tmp_path):
     section = SECTION.search((PROJECT_ROOT / "README.md").read_text(encoding="utf-8")).group(1)
     examples = EXAMPLE.findall(section)

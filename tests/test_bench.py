@@ -127,6 +127,7 @@ def test_json_and_table(result) -> None:
     assert "end to end" not in table
 
 
+@pytest.mark.slow
 def test_rerun_cost_is_measured_per_frame(clip, tmp_path, capsys) -> None:
     args = _args(str(clip), "--frames", "3", "--repeat", "1", "--rerun", "--json", str(tmp_path / "b.json"))
     assert args.run(args) == 0
@@ -137,6 +138,7 @@ def test_rerun_cost_is_measured_per_frame(clip, tmp_path, capsys) -> None:
     assert "rerun logging, 3 frames" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_real_clip(udacity_clip, udacity_config) -> None:
     check_processing(measure_processing(udacity_clip, udacity_config, frames=BENCH_FRAMES, repeat=1),
                      frames=BENCH_FRAMES, repeat=1)
@@ -148,6 +150,7 @@ def _args(*argv: str) -> argparse.Namespace:
     return parser.parse_args(["bench", *argv])
 
 
+@pytest.mark.slow
 def test_command_end_to_end_writes_json(clip, tmp_path, capsys) -> None:
     target = tmp_path / "out" / "bench.json"
     args = _args(str(clip), "--frames", "3", "--repeat", "1", "--end-to-end", "--json", str(target))

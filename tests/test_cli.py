@@ -29,6 +29,7 @@ def run_cli(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
                           cwd=cwd or PROJECT_ROOT, timeout=600)
 
 
+@pytest.mark.slow
 def test_real_clip_gives_full_video_and_telemetry(udacity_clip, tmp_path):
     out, telemetry = tmp_path / "clip.mp4", tmp_path / "clip.jsonl"
     code = main(["process", str(udacity_clip), "-o", str(out), "--telemetry", str(telemetry), "--quiet"])
@@ -69,6 +70,7 @@ def test_telemetry_has_no_nan_and_nulls_when_unknown(tmp_path):
                 "confidence", "rows", "left_x", "right_x"} <= set(record)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("content, message", [
     (None, "input not found"),
     (b"", "input is empty"),
@@ -86,6 +88,7 @@ def test_bad_input_is_one_line_error(tmp_path, content, message):
     assert not out.exists() and not list(tmp_path.glob(".*tmp*"))
 
 
+@pytest.mark.slow
 def test_existing_output_needs_overwrite(tmp_path):
     out = tmp_path / "out.mp4"
     out.write_bytes(b"keep me")
@@ -96,6 +99,7 @@ def test_existing_output_needs_overwrite(tmp_path):
     assert exact_frames(out) == 2
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_a_playable_partial_video(tmp_path):
     out = tmp_path / "long.mp4"
     process = subprocess.Popen([sys.executable, "-m", "lanetrack", "process", str(SAMPLE), "-o", str(out), "--quiet"],

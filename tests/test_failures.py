@@ -29,6 +29,8 @@ from lanetrack.config import SAMPLE_VIDEO as SAMPLE
 from lanetrack.video import probe
 from tests.conftest import PROJECT_ROOT, UDACITY, require
 
+pytestmark = pytest.mark.slow  # every test runs the CLI in subprocesses, several under signals
+
 FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 SMALL = "320x180"  # the sample's aspect ratio, so the preset scales to it
 

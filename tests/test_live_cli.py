@@ -24,6 +24,8 @@ from tests.conftest import PROJECT_ROOT
 from tests.streams import free_port, pattern_input, publisher
 from tests.test_rerun import read_entity
 
+pytestmark = pytest.mark.slow  # real streams through ffmpeg, in real time
+
 SIZE = "320x180"  # the presets' 16:9, small enough to be quick
 REALTIME_LINE = re.compile(r"^(\d+) frames processed, (\d+) dropped, latency p50 ([\d.]+) ms,"
                            r" p95 ([\d.]+) ms, max ([\d.]+) ms$", re.M)

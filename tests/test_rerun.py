@@ -225,6 +225,7 @@ def test_minimap_is_logged_when_the_overlay_has_it_off(tmp_path):
     assert read_entity(tmp_path / "off.rrd", f"/{MINIMAP}")["frame"] == [0, 1, 2]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not UDACITY_CLIP.is_file(), reason=f"real clip not present: {UDACITY_CLIP}")
 def test_real_clip_stays_under_the_size_budget(tmp_path):
     path = tmp_path / "real.rrd"
@@ -289,6 +290,7 @@ def answers(port: int) -> bool:
         return client.connect_ex(("127.0.0.1", port)) == 0
 
 
+@pytest.mark.slow
 def test_live_serve_answers_on_loopback_and_stops_cleanly(engine, tmp_path):
     clip = tmp_path / "clip.mp4"
     with VideoSink(clip, engine[0].info) as sink:

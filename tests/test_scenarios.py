@@ -26,6 +26,8 @@ from lanetrack.synth import SCENARIOS, render_clip, renderer_for, scenario
 from lanetrack.telemetry import read_records
 from lanetrack.video import VideoInfo
 
+pytestmark = pytest.mark.slow  # renders and tracks every scenario
+
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
 FULL = os.environ.get("LANETRACK_SCENARIOS_FULL", "") not in ("", "0")
 SIZE = (640, 360)  # the preset's work resolution; intrinsics and the src quad scale with it

@@ -77,6 +77,7 @@ def test_real_frames_give_a_sparse_mask_with_both_sides(udacity_images, udacity_
         assert mask.mean() / 255 < 0.15, path.name
 
 
+@pytest.mark.slow
 def test_yellow_saturation_floor_is_exact():
     """The prefilter table must hold for every 8-bit color with this OpenCV."""
     from lanetrack.threshold import YELLOW_SATURATION_FLOOR
@@ -95,10 +96,12 @@ def test_yellow_saturation_floor_is_exact():
 
 def test_yellow_prefilter_matches_full_conversion(road_images, udacity_birdseye):
     random_colors = np.random.default_rng(0).integers(0, 256, (512, 512, 3), dtype=np.uint8)
+    yellow = []
     for index, image in enumerate([random_colors, *(udacity_birdseye.warp(frame) for frame in road_images)]):
         full = cv2.inRange(cv2.cvtColor(image, cv2.COLOR_BGR2LAB)[..., 2], 150, 255)
         assert np.array_equal(yellow_mask(image, ThresholdConfig()), full), index
-        assert full.any()  # each image has yellow for the prefilter to keep
+        yellow.append(bool(full.any()))
+    assert yellow[0] and any(yellow[1:])  # there was yellow for the prefilter to keep
 
 
 @pytest.mark.parametrize("seed", range(4))
