@@ -298,7 +298,8 @@ def curvature_lag(truth: dict[int, dict], estimate: dict[int, dict]) -> float | 
     true_c, est_c = true - true[known].mean(), np.where(known, est - est[known].mean(), 0.0)
     lags = np.arange(-MAX_LAG_FRAMES, MAX_LAG_FRAMES + 1)
     n = len(frames)
-    scores = np.array([np.dot(est_c[max(k, 0): n + min(k, 0)], true_c[max(-k, 0): n - max(k, 0)]) for k in lags])
+    scores = np.array([np.dot(est_c[max(k, 0): n + min(k, 0)], true_c[max(-k, 0): n - max(k, 0)])
+                       for k in lags.tolist()])
     peak = int(np.argmax(scores))
     if 0 < peak < len(lags) - 1:
         a, b, c = scores[peak - 1: peak + 2]
@@ -418,11 +419,12 @@ def format_report(report: EvalReport) -> str:
                      f" {changes.delays_frames} frames, {changes.spurious} spurious, settled after"
                      f" {changes.settle_frames} frames")
     departures = report.departures
-    leads = ", ".join("none" if lead is None else f"{lead:.2f}" for lead in departures.leads_s)
     bins = ", ".join(f"{b.low:.1f}-{b.high:.1f}: {b.share_right:.0%} of {b.frames}" for b in report.confidence or [])
     lines.append(f"confidence -> share right   {bins or 'n/a'}")
-    lines.append(f"departure warnings          {departures.onsets} wheel crossings, warned [{leads}] s"
-                 f" before, {departures.false_warnings} false")
+    if departures is not None:
+        leads = ", ".join("none" if lead is None else f"{lead:.2f}" for lead in departures.leads_s)
+        lines.append(f"departure warnings          {departures.onsets} wheel crossings, warned [{leads}] s"
+                     f" before, {departures.false_warnings} false")
     failures = report.failures()
     lines.append("targets                     " + ("all met" if not failures else "MISSED: " + "; ".join(failures)))
     return "\n".join(lines)

@@ -326,7 +326,7 @@ class RerunSink(Sink):
         strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
         present = tuple(i for i, strip in enumerate(strips) if len(strip) > 1)
         rec.log(LANE, [_line_strips([strips[i] for i in present])], LANE_STYLES[present])
-        series = {
+        series: dict[str, list[float | None]] = {
             RADIUS: [record.radius_m, record.left_radius_m, record.right_radius_m],
             WARM_UP_TIMINGS if self.frames_logged == 0 else TIMINGS: [record.timings_ms.get(stage) for stage in STAGES],
             FPS: [result.fps],

@@ -76,6 +76,7 @@ def test_filter_halves_the_error_of_raw_fits(birdseye):
 def test_blank_noise_and_false_line_frames_are_bridged(birdseye):
     rng = np.random.default_rng(11)
     tracker = LaneTracker(birdseye, SearchConfig(), TrackingConfig(), 25.0)
+    previous_confidence = 1.0  # the last frame's (first compared at frame 20)
     for frame in range(80):
         truth = truth_fits(frame)
         if 20 <= frame <= 24:
