@@ -28,9 +28,9 @@ from lanetrack.birdseye import Birdseye
 from lanetrack.config import HoughConfig, TrackingConfig
 from lanetrack.line import LaneEstimate, Source
 from lanetrack.measure import measure_lane
-from lanetrack.search import LineFit, LinePixels, SearchResult
+from lanetrack.search import LineFit, LinePixels, SearchResult, Side
 
-SIDES = ("left", "right")
+SIDES: tuple[Side, Side] = ("left", "right")
 EMPTY = LinePixels(np.empty(0, np.float32), np.empty(0, np.float32))
 
 
@@ -103,7 +103,7 @@ class HoughDetector:
         self.reset()
 
     def reset(self) -> None:
-        self._lines: dict[str, np.ndarray | None] = dict.fromkeys(SIDES)
+        self._lines: dict[Side, np.ndarray | None] = dict.fromkeys(SIDES)
         self._held = dict.fromkeys(SIDES, 0)
 
     def search(self, mask: np.ndarray) -> SearchResult:
@@ -133,7 +133,7 @@ class HoughDetector:
                     if self._held[side] > self.cfg.hold_frames:
                         self._lines[side] = None
                         events.append(f"{side} line lost")
-        left, right = (None if self._lines[s] is None else np.array([0.0, *self._lines[s]]) for s in SIDES)
+        left, right = (None if (kept := self._lines[s]) is None else np.array([0.0, *kept]) for s in SIDES)
         if left is None or right is None:
             return LaneEstimate("none", left, right, None, 0.0, (measured["left"], measured["right"]), tuple(events))
         b = self.birdseye
