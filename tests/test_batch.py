@@ -198,8 +198,10 @@ def test_resume_after_sigterm(tmp_path):
     assert "stopped by SIGTERM" in out and first and set(first) < {f"{name}.mp4" for name in names}
     assert all(row["status"] == "done" for row in first.values())
     unfinished = [name for name in names if f"{name}.mp4" not in first]
-    for name in unfinished:  # no final outputs; the video it was on left its frames .partial
-        assert not (outdir / f"{name}.summary.json").exists() and not (outdir / f"{name}.jsonl").exists()
+    # A video is finished when its summary (written last) says so: one stopped before that has no
+    # summary, whatever of its other outputs had already taken their names; the resume redoes it.
+    for name in unfinished:
+        assert not (outdir / f"{name}.summary.json").exists()
 
     again = subprocess.run(command, check=False, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0, again.stderr
