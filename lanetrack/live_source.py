@@ -27,9 +27,10 @@ import subprocess
 import threading
 import time
 from collections import deque
-from dataclasses import replace
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from enum import Enum
+from functools import cache
 from pathlib import Path
 from typing import IO, Protocol, Self, cast
 
@@ -45,6 +46,9 @@ DEVICE_PREFIX = "/dev/"
 FALLBACK_FPS = 25.0  # a stream that does not say its rate (raw H.264, some cameras)
 FIRST_BACKOFF_S = 0.5  # wait before the first reconnect; doubled for each further one
 MAX_BACKOFF_S = 4.0
+# ffmpeg probes a stream for 5 s by default before the first frame comes out; half a second finds
+# the size and rate of an H.264 stream (`-fflags nobuffer` instead loses the frames up to the
+# next keyframe)
 PROBE_US = 500_000
 STDERR_LINES = 40  # ffmpeg messages kept to explain a failure
 _URL = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*)://")
@@ -140,9 +144,6 @@ def ffmpeg_input_args(spec: str, kind: SourceKind, options: SourceOptions) -> li
         raise StreamError(f"{camera[0][0]} applies to a camera (/dev/videoN), not to {display_name(spec)}")
     args = []
     if kind is SourceKind.URL:
-        # ffmpeg probes a stream for 5 s by default before the first frame comes out; half a
-        # second finds the size and rate of an H.264 stream (`-fflags nobuffer` instead loses
-        # the frames up to the next keyframe)
         args += ["-analyzeduration", str(PROBE_US)]
     elif kind is SourceKind.DEVICE:
         args += ["-f", "v4l2"]
@@ -437,18 +438,15 @@ class _Watchdog:
             self._fed.clear()
 
 
-_schemes: list[str] = []
-
-
+@cache
 def url_schemes() -> list[str]:
-    """URL schemes the bundled ffmpeg reads: its input protocols and the RTSP demuxer's."""
-    if not _schemes:
-        listing = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-protocols"],
-                                 capture_output=True, text=True, check=False).stdout
-        inputs = listing.split("Input:", 1)[-1].split("Output:", 1)[0].split()
-        _schemes.extend(sorted({*inputs, "rtsp"} - {"file", "pipe", "fd", "async", "cache", "concat",
-                                                    "concatf", "crypto", "data", "subfile", "shared"}))
-    return _schemes
+    """URL schemes the bundled ffmpeg reads: its input protocols (not the local ones) and the
+    RTSP demuxer's."""
+    listing = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-protocols"],
+                             capture_output=True, text=True, check=False).stdout
+    inputs = listing.split("Input:", 1)[-1].split("Output:", 1)[0].split()
+    return sorted({*inputs, "rtsp"} - {"file", "pipe", "fd", "async", "cache", "concat", "concatf", "crypto",
+                                       "data", "subfile", "shared"})
 
 
 def open_source(spec: str, options: SourceOptions | None = None, *, limit: int | None = None,

@@ -55,7 +55,7 @@ class FrameResult:
     left_x: list[float | None]
     right_x: list[float | None]
     timings_ms: dict[str, float]
-    events: tuple[str, ...] = ()  # at the source since the frame before (the frame's), then the loop's
+    events: tuple[str, ...] = ()  # before this frame: the source's (reconnects), then the loop's (drops)
     # filled in by the run loop (`lanetrack.loop`): its pace, the drawing when it annotates, the
     # frames the source dropped so far and the milliseconds from the frame's arrival to its sinks
     fps: float | None = None

@@ -20,6 +20,7 @@ from lanetrack.live_source import (
     SourceKind,
     SourceOptions,
     StreamError,
+    ffmpeg_input_args,
     source_kind,
 )
 from tests.streams import free_port, pattern_input, publisher
@@ -44,6 +45,13 @@ def test_kinds_of_source():
     assert source_kind("rtsp://cam.local/stream") is SourceKind.URL
     assert source_kind("/dev/video0") is SourceKind.DEVICE
     assert source_kind("clips/drive.mp4") is SourceKind.FILE
+
+
+def test_camera_options_are_handed_to_ffmpeg():
+    # no camera here: what is checked is the command that opens one
+    options = SourceOptions(input_format="mjpeg", size=(1280, 720), fps=30)
+    assert ffmpeg_input_args("/dev/video0", SourceKind.DEVICE, options) == [
+        "-f", "v4l2", "-input_format", "mjpeg", "-video_size", "1280x720", "-framerate", "30", "-i", "/dev/video0"]
 
 
 def test_every_frame_when_not_in_real_time():

@@ -112,6 +112,20 @@ def test_hud_numbers_refresh_every_n_frames_and_status_at_once():
     assert hud_text(lost)[100:].sum() < hud_text(lost)[:100].sum() / 10  # two short lines, no longer four
 
 
+def test_hud_shows_dropped_frames_at_once_on_the_fps_line():
+    hud, drawn = Hud(refresh_frames=5), []
+    for dropped in (0, 0, 3):  # the count appears on the next frame, not at the next refresh
+        image = np.full((720, 1280, 3), 100, np.uint8)
+        hud.draw(image, measured(320.0), 25.0, dropped)
+        drawn.append(hud_text(image))
+    assert np.array_equal(drawn[0], drawn[1])
+    def line_end(text: np.ndarray) -> int:  # the rightmost text column of the fourth line, the FPS
+        return int(np.nonzero(text[125:150].any(axis=0))[0].max())
+
+    assert line_end(drawn[2]) > line_end(drawn[1]) + 100  # "25 FPS" became "25 FPS  3 dropped"
+    assert np.array_equal(drawn[2][:100], drawn[1][:100])
+
+
 def test_minimap_shows_windows_and_fits():
     birdseye = build_birdseye(CameraModel.ideal((1280, 720)), PerspectiveConfig(ym_per_px=0.0476))
     mask = draw_lane_mask((360, 640), 0.5, [LEFT, RIGHT])
