@@ -21,11 +21,11 @@ from typing import Protocol
 import numpy as np
 
 from lanetrack.config import LanetrackConfig, load_config
+from lanetrack.live_source import SourceOptions, StreamError, open_source
 from lanetrack.overlay import LaneAnnotator
 from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.runner import ParallelRunner
 from lanetrack.sinks import Sink
-from lanetrack.live_source import SourceOptions, StreamError, open_source
 from lanetrack.sources import Frame
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the pace
