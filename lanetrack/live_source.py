@@ -342,8 +342,8 @@ class LiveSource:
                 reason = "stream ended" if error is None else f"stream stopped: {error}"
                 if not self.reconnectable or not self._reconnect(reason):
                     if error is not None:
-                        attempts = f" (no reconnect in {self.options.reconnect} attempts)" if self.reconnectable else ""
-                        self.lost = reason + attempts
+                        tries = self.options.reconnect if self.reconnectable else 0
+                        self.lost = reason + (f" ({tries} reconnect attempt{'s' * (tries > 1)} failed)" if tries else "")
                     break
         finally:
             with self._ready:

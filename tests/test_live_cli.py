@@ -86,7 +86,7 @@ def test_silent_stream_is_lost_with_everything_written_and_exit_1(tmp_path, caps
         process.send_signal(signal.SIGCONT)
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1
-    assert err[-1] == "lanetrack process: error: stream stopped: no frame for 1 s (no reconnect in 1 attempts)"
+    assert err[-1] == "lanetrack process: error: stream stopped: no frame for 1 s (1 reconnect attempt failed)"
     assert len(read_records(telemetry)) == frame_count(video) > 10
 
 

@@ -106,7 +106,7 @@ def test_silent_stream_is_lost_after_the_timeout():
         threading.Timer(1.0, process.send_signal, (signal.SIGSTOP,)).start()
         frames = read_all(source)
         process.send_signal(signal.SIGCONT)
-    assert frames and source.lost == "stream stopped: no frame for 1 s (no reconnect in 1 attempts)"
+    assert frames and source.lost == "stream stopped: no frame for 1 s (1 reconnect attempt failed)"
 
 
 def test_reconnects_to_a_publisher_that_comes_back():
