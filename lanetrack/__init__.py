@@ -39,8 +39,9 @@ _WHERE = {
 }
 __all__ = [
     "AnnotatedVideoSink", "Frame", "FrameRecord", "FrameResult", "LaneAnnotator", "LanetrackConfig",
-    "ParallelRunner", "Pipeline", "RerunSink", "RunSummary", "Sink", "TelemetrySink", "TuSimpleSink",
-    "frames_in_memory", "load_config", "results", "run", "track", "video_frames",
+    "ParallelRunner", "Pipeline", "RerunSink", "RunSummary", "Sink", "SourceOptions", "StreamError",
+    "TelemetrySink", "TuSimpleSink", "frames_in_memory", "load_config", "open_source", "results", "run",
+    "track", "video_frames",
 ]
 
 
