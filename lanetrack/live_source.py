@@ -173,7 +173,7 @@ class _Session:
         self.info: VideoInfo | None = None
         self._process = subprocess.Popen(
             command, stdin=None if kind is SourceKind.STDIN else subprocess.DEVNULL,
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, process_group=0,
         )
         self._stdout = cast(io.BufferedReader, self._process.stdout)
         self._log = threading.Thread(target=self._read_log, args=(self._process.stderr,),
