@@ -40,9 +40,15 @@ def lanetrack(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProces
                           check=False, cwd=cwd or PROJECT_ROOT, timeout=300)
 
 
+def _default_hangup() -> None:
+    # A suite run under `nohup` hands its children an ignored SIGHUP, which lanetrack rightly
+    # leaves ignored; these runs stand for a terminal's, where a hangup ends the run.
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
 def start(*argv: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "lanetrack", *argv], cwd=PROJECT_ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_default_hangup)
 
 
 def one_line_error(result: subprocess.CompletedProcess, *words: str) -> str:
