@@ -46,6 +46,9 @@ VIDEO_SUFFIXES = frozenset({
     ".mp4", ".m4v", ".mov", ".mkv", ".avi", ".webm", ".mpg", ".mpeg", ".ts", ".mts", ".m2ts", ".wmv", ".flv",
 })
 PROGRESS_INTERVAL_S = 0.25  # how often a task reports the frames it has done
+# how long a stopped video may take to finish its partial outputs (x264 flushes its queue),
+# on the local pool and on Ray alike
+STOP_TIMEOUT_S = 30.0
 SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
 CSV_COLUMNS = (
     "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",

@@ -20,6 +20,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from lanetrack.batch import (
+    STOP_TIMEOUT_S,
     FramesDone,
     RunnerEvent,
     VideoDone,
@@ -29,8 +30,6 @@ from lanetrack.batch import (
     one_line,
     run_task,
 )
-
-STOP_TIMEOUT_S = 30.0  # for a stopping worker to finish its partial outputs (x264 flushes its queue)
 
 
 def _worker(conn: Connection) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 
 from lanetrack.batch import (
     PROGRESS_INTERVAL_S,
+    STOP_TIMEOUT_S,
     FramesDone,
     RunnerEvent,
     VideoDone,
@@ -25,7 +26,6 @@ from lanetrack.batch import (
     run_task,
 )
 
-STOP_TIMEOUT_S = 30.0  # for cancelled tasks to finish their partial outputs
 LOCAL = "local"  # the address that starts a Ray instance on this machine
 
 
