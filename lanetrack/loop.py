@@ -104,13 +104,14 @@ def results(source: Iterable[Frame], stages: Stages, annotator: LaneAnnotator | 
             dropped += gap
             events = (*events, f"{gap} frame{'s' * (gap > 1)} dropped")
         expected = result.index + 1
-        result = replace(result, fps=fps, dropped=dropped, events=events)
+        result = replace(result, fps=fps, dropped=dropped, events=events)  # what the HUD shows
+        annotated = view = None
         if annotator is not None:
             view = annotator.draw_minimap(result) if annotator.config.minimap else None
-            result = replace(result, annotated=annotator.annotate(result.frame, result, inset=view), minimap=view)
+            annotated = annotator.annotate(result.frame, result, inset=view)
         handed_s = time.perf_counter()
         result.timings_ms["overlay"] = (handed_s - now) * 1e3
-        yield replace(result, latency_ms=(handed_s - result.arrival_s) * 1e3)
+        yield replace(result, annotated=annotated, minimap=view, latency_ms=(handed_s - result.arrival_s) * 1e3)
 
 
 def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
