@@ -117,6 +117,7 @@ def local_batch(videos, tmp_path_factory) -> tuple[Path, int, str]:
     return outdir, result.returncode, result.stderr
 
 
+@pytest.mark.slow
 def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
     outdir, status, err = local_batch
     assert status == 1
@@ -152,6 +153,7 @@ def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
     assert statuses == {**dict.fromkeys(GOOD, "skipped"), **dict.fromkeys(failed, "failed")}
 
 
+@pytest.mark.slow
 def test_ray_runs_the_same_task(videos, local_batch, tmp_path):
     ray = pytest.importorskip("ray")
     local, on_ray = local_batch[0] / "fleet", tmp_path / "ray"
@@ -180,6 +182,7 @@ def test_an_input_taken_for_a_ray_address_is_one_line(videos, tmp_path, capsys):
     assert capsys.readouterr().err.startswith(f"lanetrack batch: error: --ray {videos / 'fleet'}: not a Ray address")
 
 
+@pytest.mark.slow
 def test_resume_after_sigterm(tmp_path):
     inputs, outdir = tmp_path / "in", tmp_path / "out"
     inputs.mkdir()

@@ -90,6 +90,7 @@ def test_memory_trend_tells_a_leak_from_noise() -> None:
     assert memory_trend_mb([600]) == 0.0 and memory_trend_mb([]) is None
 
 
+@pytest.mark.slow
 def test_processing_figures_are_consistent(result) -> None:
     check_processing(result, frames=BENCH_FRAMES, repeat=BENCH_REPEAT)
     assert result.threads == usable_cores()
@@ -97,6 +98,7 @@ def test_processing_figures_are_consistent(result) -> None:
     assert (result.width, result.height) == SYNTHETIC_CONFIG.perspective.reference_size
 
 
+@pytest.mark.slow
 def test_each_repeat_runs_every_frame_once_through_one_reset_runner(clip, monkeypatch) -> None:
     engines, calls, boundaries = set(), [], []
     original = ParallelRunner.results
@@ -115,6 +117,7 @@ def test_each_repeat_runs_every_frame_once_through_one_reset_runner(clip, monkey
     assert boundaries[:BENCH_FRAMES] * BENCH_REPEAT == boundaries  # reset: every repeat is the first
 
 
+@pytest.mark.slow
 def test_json_and_table(result) -> None:
     data = result.to_dict()
     assert data["stages"]["threshold"]["median_ms"] == result.stages["threshold"].median_ms

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from lanetrack.config import CONFIG_DIR, load_config
 from lanetrack.evaluate import evaluate
@@ -29,6 +30,7 @@ def confidences_and_rightness(name: str, **overrides) -> tuple[np.ndarray, np.nd
     return np.array(confidence), np.array(right)
 
 
+@pytest.mark.slow
 def test_confident_lanes_are_right_and_wrong_lanes_are_not_confident():
     confidence, right = confidences_and_rightness("gentle_curves")
     assert right.all() and np.median(confidence) >= 0.9

@@ -31,6 +31,7 @@ def test_side_lines_average_each_side_and_drop_strays():
     assert side_lines(np.empty((0, 4)), 640, 720, 60) == {"left": None, "right": None}
 
 
+@pytest.mark.slow
 def test_hough_detector_keeps_the_telemetry_contract_on_a_straight_road():
     scene = scenario("easy_straight", size=SIZE, duration_s=2.0)
     renderer = renderer_for(scene, HOUGH)
@@ -50,6 +51,7 @@ def test_hough_detector_keeps_the_telemetry_contract_on_a_straight_road():
     assert report.tusimple_accuracy > 0.9
 
 
+@pytest.mark.slow
 def test_prepare_workers_give_the_hough_detector_the_same_results(tmp_path):
     video = tmp_path / "straight.mp4"
     render_clip(scenario("easy_straight", size=SIZE, duration_s=0.8), HOUGH, video, tmp_path / "t.jsonl")
@@ -59,6 +61,7 @@ def test_prepare_workers_give_the_hough_detector_the_same_results(tmp_path):
     assert strip[: len(one)] == strip[len(one):] and any(r["source"] == "hough" for r in one)
 
 
+@pytest.mark.slow
 def test_process_detector_option_and_the_preset_does_not_fit_warning(tmp_path, capsys):
     straight, wide = tmp_path / "straight.mp4", tmp_path / "gray.mp4"
     render_clip(scenario("easy_straight", size=SIZE, duration_s=1.0), HOUGH, straight, tmp_path / "s.jsonl")

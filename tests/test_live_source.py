@@ -54,6 +54,7 @@ def test_camera_options_are_handed_to_ffmpeg():
         "-f", "v4l2", "-input_format", "mjpeg", "-video_size", "1280x720", "-framerate", "30", "-i", "/dev/video0"]
 
 
+@pytest.mark.slow
 def test_every_frame_when_not_in_real_time():
     # published at 4x, read by a consumer slower than that: without real time the reader waits
     with publisher(pattern_input(seconds=2), rate=4) as (url, _), \
@@ -68,6 +69,7 @@ def test_every_frame_when_not_in_real_time():
     assert not np.array_equal(frames[0].image, frames[25].image)
 
 
+@pytest.mark.slow
 def test_real_time_drops_what_the_consumer_cannot_take_and_counts_it():
     with publisher(pattern_input(seconds=2), rate=2) as (url, _), LiveSource(url, FAST) as source:  # 50 frames/s
         assert source.realtime  # the default for a URL
@@ -82,6 +84,7 @@ def test_real_time_drops_what_the_consumer_cannot_take_and_counts_it():
     assert np.median(waits) < 0.04 + 0.01
 
 
+@pytest.mark.slow
 def test_killed_publisher_ends_within_the_reconnect_budget_with_what_arrived():
     options = SourceOptions(connect_timeout_s=1.0, reconnect=2, realtime=False)
     events: list[str] = []
@@ -100,6 +103,7 @@ def test_killed_publisher_ends_within_the_reconnect_budget_with_what_arrived():
     assert source.lost is None  # a TCP publisher that closes looks like the end of its stream
 
 
+@pytest.mark.slow
 def test_silent_stream_is_lost_after_the_timeout():
     with publisher(pattern_input(seconds=20)) as (url, process), \
             LiveSource(url, SourceOptions(connect_timeout_s=1.0, reconnect=1)) as source:
@@ -109,6 +113,7 @@ def test_silent_stream_is_lost_after_the_timeout():
     assert frames and source.lost == "stream stopped: no frame for 1 s (1 reconnect attempt failed)"
 
 
+@pytest.mark.slow
 def test_reconnects_to_a_publisher_that_comes_back():
     port, events = free_port(), []
     with publisher(pattern_input(seconds=1), port, rate=4) as (url, first):
@@ -133,6 +138,7 @@ def test_cannot_open_is_one_line_at_once(make_url, message):
     assert time.perf_counter() - started < FAST.connect_timeout_s
 
 
+@pytest.mark.slow
 def test_host_that_never_sends_times_out():
     with socket.socket() as server:  # accepts the connection (the kernel does), never sends a byte
         server.bind(("127.0.0.1", 0))
@@ -151,6 +157,7 @@ def test_missing_camera_and_camera_options_elsewhere():
         LiveSource("tcp://127.0.0.1:9", SourceOptions(size=(640, 480)))
 
 
+@pytest.mark.slow
 def test_file_in_real_time_is_paced_at_its_frame_rate(tmp_path):
     clip = tmp_path / "clip.mp4"
     subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", *pattern_input(seconds=1.6),

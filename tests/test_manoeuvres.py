@@ -36,6 +36,7 @@ def first_lane_change():
     return track("lane_change", 110)  # the vehicle's center crosses the dashed line at 3 s (frame 75)
 
 
+@pytest.mark.slow
 def test_lane_change_truth_moves_the_ego_lane(first_lane_change):
     truth, _ = first_lane_change
     indices = [record["lane_index"] for record in truth]
@@ -46,6 +47,7 @@ def test_lane_change_truth_moves_the_ego_lane(first_lane_change):
     assert before["offset_m"] == pytest.approx(1.85, abs=0.1) and after["offset_m"] == pytest.approx(-1.85, abs=0.1)
 
 
+@pytest.mark.slow
 def test_lane_change_is_reported_once_at_the_crossing_and_tracking_goes_on(first_lane_change):
     truth, telemetry = first_lane_change
     changes = evaluate(truth, telemetry).lane_changes
@@ -57,6 +59,7 @@ def test_lane_change_is_reported_once_at_the_crossing_and_tracking_goes_on(first
     assert [record["lane_index"] for record in telemetry[-10:]] == [1] * 10
 
 
+@pytest.mark.slow
 def test_departure_warning_starts_before_the_wheel_crosses():
     truth, telemetry = track("drift", 95)  # drifting right, a wheel over the line at about 2.75 s
     departures = evaluate(truth, telemetry).departures

@@ -87,6 +87,7 @@ def expected(clip) -> list:
     return _drawn(Pipeline(CONFIG, info), info, frames)
 
 
+@pytest.mark.slow
 def test_parallel_run_equals_the_sequential_pipeline(clip, expected, own_blocks):
     info, frames = clip
     threads = _worker_threads()
@@ -97,6 +98,7 @@ def test_parallel_run_equals_the_sequential_pipeline(clip, expected, own_blocks)
     assert own_blocks and _leftovers(threads, own_blocks) == (set(), [], set())
 
 
+@pytest.mark.slow
 def test_shared_frames_and_frames_prepared_here_give_the_same(clip, expected, monkeypatch, own_blocks):
     """Frames read from a SharedFrames block, and frames the calling thread prepares because the
     worker is busy (one frame queued at most), come out as from the sequential pipeline."""
@@ -122,6 +124,7 @@ def test_shared_frames_and_frames_prepared_here_give_the_same(clip, expected, mo
     assert _leftovers(threads, own_blocks) == (set(), [], set())
 
 
+@pytest.mark.slow
 def test_settings_hold_only_while_the_runner_is_open(clip):
     info, _ = clip
     before = sys.getswitchinterval(), cv2.getNumThreads()
@@ -131,6 +134,7 @@ def test_settings_hold_only_while_the_runner_is_open(clip):
     assert (sys.getswitchinterval(), cv2.getNumThreads()) == before
 
 
+@pytest.mark.slow
 def test_a_worker_error_is_raised_for_its_frame_and_the_worker_goes_on(clip):
     info, frames = clip
     work_size = Pipeline(CONFIG, info).birdseye.work_size
@@ -148,6 +152,7 @@ def test_a_worker_error_is_raised_for_its_frame_and_the_worker_goes_on(clip):
             pool.close()
 
 
+@pytest.mark.slow
 def test_a_dead_worker_is_a_clear_error(clip, own_blocks):
     info, frames = clip
     with ParallelRunner(Pipeline(CONFIG, info), threads=2) as runner:
@@ -167,6 +172,7 @@ def test_results_without_an_annotator_are_not_drawn_and_match(clip, expected):
     assert all(set(r.timings_ms) == set(STAGES) for r in undrawn)
 
 
+@pytest.mark.slow
 def test_stopping_early_and_errors_leave_nothing_behind(clip, monkeypatch, own_blocks):
     info, frames = clip
     threads = _worker_threads()
@@ -189,6 +195,7 @@ def test_stopping_early_and_errors_leave_nothing_behind(clip, monkeypatch, own_b
     assert cv2.getNumThreads() == opencv_threads
 
 
+@pytest.mark.slow
 def test_a_worker_that_cannot_start_is_a_clear_error(clip, tmp_path, own_blocks):
     """Its calibration file vanished after the pipeline was built: the worker says why, and
     nothing is left running or allocated."""

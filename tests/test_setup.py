@@ -39,6 +39,7 @@ def _score(video, truth, preset):
     return evaluate(read_records(truth), telemetry)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("calibrated", [False, True], ids=["uncalibrated", "calibrated"])
 def test_setup_then_process_meets_the_targets_on_a_new_camera(wide_clip, tmp_path, capsys, calibrated):
     video, truth, lens = wide_clip
@@ -65,6 +66,7 @@ def test_setup_then_process_meets_the_targets_on_a_new_camera(wide_clip, tmp_pat
         assert pose.skew_deg < 0.5
 
 
+@pytest.mark.slow
 def test_preset_round_trips_through_config_show(wide_clip, tmp_path, capsys):
     video, _, lens = wide_clip
     preset = tmp_path / "cam" / "mine.toml"
@@ -122,8 +124,8 @@ def test_a_video_that_cannot_be_set_up_is_a_one_line_error(tmp_path, capsys, mak
     assert not preset.exists() and not (tmp_path / "out.preview.png").exists()
 
 
-def test_bad_options_are_one_line_errors(wide_clip, tmp_path, capsys):
-    video, _, _ = wide_clip
+def test_bad_options_are_one_line_errors(tmp_path, capsys):
+    video = _one_frame(tmp_path)  # options are checked before the video is read
     assert main(["setup", str(video), "-o", str(tmp_path / "p.json")]) == 1
     assert "a preset is a .toml file" in capsys.readouterr().err
     with pytest.raises(SystemExit):
