@@ -6,7 +6,7 @@ Per frame, in order: the pipeline's result; the loop's pace (frames per second t
 the HUD shows) and the frames the source dropped (the gaps in its indices: a live source skips
 the frames the pipeline had no time for); the drawing, when an annotator is given (timed as the
 "overlay" stage, once for every sink that shows it); the latency, from the frame's arrival at
-the source to here; then each sink's `write`.
+the source to here; then each sink's `write` (a stop signal waits until the last one has the frame).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from lanetrack.live_source import SourceOptions, StreamError, open_source
 from lanetrack.overlay import LaneAnnotator
 from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.runner import ParallelRunner
+from lanetrack.signals import finalizing
 from lanetrack.sinks import Sink
 from lanetrack.sources import Frame
 
@@ -131,8 +132,9 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
         for sink in sinks:
             stack.enter_context(sink)
         for result in results(source, stages, annotator):
-            for sink in sinks:
-                sink.write(result)
+            with finalizing():  # each frame reaches every sink or none: a stop waits for the last
+                for sink in sinks:
+                    sink.write(result)
             frames += 1
             detected += result.lane.detected
             counts[result.lane.source] += 1
