@@ -21,13 +21,14 @@ from typing import Protocol
 import numpy as np
 
 from lanetrack.config import LanetrackConfig, load_config
-from lanetrack.live_source import SourceOptions, StreamError, open_source
+from lanetrack.live_source import EventHandler, Frames, SourceOptions, StreamError, is_realtime, open_source
 from lanetrack.overlay import LaneAnnotator
-from lanetrack.pipeline import FrameResult, Pipeline
+from lanetrack.pipeline import FrameResult, Pipeline, warm_up
 from lanetrack.runner import ParallelRunner
 from lanetrack.signals import finalizing
 from lanetrack.sinks import Sink
 from lanetrack.sources import Frame
+from lanetrack.video import VideoInfo
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the pace
 
@@ -86,6 +87,16 @@ def latency_summary(latencies_ms: Sequence[float]) -> tuple[float, float, float]
         return None
     p50, p95 = np.percentile(latencies_ms, [50, 95])
     return float(p50), float(p95), float(max(latencies_ms))
+
+
+def open_input(spec: str, config: LanetrackConfig, options: SourceOptions | None = None, *,
+               limit: int | None = None, on_event: EventHandler | None = None) -> tuple[VideoInfo, Frames]:
+    """`open_source` for a run of `config`'s pipeline. A real-time source's frames start to arrive
+    as it opens, so the pipeline's one-time costs are paid before (`warm_up`), not by its first
+    frames while the others wait."""
+    if is_realtime(spec, options or SourceOptions()):
+        warm_up(config)
+    return open_source(spec, options, limit=limit, on_event=on_event)
 
 
 def results(source: Iterable[Frame], stages: Stages, annotator: LaneAnnotator | None = None) -> Iterator[FrameResult]:
@@ -164,7 +175,7 @@ def track(video: Path | str, config: LanetrackConfig | Path | str | None = None,
     raises `StreamError` after its last result."""
     if not isinstance(config, LanetrackConfig):
         config = load_config(config)
-    info, source = open_source(str(video), source_options, limit=frames)
+    info, source = open_input(str(video), config, source_options, limit=frames)
     with closing(source):
         pipeline = Pipeline(config, info)
         annotator = LaneAnnotator(config, pipeline.birdseye) if annotate else None

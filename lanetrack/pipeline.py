@@ -32,7 +32,7 @@ from lanetrack.line import LaneEstimate, LaneTracker
 from lanetrack.search import SearchResult
 from lanetrack.sources import Frame
 from lanetrack.telemetry import FrameRecord, frame_record
-from lanetrack.threshold import prepare_mask
+from lanetrack.threshold import build_lab_tables, prepare_mask
 from lanetrack.video import VideoInfo
 
 # Timed per frame: the pipeline's four stages, then "overlay" when the run loop draws.
@@ -96,6 +96,13 @@ def prepare_frame(birdseye: Birdseye, config: LanetrackConfig, image: np.ndarray
     if config.detector == "hough":
         return edge_mask(birdseye, config.hough, image, timings_ms)
     return prepare_mask(birdseye, config.threshold, image, timings_ms)
+
+
+def warm_up(config: LanetrackConfig) -> None:
+    """Pay the configured stages' one-time costs of a process now rather than on its first frame
+    (a real-time source's frames start to arrive as it opens, and would wait for them)."""
+    if config.detector != "hough":
+        build_lab_tables()
 
 
 class Pipeline:

@@ -72,6 +72,12 @@ def yellow_pixels(bgr: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig)
     return np.compress(_in_range(lab[0, :, 2], cfg.lab_b).ravel() > 0, flat)
 
 
+def build_lab_tables() -> None:
+    """Have OpenCV build its BGR->LAB tables now: it builds them on a process's first LAB
+    conversion, whatever its size, which takes 0.1-0.5 s here (the first frame's threshold)."""
+    cv2.cvtColor(np.zeros((1, 1, 3), np.uint8), cv2.COLOR_BGR2LAB)
+
+
 def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     """`yellow_pixels` as a 0/255 mask."""
     mask = np.zeros(bgr.shape[:2], np.uint8)

@@ -12,7 +12,8 @@ from ..errors import UserError
 from .common import add_config_options, add_detector_option, config_from_args, fit_warnings_of, positive_int
 from .rerun_options import add_rerun_options, open_rerun_sink
 from .source_options import add_source_options, input_file, input_label, source_options
-from lanetrack.live_source import is_realtime, open_source
+from lanetrack.live_source import is_realtime
+from lanetrack.loop import open_input
 from lanetrack.loop import run as run_loop
 from lanetrack.outputs import check_distinct
 from lanetrack.overlay import LaneAnnotator
@@ -46,8 +47,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--fast plays a file as fast as it can: it cannot be combined with real time"
                         " (a stream, a camera, stdin or --realtime)")
     label = input_label(args.input)
-    info, frames = open_source(args.input, options, limit=args.frames,
-                               on_event=lambda event: print(f"{label}: {event}", file=sys.stderr, flush=True))
+    info, frames = open_input(args.input, config, options, limit=args.frames,
+                              on_event=lambda event: print(f"{label}: {event}", file=sys.stderr, flush=True))
     with closing(frames):  # `paced` does not close what it paces
         pipeline = Pipeline(config, info)
         annotator = LaneAnnotator(config, pipeline.birdseye)

@@ -16,8 +16,8 @@ from .common import (
 from .rerun_options import add_rerun_options, open_rerun_sink
 from .source_options import add_source_options, input_file, input_label, source_options
 from lanetrack.config import X264_PRESETS as PRESETS, LanetrackConfig
-from lanetrack.live_source import EventHandler, SourceOptions, is_realtime, open_source, source_name
-from lanetrack.loop import RunSummary
+from lanetrack.live_source import EventHandler, SourceOptions, is_realtime, source_name
+from lanetrack.loop import RunSummary, open_input
 from lanetrack.loop import run as run_loop
 from lanetrack.outputs import check_distinct
 from lanetrack.overlay import LaneAnnotator
@@ -91,7 +91,7 @@ class VideoJob:
     def __init__(self, source: str | Path, output: Path | None, config: LanetrackConfig, *,
                  frames: int | None = None, threads: int = PROCESS_THREADS, overwrite: bool = False,
                  source_options: SourceOptions | None = None, on_event: EventHandler | None = None) -> None:
-        self.info, self.frames = open_source(str(source), source_options, limit=frames, on_event=on_event)
+        self.info, self.frames = open_input(str(source), config, source_options, limit=frames, on_event=on_event)
         try:
             self.pipeline = Pipeline(config, self.info)
             self.annotator = LaneAnnotator(config, self.pipeline.birdseye)
