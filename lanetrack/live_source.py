@@ -10,6 +10,11 @@ Conventions:
   *dropped* (counted in `dropped`), so the indices the pipeline sees have gaps exactly where
   frames were dropped. Otherwise the reader waits for the pipeline (every frame, no drops),
   reading up to READ_AHEAD_FRAMES ahead, as a file is read.
+- A stream starts with a burst: ffmpeg hands over at once the frames a publisher sent ahead or
+  a camera or server buffered (half a second of them from an ffmpeg publisher). For the first
+  BURST_S of each session, until the first drop, the real-time reader holds up to BURST_S of
+  frames and lets a frame wait up to `burst_wait_s`, so a warm pipeline catches up with the
+  burst instead of dropping it; a pipeline that cannot drops from then on as above.
 - `arrival_s` is `time.perf_counter()` when the frame's last byte came out of ffmpeg: latency
   is measured from there (decoding inside ffmpeg is before it).
 - A URL or camera that stops (ffmpeg ends, or no frame for `connect_timeout_s`) is reopened up to
@@ -39,21 +44,19 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from lanetrack.sources import Frame, video_frames
-from lanetrack.video import READ_AHEAD_FRAMES, VideoError, VideoInfo
+from lanetrack.video import READ_AHEAD_FRAMES, FfmpegLog, VideoError, VideoInfo, info_from_header
 
 STDIN = "-"
 DEVICE_PREFIX = "/dev/"
-FALLBACK_FPS = 25.0  # a stream that does not say its rate (raw H.264, some cameras)
 FIRST_BACKOFF_S = 0.5  # wait before the first reconnect; doubled for each further one
 MAX_BACKOFF_S = 4.0
+BURST_S = 1.0  # how long a session's start burst is given (an ffmpeg publisher sends 0.5 s ahead)
+BURST_MAX_BYTES = 256 * 2**20  # the most the reader holds in a burst (a second of 4K would be 750 MB)
 # ffmpeg probes a stream for 5 s by default before the first frame comes out; half a second finds
 # the size and rate of an H.264 stream (`-fflags nobuffer` instead loses the frames up to the
 # next keyframe)
 PROBE_US = 500_000
-STDERR_LINES = 40  # ffmpeg messages kept to explain a failure
 _URL = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*)://")
-_OUTPUT_VIDEO = re.compile(r"Stream #\d+:\d+.*: Video: rawvideo.*?, (\d+)x(\d+)\b(?:.*?, ([\d.]+) fps)?")
-_FFMPEG_PREFIX = re.compile(r"^\[[^\]]+ @ 0x[0-9a-f]+\]\s*")
 _OPEN_ERROR = re.compile(r"Error opening input(?: files)?: (.+)")
 _GENERIC_ERRORS = ("Conversion failed", "Error opening", "Error parsing options")  # say nothing of why
 _PASSWORD = re.compile(r"(://[^/@:]*):[^/@]*@")
@@ -126,7 +129,11 @@ class SourceOptions(BaseModel):
         None, description="keep only the newest frames and drop the rest when the pipeline is slower than the"
                           " source; None: on for URLs, cameras and stdin, off for files (a file in real time"
                           " is paced at its frame rate)")
-    keep_frames: int = Field(3, ge=1, description="most frames the real-time reader holds for the pipeline")
+    keep_frames: int = Field(8, ge=1, description="most frames the real-time reader holds for the pipeline"
+                                                  " (after a stream's start burst)")
+    burst_wait_s: float = Field(0.1, ge=0, description="longest a frame waits for the pipeline in a stream's start"
+                                                       " burst (its first second, until the first drop); 0: one"
+                                                       " frame interval from the start")
     connect_timeout_s: float = Field(5.0, gt=0, description="longest wait for a stream's first frame, and"
                                                             " for the next frame before it counts as stopped")
     reconnect: int = Field(3, ge=0, description="attempts to reopen a URL or camera that stopped")
@@ -166,42 +173,28 @@ class _Session:
         self.name = display_name(spec)
         # on reconnect, frames keep the size the run started with
         scale = ["-s", "{}x{}".format(*size)] if size else []
-        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostats", *input_args,
-                   "-map", "0:v:0", *scale, "-f", "rawvideo", "-pix_fmt", "bgr24", "pipe:1"]
-        self._lines: deque[str] = deque(maxlen=STDERR_LINES)
-        self._header = threading.Event()
-        self.info: VideoInfo | None = None
+        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostats", "-loglevel", "level+info",
+                   *input_args, "-map", "0:v:0", *scale, "-fps_mode", "passthrough",
+                   "-f", "rawvideo", "-pix_fmt", "bgr24", "pipe:1"]
         self._process = subprocess.Popen(
             command, stdin=None if kind is SourceKind.STDIN else subprocess.DEVNULL,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, process_group=0,
         )
         self._stdout = cast(io.BufferedReader, self._process.stdout)
-        self._log = threading.Thread(target=self._read_log, args=(self._process.stderr,),
-                                     name="lanetrack-source-log", daemon=True)
-        self._log.start()
-        if not self._header.wait(timeout_s):
+        self._log = FfmpegLog(cast(IO[bytes], self._process.stderr), "lanetrack-source-log")
+        if not self._log.header_done.wait(timeout_s):
             self.close()
             raise StreamError(f"cannot open {self.name}: no video within {timeout_s:g} s (--connect-timeout)")
-        if self.info is None:
+        info = info_from_header(self._log.header)
+        if info is None:
             self.close()
             raise StreamError(f"cannot open {self.name}: {self.reason()}")
-
-    def _read_log(self, stderr: IO[bytes]) -> None:
-        output = False
-        for raw in stderr:
-            line = raw.decode("utf-8", "replace").rstrip()
-            self._lines.append(line)
-            output = output or line.startswith("Output #0")
-            if output and self.info is None and (found := _OUTPUT_VIDEO.search(line)):
-                width, height, fps = found.groups()
-                self.info = VideoInfo(int(width), int(height), float(fps or 0) or FALLBACK_FPS)
-                self._header.set()
-        self._header.set()  # ffmpeg ended without a video stream: the reason is in the lines
+        self.info = info
 
     def reason(self) -> str:
         """Why ffmpeg stopped, in ffmpeg's words (its most specific error line)."""
         self._log.join(timeout=1.0)
-        lines = [_FFMPEG_PREFIX.sub("", line) for line in self._lines if line.strip()]
+        lines = [line for line in self._log.lines if line.strip()]
         if any("matches no streams" in line for line in lines):
             return "no video stream"
         for line in reversed(lines):
@@ -227,11 +220,6 @@ class _Session:
             return self._process.wait(timeout=1.0) == 0
         except subprocess.TimeoutExpired:
             return False
-
-    def video_info(self) -> VideoInfo:
-        """The size and rate of the frames (known once the session is open)."""
-        assert self.info is not None, "a session is open only once ffmpeg has said what it decodes"
-        return self.info
 
     def kill(self) -> None:
         """Stop ffmpeg; a read in progress on another thread then ends (safe from any thread)."""
@@ -270,10 +258,13 @@ class LiveSource:
             raise StreamError(f"camera not found: {spec}")
         self._input_args = ffmpeg_input_args(spec, self.kind, options)
         self._session = self._open()
-        self.info: VideoInfo = self._session.video_info()
+        self.info: VideoInfo = self._session.info
         self.received = self.taken = self.dropped = 0
         self.lost: str | None = None  # why the stream ended in an error, once it has
         self._frames: deque[Frame] = deque()
+        frame_bytes = self.info.width * self.info.height * 3
+        self._burst_frames = max(options.keep_frames, min(round(BURST_S * self.info.fps), BURST_MAX_BYTES // frame_bytes))
+        self._burst_until: float | None = None  # end of the session's start burst, from its first frame
         self._events: list[str] = []
         self._done = False
         self._stop = threading.Event()
@@ -308,10 +299,11 @@ class LiveSource:
                 if not self._frames:
                     return
                 if self.realtime:
-                    stale_s = time.perf_counter() - 1.0 / self.info.fps
+                    now = time.perf_counter()
+                    wait_s = self.options.burst_wait_s if self._in_burst(now) else 0.0
+                    stale_s = now - max(wait_s, 1.0 / self.info.fps)
                     while len(self._frames) > 1 and self._frames[0].arrival_s < stale_s:
-                        self._frames.popleft()
-                        self.dropped += 1
+                        self._drop_oldest()
                 frame = self._frames.popleft()
                 events, self._events = self._events, []
                 self._ready.notify_all()
@@ -377,13 +369,24 @@ class LiveSource:
     def _deliver(self, frame: Frame) -> None:
         with self._ready:
             if self.realtime:
-                while len(self._frames) >= self.options.keep_frames:
-                    self._frames.popleft()
-                    self.dropped += 1
+                if self._burst_until is None:  # the session's first frame
+                    self._burst_until = frame.arrival_s + BURST_S if self.options.burst_wait_s else 0.0
+                keep = self._burst_frames if self._in_burst(frame.arrival_s) else self.options.keep_frames
+                while len(self._frames) >= keep:
+                    self._drop_oldest()
             else:  # wait for the pipeline, as a file is read
                 self._ready.wait_for(lambda: len(self._frames) < READ_AHEAD_FRAMES or self._stop.is_set())
             self._frames.append(frame)
             self._ready.notify_all()
+
+    def _in_burst(self, now_s: float) -> bool:
+        return self._burst_until is not None and now_s < self._burst_until
+
+    def _drop_oldest(self) -> None:
+        """Drop the oldest frame waiting (under `_ready`); the start burst ends at the first drop."""
+        self._frames.popleft()
+        self.dropped += 1
+        self._burst_until = 0.0
 
     def _reconnect(self, reason: str) -> bool:
         self._event(f"{reason} at frame {self.received}")
@@ -399,6 +402,8 @@ class LiveSource:
                 self._event(f"reconnect {attempt}/{self.options.reconnect} failed: {error}")
                 wait_s = min(2 * wait_s, MAX_BACKOFF_S)
                 continue
+            with self._ready:
+                self._burst_until = None  # a new session starts with its own burst
             self._event(f"reconnected at frame {self.received}")
             return True
         return False

@@ -6,11 +6,12 @@ while the Python side processes a frame, so the three overlap. Both run in their
 group, so a Ctrl+C in the terminal reaches only lanetrack, which stops them itself: the decoder is killed,
 the encoder is given the end of its input, so a partial video is finished (playable).
 
-ffmpeg's own messages are kept, not printed: a video that cannot be read or written fails with
-ffmpeg's reason line (`moov atom not found`, `No space left on device`), and the reader counts
-the decoder's errors and the frames it decoded, so a damaged input can be reported
-(`FrameReader.loss_report`). x264's 4:2:0 needs even sizes: an odd-sized video (1281x721) is
-encoded padded by one black column or row (1282x722), its pixels unmoved.
+ffmpeg's own messages are kept, not printed (`FfmpegLog`, the one reader of an ffmpeg's log, also
+for the live sources): a video that cannot be read or written fails with ffmpeg's reason line
+(`moov atom not found`, `No space left on device`), and the reader counts the decoder's errors
+and the frames it decoded, so a damaged input can be reported (`FrameReader.loss_report`).
+x264's 4:2:0 needs even sizes: an odd-sized video (1281x721) is encoded padded by one black
+column or row (1282x722), its pixels unmoved.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import queue
 import re
 import subprocess
 import threading
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +34,8 @@ from lanetrack.signals import finalizing
 
 READ_AHEAD_FRAMES = 8
 ENCODER_FINISH_TIMEOUT_S = 60.0  # a healthy encoder finishes its last frames in seconds
+FALLBACK_FPS = 25.0  # a video or stream that does not say its rate (raw H.264, some cameras)
+LOG_LINES = 40  # an ffmpeg's last messages kept to explain a failure
 LOST_FRAMES_TOLERANCE = 1  # the container's count is duration x fps, rounded: off by one is not a loss
 H264_CONTAINERS = (".mp4", ".m4v", ".mov", ".mkv")
 PAD_TO_EVEN = "pad=ceil(iw/2)*2:ceil(ih/2)*2"
@@ -85,17 +89,21 @@ def _without_context(prefix: str) -> str:
     return names[-1].strip() if names else ""
 
 
-class _DecoderLog:
-    """Reads a decoder's log on a thread: the header up to the output stream (what the video
-    is), then the number of error lines and the first one."""
+class FfmpegLog:
+    """The log of an ffmpeg run with `-loglevel level+LEVEL`, read on a thread as it comes: its
+    header up to the output's video stream (`header`; `header_done` is set once that is known or
+    ffmpeg has ended), its error lines (`errors`, counted, and the first, with the component that
+    said it) and its last LOG_LINES messages (`lines`, without their components, for the reason
+    of a failure)."""
 
-    def __init__(self, stream: IO[bytes]) -> None:
+    def __init__(self, stream: IO[bytes], name: str) -> None:
         self.header: list[str] = []
+        self.lines: deque[str] = deque(maxlen=LOG_LINES)
         self.errors = 0
-        self.first_error: str | None = None
+        self.first_error: tuple[str, str] | None = None  # component ("h264", "" when none), message
         self.header_done = threading.Event()
         self._output_section = False
-        self._thread = threading.Thread(target=self._read, args=(stream,), name="lanetrack-decode-log", daemon=True)
+        self._thread = threading.Thread(target=self._read, args=(stream,), name=name, daemon=True)
         self._thread.start()
 
     def _read(self, stream: IO[bytes]) -> None:
@@ -111,38 +119,44 @@ class _DecoderLog:
         if match is None:
             return
         prefix, level, text = match.groups()
+        self.lines.append(text)
         if level in _ERROR_LEVELS:
             self.errors += 1
             if self.first_error is None:
-                component = _without_context(prefix)
-                self.first_error = f"{component}: {text}" if component else text
+                self.first_error = _without_context(prefix), text
         elif not prefix and not self.header_done.is_set():
             self.header.append(text)
             self._output_section |= text.startswith("Output #")
             if self._output_section and " Video: " in text:
                 self.header_done.set()
 
-    def join(self) -> None:
-        self._thread.join()
+    def first_error_line(self) -> str | None:
+        """The first error as "component: message" (the message alone when no component said it)."""
+        if self.first_error is None:
+            return None
+        component, text = self.first_error
+        return f"{component}: {text}" if component else text
+
+    def join(self, timeout: float | None = None) -> None:
+        self._thread.join(timeout)
 
 
-def _info_from_header(path: Path, header: list[str], log: _DecoderLog) -> VideoInfo:
+def _input_and_output(header: list[str]) -> tuple[list[str], list[str]]:
     split = next((i for i, line in enumerate(header) if line.startswith("Output #")), len(header))
-    inputs = [line for line in header[:split] if line.lstrip().startswith("Stream #") and " Video: " in line]
-    outputs = [line for line in header[split:] if " Video: " in line]
-    if not inputs or not outputs:
-        if not inputs and any(" Audio: " in line for line in header[:split]):
-            raise VideoError(f"{path} has no video stream (audio only)")
-        reason = log.first_error or "no video stream"
-        if "moov atom not found" in reason:
-            reason = "the file is unfinished or truncated (no index: moov atom not found)"
-        raise VideoError(f"cannot read video {path}: {reason}")
-    size = re.search(r" (\d+)x(\d+)[, ]", outputs[0])
-    if size is None:
-        raise VideoError(f"cannot read video {path}: ffmpeg gave no frame size ({outputs[0].strip()})")
+    return header[:split], header[split:]
+
+
+def info_from_header(header: list[str]) -> VideoInfo | None:
+    """The video ffmpeg decodes, from its header: the output's size (what comes out of the pipe),
+    the input's rate (FALLBACK_FPS when it says none) and its length; None without a video stream."""
+    input_part, output_part = _input_and_output(header)
+    inputs = [line for line in input_part if line.lstrip().startswith("Stream #") and " Video: " in line]
+    outputs = [line for line in output_part if " Video: " in line]
+    size = re.search(r" (\d+)x(\d+)[, ]", outputs[0]) if outputs else None
+    if not inputs or size is None:
+        return None
     rate = re.search(r" (\d+(?:\.\d+)?) fps", inputs[0]) or re.search(r" (\d+(?:\.\d+)?)k? tbr", inputs[0])
-    fps = float(rate[1]) if rate else 0.0
-    fps = fps or 25.0
+    fps = (float(rate[1]) if rate else 0.0) or FALLBACK_FPS
     duration = next((re.search(r"Duration: (\d+):(\d+):(\d+(?:\.\d+)?)", line) for line in header
                      if "Duration: " in line), None)
     count = None
@@ -150,6 +164,19 @@ def _info_from_header(path: Path, header: list[str], log: _DecoderLog) -> VideoI
         seconds = int(duration[1]) * 3600 + int(duration[2]) * 60 + float(duration[3])
         count = round(seconds * fps) if seconds > 0 else None
     return VideoInfo(int(size[1]), int(size[2]), fps, count)
+
+
+def _file_info(path: Path, log: FfmpegLog) -> VideoInfo:
+    info = info_from_header(log.header)
+    if info is not None:
+        return info
+    input_part = _input_and_output(log.header)[0]
+    if not any(" Video: " in line for line in input_part) and any(" Audio: " in line for line in input_part):
+        raise VideoError(f"{path} has no video stream (audio only)")
+    reason = log.first_error_line() or "no video stream"
+    if "moov atom not found" in reason:
+        reason = "the file is unfinished or truncated (no index: moov atom not found)"
+    raise VideoError(f"cannot read video {path}: {reason}")
 
 
 class FrameReader(Iterator[np.ndarray]):
@@ -171,10 +198,10 @@ class FrameReader(Iterator[np.ndarray]):
         self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                          stderr=subprocess.PIPE, process_group=0)
         self._stdout, stderr = _pipe(self._process.stdout), _pipe(self._process.stderr)
-        self._log = _DecoderLog(stderr)
+        self._log = FfmpegLog(stderr, "lanetrack-decode-log")
         self._log.header_done.wait()
         try:
-            self.info = _info_from_header(self.path, self._log.header, self._log)
+            self.info = _file_info(self.path, self._log)
         except VideoError:
             self._stop()
             raise
@@ -218,7 +245,8 @@ class FrameReader(Iterator[np.ndarray]):
         self._log.join()
         self._thread.join()
         if self.decoded == 0 and self.limit != 0:
-            reason = f": {self._log.first_error}" if self._log.first_error else ""
+            first = self._log.first_error_line()
+            reason = f": {first}" if first else ""
             raise VideoError(f"{self.path} has no frame that can be decoded{reason}")
 
     def expected_frames(self) -> int | None:
@@ -240,7 +268,7 @@ class FrameReader(Iterator[np.ndarray]):
                          " (truncated or damaged?)")
         if self._log.errors:
             parts.append(f"{self._log.errors} decoder error{'s' * (self._log.errors > 1)},"
-                         f" the first: {self._log.first_error}")
+                         f" the first: {self._log.first_error_line()}")
         return f"{self.path}: " + "; ".join(parts) if parts else None
 
     def close(self) -> None:
@@ -288,22 +316,14 @@ class _Encoder:
     def __init__(self, target: Path, info: VideoInfo, codec: str, preset: str, crf: int, *, name: Path) -> None:
         self.name = name  # what messages call the file (the final name, not the temporary one)
         pad = ["-vf", PAD_TO_EVEN] if info.width % 2 or info.height % 2 else []
-        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "error", "-y",
+        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "level+error", "-y",
                    "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{info.width}x{info.height}",
                    "-pix_fmt", "bgr24", "-r", f"{info.fps}", "-i", "-", "-an", "-vcodec", codec,
                    "-pix_fmt", "yuv420p", *pad, "-preset", preset, "-crf", str(crf), str(target)]
         self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                          stderr=subprocess.PIPE, process_group=0)
-        self._stdin, self._stderr = _pipe(self._process.stdin), _pipe(self._process.stderr)
-        self._log: list[str] = []
-        self._log_thread = threading.Thread(target=self._read_log, name="lanetrack-encode-log", daemon=True)
-        self._log_thread.start()
-
-    def _read_log(self) -> None:
-        for raw in self._stderr:
-            if len(self._log) < 100:
-                self._log.append(raw.decode(errors="replace").strip())
-        self._stderr.close()
+        self._stdin = _pipe(self._process.stdin)
+        self._log = FfmpegLog(_pipe(self._process.stderr), "lanetrack-encode-log")
 
     def send(self, frame: np.ndarray) -> None:
         self._stdin.write(frame.data)
@@ -328,15 +348,14 @@ class _Encoder:
         except subprocess.TimeoutExpired:
             self._process.kill()
             self._process.wait()
-        self._log_thread.join()
+        self._log.join()
         return self._process.returncode
 
     def reason(self) -> str:
-        """ffmpeg's first message without its "[libx264 @ 0x55..]" prefix."""
-        lines = [line for line in self._log if line]
-        if not lines:
+        """ffmpeg's first error message, without the component that said it."""
+        if self._log.first_error is None:
             return f"ffmpeg stopped with status {self._process.returncode}"
-        return re.sub(r"^(\[[^\]]*\] )+", "", lines[0])
+        return self._log.first_error[1]
 
 
 class VideoSink:

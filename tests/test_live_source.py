@@ -85,6 +85,21 @@ def test_real_time_drops_what_the_consumer_cannot_take_and_counts_it():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("burst_wait_s", [0.1, 0.0])
+def test_start_burst_is_caught_up_with_not_dropped(burst_wait_s):
+    # a whole 12-frame stream sent at once: a stream's start burst, for a consumer that keeps up
+    # on average (4 ms a frame at 25 frames/s) but not with 12 frames in a few milliseconds
+    options = SourceOptions(reconnect=0, burst_wait_s=burst_wait_s)
+    with publisher(pattern_input(seconds=0.48), rate=None) as (url, _), LiveSource(url, options) as source:
+        waits: list[float] = []
+        frames = read_all(source, 0.004, waits)
+    if burst_wait_s:
+        assert [f.index for f in frames] == list(range(12)) and source.dropped == 0 and max(waits) < burst_wait_s
+    else:  # the steady rule from the first frame: the newest 8 at most
+        assert source.dropped > 0 and len(frames) + source.dropped == 12
+
+
+@pytest.mark.slow
 def test_killed_publisher_ends_within_the_reconnect_budget_with_what_arrived():
     options = SourceOptions(connect_timeout_s=1.0, reconnect=2, realtime=False)
     events: list[str] = []
