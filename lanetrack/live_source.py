@@ -19,9 +19,13 @@ Conventions:
   is measured from there (decoding inside ffmpeg is before it).
 - A URL or camera that stops (ffmpeg ends, or no frame for `connect_timeout_s`) is reopened up to
   `reconnect` times with a doubling wait; each attempt is an event. When none succeeds the
-  frames end normally, so every output can be finalized, and `lost` says why if the stream
-  ended in an error (a clean end from ffmpeg, as a TCP publisher that closes, is an end of
-  stream). A file or stdin simply ends.
+  frames end normally, so every output can be finalized, and `lost` says why. ffmpeg cannot say
+  whether a stream ended or its sender died: a killed TCP publisher closes its connection as
+  one that finished does (and ffmpeg's own HTTP and RTMP servers even end a finished stream
+  with an I/O error). So the rule is the caller's: with reconnects asked for, a stream that
+  does not come back is lost, however it ended; with `reconnect=0` a stream that ends (ffmpeg
+  exits cleanly) has ended, and only one that failed or went silent is lost. A file or stdin
+  simply ends.
 """
 
 from __future__ import annotations
@@ -332,15 +336,25 @@ class LiveSource:
                 if self._stop.is_set():
                     break
                 reason = "stream ended" if error is None else f"stream stopped: {error}"
-                if not self.reconnectable or not self._reconnect(reason):
-                    if error is not None:
-                        tries = self.options.reconnect if self.reconnectable else 0
-                        self.lost = reason + (f" ({tries} reconnect attempt{'s' * (tries > 1)} failed)" if tries else "")
-                    break
+                if self.reconnectable and self._reconnect(reason):
+                    continue
+                if not self._stop.is_set():
+                    self.lost = self._loss(error)
+                break
         finally:
             with self._ready:
                 self._done = True
                 self._ready.notify_all()
+
+    def _loss(self, error: str | None) -> str | None:
+        """Why the stream is lost, or None for an end of stream: a stream that stopped in an
+        error or went silent is lost; one that ended is lost when it was to be reconnected and
+        did not come back (ffmpeg ends alike whether its sender finished or died)."""
+        tries = self.options.reconnect if self.reconnectable else 0
+        failed = f" ({tries} reconnect attempt{'s' * (tries > 1)} failed)" if tries else ""
+        if error is not None:
+            return f"stream stopped: {error}{failed}"
+        return f"stream ended at frame {self.received} and did not come back{failed}" if tries else None
 
     def _read_session(self) -> str | None:
         """Read frames until the session ends; None if ffmpeg ended cleanly, else why not."""

@@ -70,11 +70,19 @@ def test_killed_publisher_leaves_a_playable_video_and_the_telemetry_of_what_arri
                      "--reconnect", "2", "--connect-timeout", "1"])
         took = time.perf_counter() - started
     captured = capsys.readouterr()
-    assert code == 0  # over TCP a killed publisher looks like one that closed its stream
+    err = captured.err.strip().splitlines()
+    # over TCP a killed publisher closes its stream as a finished one does: it is lost because it
+    # was to be reconnected (--reconnect 2) and did not come back
+    assert code == 1
     assert took < 1.5 + 0.5 + 1.0 + 2 * 1.0 + 3.0  # kill, the two backoffs, two connect attempts, start-up
     records = read_records(telemetry)
-    assert 10 < len(records) == frame_count(video)
-    assert "reconnect 2/2 failed" in captured.err and "stream ended at frame" in captured.err
+    assert 10 < len(records) == frame_count(video)  # the MP4 is finished (playable) and holds every record's frame
+    processed, dropped, *_ = REALTIME_LINE.search(captured.out).groups()
+    arrived = int(re.search(r"stream ended at frame (\d+)", err[0]).group(1))
+    assert int(processed) == len(records) and int(processed) + int(dropped) == arrived  # each one written or counted
+    assert any("reconnect 2/2 failed: cannot open" in line for line in err)
+    assert re.fullmatch(r"lanetrack process: error: stream ended at frame \d+ and did not come back"
+                        r" \(2 reconnect attempts failed\)", err[-1])
 
 
 def test_silent_stream_is_lost_with_everything_written_and_exit_1(tmp_path, capsys):

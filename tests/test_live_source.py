@@ -58,11 +58,11 @@ def test_camera_options_are_handed_to_ffmpeg():
 def test_every_frame_when_not_in_real_time():
     # published at 4x, read by a consumer slower than that: without real time the reader waits
     with publisher(pattern_input(seconds=2), rate=4) as (url, _), \
-            LiveSource(url, FAST.model_copy(update={"realtime": False})) as source:
+            LiveSource(url, FAST.model_copy(update={"realtime": False, "reconnect": 0})) as source:
         assert (source.info.width, source.info.height, source.info.fps) == (160, 96, 25.0)
         frames = read_all(source, 0.02)
     assert [f.index for f in frames] == list(range(50))
-    assert source.dropped == 0 and source.lost is None
+    assert source.dropped == 0 and source.lost is None  # not to be reconnected: its end is an end
     assert frames[10].time_s == pytest.approx(0.4)
     assert frames[0].image.shape == (96, 160, 3) and not frames[0].image.flags.writeable
     # testsrc's frames differ (its counter moves), so these are 50 distinct frames, in order
@@ -115,7 +115,8 @@ def test_killed_publisher_ends_within_the_reconnect_budget_with_what_arrived():
     assert events[0] == f"stream ended at frame {len(frames)}"
     assert [e for e in events if "failed" in e] == [
         f"reconnect {n}/2 failed: cannot open {url}: Connection refused" for n in (1, 2)]
-    assert source.lost is None  # a TCP publisher that closes looks like the end of its stream
+    # it closed as a finished publisher does, but it was to be reconnected and did not come back
+    assert source.lost == f"stream ended at frame {len(frames)} and did not come back (2 reconnect attempts failed)"
 
 
 @pytest.mark.slow

@@ -46,7 +46,8 @@ def add_source_options(parser: argparse.ArgumentParser) -> None:
                            f" as stopped (default {default.connect_timeout_s:g})")
     live.add_argument("--reconnect", type=_at_least(int, "--reconnect", 0), default=default.reconnect, metavar="N",
                       help=f"attempts to reopen a stream or camera that stopped, waiting 0.5 s, 1 s, 2 s..."
-                           f" between them (default {default.reconnect})")
+                           f" between them; one that does not come back ends the run with exit status 1, and"
+                           f" with 0 a stream that ends is a normal end (default {default.reconnect})")
     live.add_argument("--input-format", default=None, metavar="FMT",
                       help="camera pixel format or codec, e.g. mjpeg or yuyv422 (ffmpeg -input_format)")
     live.add_argument("--size", type=_frame_size, default=None, metavar="WxH", help="camera frame size")
