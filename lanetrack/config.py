@@ -255,17 +255,24 @@ class OutputConfig(StageConfig):
 
 
 class HoughConfig(StageConfig):
-    """The Hough detector (`detector = "hough"`): Canny edges and probabilistic Hough segments in
-    the bird's-eye view; pixel sizes are work pixels unless named canvas."""
+    """The Hough detector (`detector = "hough"`) in the camera image: Canny edges in a trapezoid
+    region of interest, probabilistic Hough segments, one straight line a side. Sizes are shares
+    of the frame's height or width, so one setting serves any resolution (`lanetrack setup` finds
+    its segments with the same edge and segment settings)."""
 
-    canny: tuple[int, int] = Field((50, 150), description="Canny's low and high gradient thresholds")
-    roi_margin: float = Field(0.1, ge=0, le=0.5,
-                              description="region of interest: this share of the width beyond each lane line's column")
-    votes: int = Field(20, ge=1, description="accumulator votes a Hough segment needs")
-    min_length_px: int = Field(20, ge=2, description="shortest Hough segment")
-    max_gap_px: int = Field(10, ge=0, description="longest gap bridged within a segment")
-    min_angle_deg: float = Field(45.0, ge=0, le=90, description="flatter segments (from horizontal) are not lane lines")
-    spread_px: float = Field(60.0, gt=0, description="canvas px from its side's median a segment may cross the bottom")
+    canny: tuple[int, int] = Field((60, 150), description="Canny's low and high gradient thresholds")
+    roi_top: float = Field(0.5, ge=0, lt=1, description="region of interest: its top row, share of the height")
+    roi_top_width: float = Field(0.3, ge=0, le=1, description="width of the region's top edge, share of the"
+                                                             " width, centred")
+    roi_bottom_width: float = Field(1.0, gt=0, le=1, description="width of its bottom edge (the bottom row)")
+    votes: float = Field(0.03, gt=0, le=1, description="accumulator votes a segment needs, share of the height")
+    min_length: float = Field(0.035, gt=0, le=1, description="shortest segment, share of the height")
+    max_gap: float = Field(0.01, ge=0, le=1, description="longest gap bridged within a segment, share of the height")
+    min_angle_deg: float = Field(20.0, ge=0, le=90, description="flatter segments (from horizontal) are not lane lines")
+    max_angle_deg: float = Field(85.0, ge=0, le=90, description="steeper segments are not lane lines (poles, edges"
+                                                                " of cars)")
+    spread: float = Field(0.05, gt=0, le=1, description="a segment whose line crosses the bottom row farther than"
+                                                       " this share of the width from its side's median is a stray")
     smoothing: float = Field(0.7, ge=0, lt=1, description="weight of the previous line in the exponential average")
     hold_frames: int = Field(10, ge=0, description="frames a side without segments keeps its last line")
 
@@ -273,6 +280,12 @@ class HoughConfig(StageConfig):
     @classmethod
     def _ordered(cls, v: tuple[int, int]) -> tuple[int, int]:
         return _check_range(v, 10_000)
+
+    @model_validator(mode="after")
+    def _angles(self) -> HoughConfig:
+        if self.min_angle_deg > self.max_angle_deg:
+            raise ValueError("min_angle_deg: expected at most max_angle_deg")
+        return self
 
 
 class LanetrackConfig(StageConfig):

@@ -259,6 +259,7 @@ class LaneAnnotator:
         # drawing on the undistorted frame costs a full-frame remap; on the input frame, nothing
         undistorted = self.config.canvas == "undistorted"
         self._undistort_maps = birdseye.camera.undistort_maps() if undistorted else None
+        self._mask_in_input = config.detector == "hough"  # its mask is the input frame's edges
 
     def reset(self) -> None:
         self.hud.reset()
@@ -266,7 +267,8 @@ class LaneAnnotator:
     def draw_minimap(self, result: FrameResult) -> np.ndarray:
         """The bird's-eye search view of `result`, `minimap_width` wide (the inset; the Rerun
         view shows it even when the overlay has it off)."""
-        return minimap(result.mask, self.birdseye, result.search, result.lane, self.config.minimap_width)
+        mask = self.birdseye.warp(result.mask) if self._mask_in_input else result.mask
+        return minimap(mask, self.birdseye, result.search, result.lane, self.config.minimap_width)
 
     def annotate(self, frame: np.ndarray, result: FrameResult, *, inset: np.ndarray | None = None) -> np.ndarray:
         """A copy of `frame` (the input image of `result`) with the overlay drawn on it. Give

@@ -27,7 +27,7 @@ from lanetrack.birdseye import (
 )
 from lanetrack.camera import camera_for
 from lanetrack.config import LanetrackConfig
-from lanetrack.hough import HoughDetector, edge_mask
+from lanetrack.hough import HoughDetector, edge_mask, reach
 from lanetrack.line import LaneEstimate, LaneTracker
 from lanetrack.search import SearchResult
 from lanetrack.sources import Frame
@@ -47,7 +47,7 @@ class FrameResult:
     time_s: float
     arrival_s: float  # when the source produced the frame (perf_counter seconds)
     frame: np.ndarray
-    mask: np.ndarray  # the bird's-eye threshold mask, at the work scale
+    mask: np.ndarray  # the bird's-eye threshold mask at the work scale (Hough: the input frame's edges)
     search: SearchResult
     lane: LaneEstimate
     boundaries: tuple[np.ndarray, np.ndarray] | None  # left and right polylines in input pixels
@@ -71,7 +71,7 @@ class FrameResult:
 
 
 class Detector(Protocol):
-    """Maps a prepared frame (the bird's-eye mask) to a lane estimate, frame after frame."""
+    """Maps a prepared frame (its mask, from `prepare_frame`) to a lane estimate, frame after frame."""
 
     def search(self, mask: np.ndarray) -> SearchResult: ...
 
@@ -92,9 +92,9 @@ def detector_for(config: LanetrackConfig, birdseye: Birdseye, fps: float) -> Det
 def prepare_frame(birdseye: Birdseye, config: LanetrackConfig, image: np.ndarray,
                   timings_ms: dict[str, float]) -> np.ndarray:
     """The stateless half of a frame's work, for the configured detector: the bird's-eye
-    threshold mask, or the Hough detector's edge mask (same size)."""
+    threshold mask, or the Hough detector's edge mask of the input frame."""
     if config.detector == "hough":
-        return edge_mask(birdseye, config.hough, image, timings_ms)
+        return edge_mask(image, config.hough, timings_ms)
     return prepare_mask(birdseye, config.threshold, image, timings_ms)
 
 
@@ -103,6 +103,11 @@ def warm_up(config: LanetrackConfig) -> None:
     (a real-time source's frames start to arrive as it opens, and would wait for them)."""
     if config.detector != "hough":
         build_lab_tables()
+
+
+def mask_size(birdseye: Birdseye, config: LanetrackConfig) -> tuple[int, int]:
+    """(w, h) of `prepare_frame`'s masks: the work size, or the input size for the Hough detector."""
+    return birdseye.camera.size if config.detector == "hough" else birdseye.work_size
 
 
 class Pipeline:
@@ -114,9 +119,12 @@ class Pipeline:
         self.config, self.info = config, info
         self.camera = camera_for(config, info.size)
         self.birdseye = build_birdseye(self.camera, config.perspective)
-        self.detector = detector_for(config, self.birdseye, info.fps)
         self.rows = quad_rows(config.perspective, info.height, TELEMETRY_ROW_STEP)
+        if config.detector == "hough":  # its lines reach up to its region of interest
+            self.birdseye, self.rows = reach(self.birdseye, config.hough, TELEMETRY_ROW_STEP)
+        self.detector = detector_for(config, self.birdseye, info.fps)
         self.frame_shape = (info.height, info.width, 3)  # what every input frame must be
+        self.mask_size = mask_size(self.birdseye, config)
 
     def reset(self) -> None:
         self.detector.reset()
@@ -130,7 +138,7 @@ class Pipeline:
         return self.detect(frame, self.prepare(frame, timings_ms), timings_ms)
 
     def prepare(self, frame: Frame, timings_ms: dict[str, float]) -> np.ndarray:
-        """The frame's bird's-eye threshold mask (its stage times go into `timings_ms`)."""
+        """The frame's mask, from `prepare_frame` (its stage times go into `timings_ms`)."""
         if frame.image.shape != self.frame_shape:
             raise ValueError(f"frame {frame.index} has shape {frame.image.shape},"
                              f" expected {self.info.height}x{self.info.width}x3")

@@ -75,7 +75,7 @@ class ParallelRunner:
             if self.threads > 1:
                 cv2.setNumThreads(1)
                 info = self.pipeline.info
-                self._workers = PrepareWorkers(self.pipeline.config, info.size, self.pipeline.birdseye.work_size,
+                self._workers = PrepareWorkers(self.pipeline.config, info.size, self.pipeline.mask_size,
                                                self.threads - 1, slots=LOOK_AHEAD + 1,
                                                queued_per_worker=QUEUED_PER_WORKER)
         except BaseException:

@@ -217,11 +217,11 @@ class PrepareWorkers:
     collected).
     """
 
-    def __init__(self, config: LanetrackConfig, size: tuple[int, int], work_size: tuple[int, int],
+    def __init__(self, config: LanetrackConfig, size: tuple[int, int], mask_size: tuple[int, int],
                  count: int, slots: int, queued_per_worker: int) -> None:
         self._queued_per_worker = queued_per_worker
         self._ring = SharedBlock(slots, (size[1], size[0], 3))
-        self._masks = SharedBlock(slots, (work_size[1], work_size[0]))
+        self._masks = SharedBlock(slots, (mask_size[1], mask_size[0]))
         self._free = deque(range(slots))
         self._pending: list[deque[int]] = [deque() for _ in range(count)]  # sent, not yet done
         self._replies: dict[int, tuple] = {}  # done, not yet collected

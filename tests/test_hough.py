@@ -1,6 +1,7 @@
-"""The Hough detector (`detector = "hough"`): its pure functions on drawn segments, the telemetry
-contract on a generated straight road (curvature 0, radius at the cap, offset and width in
-meters), the same results from the prepare workers, and the CLI option."""
+"""The Hough detector (`detector = "hough"`): its pure functions on drawn segments, image lines
+carried exactly into the canvas, the telemetry contract on a generated straight road (curvature
+0, radius at the cap, offset and width in meters), lanes on a camera the default preset does not
+fit, the same results from the prepare workers, and the CLI option."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ from lanetrack_cli.cli import main
 
 from lanetrack.config import load_config
 from lanetrack.evaluate import evaluate
-from lanetrack.hough import side_lines
+from lanetrack.birdseye import build_birdseye
+from lanetrack.camera import camera_for
+from lanetrack.hough import canvas_line, side_lines
 from lanetrack.loop import track
 from lanetrack.measure import MAX_RADIUS_M
 from lanetrack.pipeline import Pipeline
@@ -22,25 +25,46 @@ HOUGH = load_config(overrides=["detector=hough"])
 SIZE = (640, 360)
 
 
-def test_side_lines_average_each_side_and_drop_strays():
-    # left line x = 0.1 y + 300 (two pieces), right x = -0.05 y + 980, and a stray on the left
-    segments = np.array([[300, 0, 336, 360], [348, 480, 372, 720], [980, 0, 962, 360], [150, 100, 160, 700]], float)
-    lines = side_lines(segments, vehicle_x=640, bottom=720, spread_px=60)
-    assert lines["left"] == pytest.approx([0.1, 300], abs=1e-9)
-    assert lines["right"] == pytest.approx([-0.05, 980], abs=1e-9)
-    assert side_lines(np.empty((0, 4)), 640, 720, 60) == {"left": None, "right": None}
+def test_side_lines_split_by_slope_average_each_side_and_drop_strays():
+    # in a 1280x720 image: left line x = -1.2 y + 1150 (two pieces), right x = 1.2 y + 130, a stray
+    # parallel to the left line (an adjacent lane's) and one rising to the right in the right half
+    segments = np.array([[550, 500, 490, 550], [310, 700, 346, 670], [970, 700, 730, 500],
+                         [-100, 567, -40, 517], [900, 600, 1000, 500]], float)
+    lines = side_lines(segments, (1280, 720), spread=0.05)
+    assert lines["left"] == pytest.approx([-1.2, 1150], abs=1e-9)
+    assert lines["right"] == pytest.approx([1.2, 130], abs=1e-9)
+    assert side_lines(np.empty((0, 4)), (1280, 720), 0.05) == {"left": None, "right": None}
+
+
+def test_an_image_line_is_carried_into_the_canvas_and_back():
+    birdseye = build_birdseye(camera_for(HOUGH, (1280, 720)), HOUGH.perspective)
+    line = np.array([-1.2, 1150.0])  # x = b y + c in the input image
+    fit = canvas_line(birdseye, line, (450.0, 720.0))
+    assert fit is not None and fit[0] == 0
+    y = np.linspace(0, 720, 7)
+    back = birdseye.canvas_to_input(np.column_stack([fit[1] * y + fit[2], y]))
+    # straight in the undistorted image, so within the lens's bending of the input line
+    assert back[:, 0] == pytest.approx(line[0] * back[:, 1] + line[1], abs=1.5)
+
+
+def _run(scene_name: str, configs: list, camera: str = "preset") -> tuple[list, list[list]]:
+    """The truth of 2 s of a scene at SIZE and each config's telemetry on the same frames."""
+    scene = scenario(scene_name, size=SIZE, duration_s=2.0)
+    renderer = renderer_for(scene, configs[0], camera=camera)
+    pipelines = [Pipeline(config, VideoInfo(*SIZE, scene.fps, scene.frame_count)) for config in configs]
+    truth, telemetry = [], [[] for _ in configs]
+    for index in range(scene.frame_count):
+        rendered = renderer.frame(index)
+        truth.append(rendered.truth)
+        frame = Frame(index, index / scene.fps, rendered.image, 0.0)
+        for pipeline, records in zip(pipelines, telemetry):
+            records.append(pipeline.process(frame).record.to_dict())
+    return truth, telemetry
 
 
 @pytest.mark.slow
 def test_hough_detector_keeps_the_telemetry_contract_on_a_straight_road():
-    scene = scenario("easy_straight", size=SIZE, duration_s=2.0)
-    renderer = renderer_for(scene, HOUGH)
-    pipeline = Pipeline(HOUGH, VideoInfo(*SIZE, scene.fps, scene.frame_count))
-    truth, telemetry = [], []
-    for index in range(scene.frame_count):
-        rendered = renderer.frame(index)
-        truth.append(rendered.truth)
-        telemetry.append(pipeline.process(Frame(index, index / scene.fps, rendered.image, 0.0)).record.to_dict())
+    truth, (telemetry,) = _run("easy_straight", [HOUGH])
     measured = [r for r in telemetry if r["source"] == "hough"]
     assert len(measured) >= 0.85 * len(telemetry)  # the others hold a dashed side over a gap
     assert all(r["curvature_1pm"] == 0 and r["radius_m"] == MAX_RADIUS_M for r in measured)
@@ -49,6 +73,20 @@ def test_hough_detector_keeps_the_telemetry_contract_on_a_straight_road():
     assert report.offset_error_m.median < 0.15  # meters, from the preset's scales
     assert report.lane_width_error_m.median < 0.25
     assert report.tusimple_accuracy > 0.9
+
+
+@pytest.mark.slow
+def test_lanes_on_a_camera_the_default_preset_does_not_fit():
+    # the wide camera: another focal length, lens, height, pitch and yaw than the preset's
+    truth, (telemetry, tracked) = _run("gentle_curves", [HOUGH, load_config()], camera="wide")
+    assert sum(r["source"] == "hough" for r in telemetry) >= 0.95 * len(telemetry)
+    report = evaluate(truth, telemetry)
+    assert report.detection_rate >= 0.95
+    # on the markings in the image (within a few pixels near the car: straight lines on curves)
+    assert all(report.x_error_px[side][field].median < 4 for side in ("left", "right") for field in ("near", "far"))
+    # where the tracker, through the same preset's bird's-eye view, does not find them
+    tracker = evaluate(truth, tracked)
+    assert max(tracker.x_error_px[side]["near"].median for side in ("left", "right")) > 10
 
 
 @pytest.mark.slow
