@@ -22,7 +22,8 @@ import numpy as np
 from lanetrack import road_geometry as rg
 from lanetrack.birdseye import build_birdseye, derive_ym_per_px
 from lanetrack.camera import CameraModel
-from lanetrack.config import LanetrackConfig, PerspectiveConfig
+from lanetrack.config import HoughConfig, LanetrackConfig, PerspectiveConfig
+from lanetrack.hough import brightness, frame_lines
 
 SAMPLE_FRAMES = 60
 MIN_SAMPLED_FRAMES = 8
@@ -41,6 +42,7 @@ class SetupResult:
     size: tuple[int, int]
     frames: int  # sampled
     vanishing: rg.VanishingPoint
+    vanishing_fallback: str | None  # why the Hough detector's lines gave the point (None: RANSAC did)
     pitch_deg: float
     yaw_deg: float
     focal_px: float
@@ -85,14 +87,23 @@ def measure_setup(frames: list[np.ndarray], camera: CameraModel, *, lane_width_m
         frames = [cv2.remap(f, *maps, cv2.INTER_LINEAR) for f in frames]
     grays = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]
     hood = rg.hood_top_row(grays)
-    # the brightest channel: yellow paint is as bright there as white (in gray it is dim)
-    segments = [rg.lane_segments(cv2.max(cv2.max(f[..., 0], f[..., 1]), f[..., 2]), hood) for f in frames]
+    segments = [rg.lane_segments(brightness(f), hood) for f in frames]
     total = sum(len(s) for s in segments)
     if total < MIN_SEGMENTS:
         raise rg.RoadGeometryError(f"no lane lines found: {total} line segments in {len(frames)} sampled frames")
     rng = np.random.default_rng(seed)
     per_frame = [rg.frame_vanishing_point(s, rng) for s in segments]
-    vanishing = rg.combine_vanishing_points([found[0] for found in per_frame if found is not None], size)
+    try:
+        vanishing = rg.combine_vanishing_points([found[0] for found in per_frame if found is not None], size)
+        fallback = None
+    except rg.RoadGeometryError as own:
+        detector = HoughConfig()
+        per_frame = [rg.lines_vanishing_point(frame_lines(f, detector), s) for f, s in zip(frames, segments)]
+        try:
+            vanishing = rg.combine_vanishing_points([found[0] for found in per_frame if found is not None], size)
+        except rg.RoadGeometryError as theirs:
+            raise rg.RoadGeometryError(f"{own}; with the Hough detector's lines, {_reason(theirs)}") from None
+        fallback = f"from the Hough detector's lines: RANSAC over the segments found none ({_reason(own)})"
 
     # Intercepts on the bottom row of every segment that points at its frame's vanishing point
     # (on a curve that is where the lane near the car points) or, without one, at the overall one.
@@ -132,9 +143,14 @@ def measure_setup(frames: list[np.ndarray], camera: CameraModel, *, lane_width_m
     best = int(np.argmax([0 if f is None else f[1].sum() for f in per_frame]))
     shown = per_frame[best]
     inliers = shown[1] if shown is not None else np.zeros(len(segments[best]), bool)
-    return SetupResult(size, len(frames), vanishing, pitch, yaw, float(matrix[0, 0]), focal_assumed, hood,
-                       boundaries, perspective, ym_source, ym_per_px, round(confidence, 3),
+    return SetupResult(size, len(frames), vanishing, fallback, pitch, yaw, float(matrix[0, 0]), focal_assumed,
+                       hood, boundaries, perspective, ym_source, ym_per_px, round(confidence, 3),
                        best, frames[best], segments[best], inliers)
+
+
+def _reason(error: rg.RoadGeometryError) -> str:
+    """The reason of a "no consistent vanishing point: <reason>" error."""
+    return str(error).split(": ", 1)[-1]
 
 
 def _y_scale(frames: list[np.ndarray], camera: CameraModel, perspective: PerspectiveConfig,
@@ -193,6 +209,7 @@ def preset_toml(result: SetupResult, name: str, calibration: str | None, lane_wi
         f"# Preset written by `lanetrack setup` for a {result.size[0]}x{result.size[1]} camera; adjust freely.",
         f"# Found on {result.frames} sampled frames (confidence {result.confidence:.2f}):",
         f"#   vanishing point ({vp.x:.1f}, {vp.y:.1f}) px on {vp.consistent} frames, horizon row {vp.y:.0f}",
+        *([] if result.vanishing_fallback is None else [f"#   ({result.vanishing_fallback})"]),
         f"#   pitch {result.pitch_deg:.2f} deg (+ down), yaw {result.yaw_deg:.2f} deg (+ right), {focal}",
         f"#   hood: {hood}; lane boundaries at row {b.row:.0f}: x {b.left_x:.1f} and {b.right_x:.1f}",
         f'name = "{name}"',
@@ -258,9 +275,11 @@ def describe(result: SetupResult) -> list[str]:
     hood = (f"rows {result.hood_top}-{h - 1} (static across the frames)" if result.hood_top < h
             else "none in view")
     quad = ", ".join(f"({x:.0f}, {y:.0f})" for x, y in result.perspective.src)
+    fallback = [] if result.vanishing_fallback is None else [f"                 ({result.vanishing_fallback})"]
     return [
         (f"vanishing point  ({vp.x:.1f}, {vp.y:.1f}) px, on {vp.consistent} of {result.frames} sampled frames"
          f" (spread {vp.spread_px[0]:.1f} px across, {vp.spread_px[1]:.1f} px up/down)"),
+        *fallback,
         f"horizon          row {vp.y:.0f} of {h}",
         f"camera           pitch {pitch}, yaw {yaw} ({focal}; roll taken as 0)",
         f"hood             {hood}",

@@ -134,6 +134,13 @@ def side_lines(segments: np.ndarray, size: tuple[int, int], spread: float,
     return out
 
 
+def frame_lines(frame: np.ndarray, cfg: HoughConfig) -> dict[Side, np.ndarray | None]:
+    """One frame's line a side (x = b y + c in its pixels) as the detector measures it before any
+    smoothing: what `lanetrack setup` falls back on."""
+    h, w = frame.shape[:2]
+    return side_lines(line_segments(edge_mask(frame, cfg, {}), cfg, h), (w, h), cfg.spread)
+
+
 def canvas_line(birdseye: Birdseye, line: np.ndarray, rows: tuple[float, float]) -> np.ndarray | None:
     """The canvas fit (0, B, C) of the image line x = b y + c (input pixels) between `rows`: its
     points undistorted, the least-squares line through them carried by the homography (lines map

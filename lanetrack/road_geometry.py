@@ -24,13 +24,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-# Segments
+from lanetrack import hough
+from lanetrack.config import HoughConfig
+from lanetrack.search import Side
+
+# Segments: the Hough detector's edge and segment settings, slanted a little flatter (the next
+# lanes' lines of a wide camera, or one that looks sideways, lie flat in the image)
 BAND_TOP = 0.25  # of the height: rows above this are sky for any dashcam worth setting up
-MIN_SLANT_DEG, MAX_SLANT_DEG = 12.0, 85.0  # from horizontal: lane lines, not bumpers or poles
-HOUGH_MIN_LENGTH = 0.035  # of the height
-HOUGH_MAX_GAP = 0.01
-HOUGH_VOTES = 0.03
-CANNY_THRESHOLDS = (60, 150)
+SEGMENTS = HoughConfig(min_angle_deg=12.0)
 
 # Vanishing point
 RANSAC_HYPOTHESES = 300
@@ -72,20 +73,11 @@ class RoadGeometryError(ValueError):
 
 def lane_segments(brightness: np.ndarray, bottom_row: int) -> np.ndarray:
     """Straight edge segments (N, 4) between BAND_TOP and `bottom_row` slanted like lane lines:
-    Canny edges, then the probabilistic Hough transform (sizes relative to the frame height)."""
-    h = brightness.shape[0]
-    top = int(BAND_TOP * h)
-    band = cv2.GaussianBlur(brightness[top:bottom_row], (5, 5), 0)
-    edges = cv2.Canny(band, *CANNY_THRESHOLDS)
-    found = cv2.HoughLinesP(edges, 1, np.pi / 180, max(10, round(HOUGH_VOTES * h)),
-                            minLineLength=max(8, round(HOUGH_MIN_LENGTH * h)),
-                            maxLineGap=max(2, round(HOUGH_MAX_GAP * h)))
-    if found is None:
-        return np.empty((0, 4))
-    segments = found.reshape(-1, 4).astype(np.float64) + [0, top, 0, top]
-    dx, dy = segments[:, 2] - segments[:, 0], segments[:, 3] - segments[:, 1]
-    slant = np.degrees(np.arctan2(np.abs(dy), np.abs(dx)))
-    return segments[(slant >= MIN_SLANT_DEG) & (slant <= MAX_SLANT_DEG)]
+    lanetrack.hough's Canny edges and probabilistic Hough segments (sizes relative to the frame
+    height), with the SEGMENTS settings."""
+    top = int(BAND_TOP * brightness.shape[0])
+    band = hough.edges(brightness[top:bottom_row], SEGMENTS)
+    return hough.line_segments(band, SEGMENTS, brightness.shape[0]) + [0, top, 0, top]
 
 
 def segment_lines(segments: np.ndarray) -> np.ndarray:
@@ -178,6 +170,22 @@ def _at_the_car(segments: np.ndarray, lines: np.ndarray, weights: np.ndarray, po
     a = np.c_[lines[:, 0], lines[:, 0] * u, lines[:, 1]] * weights[:, None]
     (x0, _, y0), *_ = np.linalg.lstsq(a, -lines[:, 2] * weights, rcond=None)
     return np.array([x0, y0])
+
+
+def lines_vanishing_point(lines: dict[Side, np.ndarray | None],
+                          segments: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The fallback for frames whose RANSAC points disagree: where the Hough detector's left and
+    right line of the frame (x = b y + c, from lanetrack.hough.frame_lines: its region of
+    interest in the lower middle of the frame, one averaged line a side) meet, with the segments
+    that point there. Clutter beside and above the road (buildings, poles, trees) can outvote
+    the lane lines in RANSAC over the whole band; it is outside the detector's region. None
+    without both lines."""
+    left, right = lines["left"], lines["right"]
+    if left is None or right is None or left[0] == right[0]:
+        return None
+    y = (right[1] - left[1]) / (left[0] - right[0])
+    point = np.array([left[0] * y + left[1], y])
+    return point, pointing_at(segments, point, INLIER_ANGLE_DEG)
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import pytest
 
 from lanetrack import road_geometry as rg
 from lanetrack.birdseye import build_birdseye
-from lanetrack.camera_setup import measure_setup
+from lanetrack.camera_setup import describe, measure_setup
 from lanetrack.config import load_config
 from lanetrack.synth import CAMERAS, renderer_for, scenario
 
@@ -48,6 +48,38 @@ def test_no_lines_no_vanishing_point():
     # one line's two edges meet anywhere along it: not a vanishing point
     one = rg.lane_segments(_lines_through((320, 170), SIZE, [100]), SIZE[1])
     assert rg.frame_vanishing_point(one, rng) is None
+
+
+def _lane_under_clutter(rng: np.random.Generator) -> np.ndarray:
+    """The ego lane's two lines (vanishing point (322, 160)) under a fan of longer lane-like edges
+    meeting at a point that moves from frame to frame (a building, a gantry), above the Hough
+    detector's region of interest."""
+    w, h = SIZE
+    vanishing = np.array([322.0, 160.0])
+    image = np.full((h, w, 3), 70, np.uint8)
+    for bottom_x in (40, 600):
+        bottom = np.array([bottom_x, h])
+        top = vanishing + (bottom - vanishing) * 0.45
+        cv2.line(image, *(tuple(np.round(p * 16).astype(int)) for p in (bottom, top)), (230, 230, 230), 5, cv2.LINE_AA, 4)
+    apex = np.array([rng.uniform(150, 490), rng.uniform(92, 100)])
+    for k in range(8):
+        angle = math.radians(rng.uniform(20, 50))
+        direction = np.array([(-1) ** k * math.cos(angle), math.sin(angle)])
+        start, end = apex + direction * 10, apex + direction * (175 - apex[1]) / direction[1]
+        cv2.line(image, *(tuple(np.round(p * 16).astype(int)) for p in (start, end)), (240, 240, 240), 4, cv2.LINE_AA, 4)
+    return image
+
+
+def test_setup_falls_back_on_the_hough_detectors_lines_and_says_so():
+    from lanetrack.camera import CameraModel
+
+    rng = np.random.default_rng(0)
+    frames = [_lane_under_clutter(rng) for _ in range(10)]
+    result = measure_setup(frames, CameraModel.ideal(SIZE))
+    assert result.vanishing_fallback is not None and "RANSAC over the segments found none" in result.vanishing_fallback
+    assert result.vanishing.point == pytest.approx([322, 160], abs=4)  # the paint's two edges, averaged
+    assert result.boundaries.frames == (10, 10)
+    assert any("from the Hough detector's lines" in line for line in describe(result))
 
 
 def test_frames_that_disagree_are_no_consistent_vanishing_point():
