@@ -41,6 +41,7 @@ SIDES: tuple[Side, Side] = ("left", "right")
 EMPTY = LinePixels(np.empty(0, np.float32), np.empty(0, np.float32))
 LINE_SAMPLES = 8  # points along an image line that are undistorted to carry it into the canvas
 HORIZON_GAP = 0.03  # of the height: lines are given no nearer the preset's horizon (the canvas's infinity)
+MIN_GROUP_SHARE = 0.1  # of a side's segment length: a group of segments this strong is a line
 ROW_MARGIN = 0.01  # of the height: the drawn lines start this far above the first reported row
 
 
@@ -95,15 +96,17 @@ def line_segments(edge_image: np.ndarray, cfg: HoughConfig, height: int) -> np.n
     return segments[(slant >= cfg.min_angle_deg) & (slant <= cfg.max_angle_deg)]
 
 
-def side_lines(segments: np.ndarray, size: tuple[int, int], spread: float,
+def side_lines(segments: np.ndarray, size: tuple[int, int], cfg: HoughConfig,
                near: dict[Side, np.ndarray | None] | None = None) -> dict[Side, np.ndarray | None]:
     """One line (b, c) of x = b y + c per side, in the segments' pixels, for frames of `size`.
 
     Left segments fall to the left going down (dx/dy < 0) and lie in the left half, right ones
     the mirror. Each side's line is the length-weighted mean of its segments whose lines cross
-    the bottom row within `spread` (share of the width) of a reference there, so a stray (a
-    car's edge, an adjacent lane's line) does not pull it: the side's line in `near` (last
-    frame's) when given, otherwise the segments' length-weighted median."""
+    the bottom row within cfg.spread (share of the width) of a reference there, so a stray (a
+    car's edge, the road's edge, an adjacent lane's line) does not pull it: the side's line in
+    `near` (last frame's) when given, otherwise the innermost strong group of segments. Without
+    `near`, kept segments shorter in all than two shortest segments (the two edges of a paint
+    stripe) are no line: one stray edge would otherwise start a line that `near` then holds on to."""
     out: dict[Side, np.ndarray | None] = dict.fromkeys(SIDES)
     if not len(segments):
         return out
@@ -124,10 +127,9 @@ def side_lines(segments: np.ndarray, size: tuple[int, int], spread: float,
         if previous is not None:
             reference = previous[0] * h + previous[1]
         else:
-            order = np.argsort(xs)
-            reference = xs[order][np.searchsorted(np.cumsum(weights[order]), weights.sum() / 2)]
-        keep = np.abs(xs - reference) < spread * w
-        if keep.any():
+            reference = _innermost(xs, weights, cfg.spread * w, inner_is_right=side == "left")
+        keep = np.abs(xs - reference) < cfg.spread * w
+        if keep.any() and (previous is not None or weights[keep].sum() >= 2 * cfg.min_length * h):
             kept = weights[keep]
             out[side] = np.array([np.average(slope[on_side][keep], weights=kept),
                                   np.average(intercept[on_side][keep], weights=kept)])
@@ -138,7 +140,20 @@ def frame_lines(frame: np.ndarray, cfg: HoughConfig) -> dict[Side, np.ndarray | 
     """One frame's line a side (x = b y + c in its pixels) as the detector measures it before any
     smoothing: what `lanetrack setup` falls back on."""
     h, w = frame.shape[:2]
-    return side_lines(line_segments(edge_mask(frame, cfg, {}), cfg, h), (w, h), cfg.spread)
+    return side_lines(line_segments(edge_mask(frame, cfg, {}), cfg, h), (w, h), cfg)
+
+
+def _innermost(xs: np.ndarray, weights: np.ndarray, gap: float, inner_is_right: bool) -> float:
+    """Where the innermost group (nearest the car) of one side's bottom crossings `xs` is: the
+    crossings split into groups at gaps wider than `gap`, of the groups with MIN_GROUP_SHARE of
+    the side's length the one nearest the middle. The ego lane's line is the first line beside
+    the car, a dashed one often shorter in view than the solid road edge beyond it."""
+    order = np.argsort(xs)
+    xs, weights = xs[order], weights[order]
+    groups = np.split(np.arange(len(xs)), np.flatnonzero(np.diff(xs) > gap) + 1)
+    strong = [g for g in groups if weights[g].sum() >= MIN_GROUP_SHARE * weights.sum()]
+    group = strong[-1] if inner_is_right else strong[0]
+    return float(np.average(xs[group], weights=weights[group]))
 
 
 def canvas_line(birdseye: Birdseye, line: np.ndarray, rows: tuple[float, float]) -> np.ndarray | None:
@@ -190,7 +205,7 @@ class HoughDetector:
         """This frame's line a side, as measured near the smoothed line of the side when there is
         one (image lines; canvas fits in the result)."""
         near = {side: None if line is None else self._image_line(line) for side, line in self._lines.items()}
-        found = side_lines(line_segments(mask, self.cfg, self.size[1]), self.size, self.cfg.spread, near)
+        found = side_lines(line_segments(mask, self.cfg, self.size[1]), self.size, self.cfg, near)
         fits = {side: None if line is None else self._fit(line) for side, line in found.items()}
         return SearchResult("hough", fits["left"], fits["right"], EMPTY, EMPTY)
 

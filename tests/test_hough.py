@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from lanetrack_cli.cli import main
 
-from lanetrack.config import load_config
+from lanetrack.config import HoughConfig, load_config
 from lanetrack.evaluate import evaluate
 from lanetrack.birdseye import build_birdseye
 from lanetrack.camera import camera_for
@@ -30,10 +30,16 @@ def test_side_lines_split_by_slope_average_each_side_and_drop_strays():
     # parallel to the left line (an adjacent lane's) and one rising to the right in the right half
     segments = np.array([[550, 500, 490, 550], [310, 700, 346, 670], [970, 700, 730, 500],
                          [-100, 567, -40, 517], [900, 600, 1000, 500]], float)
-    lines = side_lines(segments, (1280, 720), spread=0.05)
+    lines = side_lines(segments, (1280, 720), HoughConfig(min_length=0.02, spread=0.05))
     assert lines["left"] == pytest.approx([-1.2, 1150], abs=1e-9)
     assert lines["right"] == pytest.approx([1.2, 130], abs=1e-9)
-    assert side_lines(np.empty((0, 4)), (1280, 720), 0.05) == {"left": None, "right": None}
+    assert side_lines(np.empty((0, 4)), (1280, 720), HoughConfig()) == {"left": None, "right": None}
+    # last frame's lines: segments far from them are strays, even the only ones
+    near = {"left": np.array([-1.2, 1150.0]), "right": np.array([1.2, 300.0])}
+    lines = side_lines(segments, (1280, 720), HoughConfig(min_length=0.02, spread=0.05), near)
+    assert lines["left"] == pytest.approx([-1.2, 1150], abs=1e-9) and lines["right"] is None
+    # one short edge alone (26 px, one of 25 px a stripe's two) is no line
+    assert side_lines(np.array([[550, 500, 530, 517]], float), (1280, 720), HoughConfig())["left"] is None
 
 
 def test_an_image_line_is_carried_into_the_canvas_and_back():
