@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -248,7 +248,8 @@ def preset_rig(scene: Scene, config: LanetrackConfig) -> Rig:
 class SyntheticCamera:
     """A camera of the project's own design, lens and mount given outright (not derived from a
     preset), so a clip tests the whole new-camera path (`lanetrack setup`, then `process`) against
-    exact ground truth. Pitch is positive looking down, yaw positive looking right of the lane."""
+    exact ground truth. Pitch is positive looking down, yaw positive looking right of the lane,
+    roll positive turned clockwise about the optical axis (the horizon falls to the right)."""
 
     description: str
     size: tuple[int, int]
@@ -260,6 +261,7 @@ class SyntheticCamera:
     yaw_deg: float
     hood_fraction: float  # of the image height the hood covers in the middle column (0: none)
     hood_sag: float  # how much lower (fraction of the height) the hood's edge is at the sides
+    roll_deg: float = 0.0
 
     def model(self, size: tuple[int, int] | None = None) -> CameraModel:
         """The lens at its own size, or scaled to `size` (same aspect ratio)."""
@@ -272,7 +274,9 @@ class SyntheticCamera:
         pitch = math.radians(self.pitch_deg)
         forward0 = np.array([0.0, -math.sin(pitch), math.cos(pitch)])  # camera y points down
         up = np.array([0.0, -math.cos(pitch), -math.sin(pitch)])
-        return CameraMount(_yawed(np.array([1.0, 0.0, 0.0]), forward0, up, self.yaw_deg),
+        roll = math.radians(self.roll_deg)
+        turned = np.array([[math.cos(roll), -math.sin(roll), 0.0], [math.sin(roll), math.cos(roll), 0.0], [0, 0, 1]])
+        return CameraMount(turned @ _yawed(np.array([1.0, 0.0, 0.0]), forward0, up, self.yaw_deg),
                            self.height_m, self.pitch_deg, self.yaw_deg)
 
     def rig(self, size: tuple[int, int]) -> Rig:
@@ -285,7 +289,9 @@ class SyntheticCamera:
         top = float(camera.distort_points(pinhole)[0, 1])
         rows = np.arange(math.ceil(top / TELEMETRY_ROW_STEP) * TELEMETRY_ROW_STEP, h)
         side = (np.arange(w) - w / 2) / (w / 2)
-        hood_top = np.round(h * (1 - self.hood_fraction + self.hood_sag * side ** 2)).astype(int)
+        # the hood turns with the camera: its edge tilts as the horizon does
+        tilt = math.tan(math.radians(self.roll_deg)) * (np.arange(w) - w / 2)
+        hood_top = np.round(h * (1 - self.hood_fraction + self.hood_sag * side ** 2) + tilt).astype(int)
         return Rig(camera, mount, rows, hood_top if self.hood_fraction else None)
 
 
@@ -299,6 +305,10 @@ CAMERAS: dict[str, SyntheticCamera] = {
         height_m=1.45, pitch_deg=3.5, yaw_deg=-2.0, hood_fraction=0.07, hood_sag=0.03,
     ),
 }
+# The wide camera mounted askew: a known roll to measure setup's estimate against.
+CAMERAS["wide_rolled"] = replace(
+    CAMERAS["wide"], roll_deg=2.5,
+    description="the wide camera turned 2.5 deg clockwise about its axis (the horizon falls to the right)")
 PRESET_CAMERA = "preset"  # the config's camera, mounted as its perspective preset implies
 
 

@@ -155,13 +155,28 @@ def test_render_clip_writes_h264_and_one_truth_record_per_frame(tmp_path):
     assert [r["frame"] for r in records] == list(range(10))
 
 
-def _wide(name: str = "easy_straight", **overrides):
-    return renderer_for(scenario(name, size=SMALL, **{**CLEAN, **overrides}), CONFIG, "wide")
+def _wide(name: str = "easy_straight", camera: str = "wide", **overrides):
+    return renderer_for(scenario(name, size=SMALL, **{**CLEAN, **overrides}), CONFIG, camera)
 
 
 def test_wide_camera_truth_matches_rendered_lines():
     renderer = _wide("tight_curves", duration_s=6.0)
     hood_top = SMALL[1] * (1 - CAMERAS["wide"].hood_fraction)
+    assert check_truth_matches_pixels(renderer, [0, 60, 120], last_row=int(hood_top) - 5) > 60
+
+
+def test_the_rolled_camera_tilts_the_horizon_and_its_truth_follows():
+    tilts = {}
+    for camera in ("wide", "wide_rolled"):
+        image = _wide(camera=camera, duration_s=0.2).frame(0).image.astype(int)
+        sky = image[..., 0] > image[..., 1] + 20  # blue over the green of the fields
+        left, right = (int(np.argmin(sky[:, column])) for column in (20, SMALL[0] - 20))
+        tilts[camera] = math.degrees(math.atan((right - left) / (SMALL[0] - 40)))
+    assert abs(tilts["wide"]) < 0.5
+    assert tilts["wide_rolled"] == pytest.approx(CAMERAS["wide_rolled"].roll_deg, abs=0.75)  # falls to the right
+    renderer = _wide("tight_curves", camera="wide_rolled", duration_s=6.0)
+    # the hood tilts with the camera: its right end is lower
+    hood_top = SMALL[1] * (1 - CAMERAS["wide"].hood_fraction) - math.tan(math.radians(2.5)) * SMALL[0] / 2
     assert check_truth_matches_pixels(renderer, [0, 60, 120], last_row=int(hood_top) - 5) > 60
 
 
