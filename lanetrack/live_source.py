@@ -14,7 +14,9 @@ Conventions:
   a camera or server buffered (half a second of them from an ffmpeg publisher). For the first
   BURST_S of each session, until the first drop, the real-time reader holds up to BURST_S of
   frames and lets a frame wait up to `burst_wait_s`, so a warm pipeline catches up with the
-  burst instead of dropping it; a pipeline that cannot drops from then on as above.
+  burst instead of dropping it; a pipeline that cannot drops from then on as above. At a
+  session's end ffmpeg's decoder hands over its last frames at once too: once it has, the frames
+  waiting may wait up to `burst_wait_s` as well.
 - `arrival_s` is `time.perf_counter()` when the frame's last byte came out of ffmpeg: latency
   is measured from there (decoding inside ffmpeg is before it).
 - A URL or camera that stops (ffmpeg ends, or no frame for `connect_timeout_s`) is reopened up to
@@ -269,6 +271,7 @@ class LiveSource:
         frame_bytes = self.info.width * self.info.height * 3
         self._burst_frames = max(options.keep_frames, min(round(BURST_S * self.info.fps), BURST_MAX_BYTES // frame_bytes))
         self._burst_until: float | None = None  # end of the session's start burst, from its first frame
+        self._session_over = False  # ffmpeg has given its last frame (the end's burst)
         self._events: list[str] = []
         self._done = False
         self._stop = threading.Event()
@@ -304,7 +307,7 @@ class LiveSource:
                     return
                 if self.realtime:
                     now = time.perf_counter()
-                    wait_s = self.options.burst_wait_s if self._in_burst(now) else 0.0
+                    wait_s = self.options.burst_wait_s if self._in_burst(now) or self._session_over else 0.0
                     stale_s = now - max(wait_s, 1.0 / self.info.fps)
                     while len(self._frames) > 1 and self._frames[0].arrival_s < stale_s:
                         self._drop_oldest()
@@ -376,6 +379,9 @@ class LiveSource:
         finally:
             if watchdog is not None:
                 watchdog.stop()
+            with self._ready:
+                self._session_over = True
+                self._ready.notify_all()
         if watchdog is not None and watchdog.fired:
             return f"no frame for {self.options.connect_timeout_s:g} s"
         return None if session.ended_cleanly() else session.reason()
@@ -418,6 +424,7 @@ class LiveSource:
                 continue
             with self._ready:
                 self._burst_until = None  # a new session starts with its own burst
+                self._session_over = False
             self._event(f"reconnected at frame {self.received}")
             return True
         return False

@@ -14,6 +14,7 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
+from lanetrack import live_source
 from lanetrack.live_source import (
     FIRST_BACKOFF_S,
     LiveSource,
@@ -71,32 +72,49 @@ def test_every_frame_when_not_in_real_time():
 
 @pytest.mark.slow
 def test_real_time_drops_what_the_consumer_cannot_take_and_counts_it():
-    with publisher(pattern_input(seconds=2), rate=2) as (url, _), LiveSource(url, FAST) as source:  # 50 frames/s
+    with publisher(pattern_input(seconds=4), rate=2) as (url, _), LiveSource(url, FAST) as source:  # 50 frames/s
         assert source.realtime  # the default for a URL
         waits: list[float] = []
         frames = read_all(source, 0.06, waits)  # about 16 frames/s
     indices = [f.index for f in frames]
     gaps = sum(b - a - 1 for a, b in pairwise(indices))
-    assert source.received == 50 and source.dropped > 10
-    assert gaps + indices[0] == source.dropped and len(frames) + source.dropped == 50
+    assert source.received == 100 and source.dropped > 20
+    assert gaps + indices[0] == source.dropped and len(frames) + source.dropped == 100
     # the consumer got fresh frames, not a queue: a frame waits at most one frame interval
-    # (40 ms) while a newer one is there (a queue would have made them wait up to a second)
-    assert np.median(waits) < 0.04 + 0.01
+    # (40 ms) while a newer one is there (a queue would have made them wait up to two seconds),
+    # but for the few of the start and the end bursts (up to 0.1 s)
+    assert np.median(waits) < 0.04 + 0.01 and max(waits) < 0.5
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("burst_wait_s", [0.1, 0.0])
 def test_start_burst_is_caught_up_with_not_dropped(burst_wait_s):
     # a whole 12-frame stream sent at once: a stream's start burst, for a consumer that keeps up
-    # on average (4 ms a frame at 25 frames/s) but not with 12 frames in a few milliseconds
+    # on average (3 ms a frame at 25 frames/s) but not with 12 frames in a few milliseconds
     options = SourceOptions(reconnect=0, burst_wait_s=burst_wait_s)
     with publisher(pattern_input(seconds=0.48), rate=None) as (url, _), LiveSource(url, options) as source:
         waits: list[float] = []
-        frames = read_all(source, 0.004, waits)
+        frames = read_all(source, 0.003, waits)
     if burst_wait_s:
         assert [f.index for f in frames] == list(range(12)) and source.dropped == 0 and max(waits) < burst_wait_s
     else:  # the steady rule from the first frame: the newest 8 at most
         assert source.dropped > 0 and len(frames) + source.dropped == 12
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("at_end", [True, False])
+def test_the_last_frames_of_a_stream_may_wait_as_in_a_burst(at_end, monkeypatch):
+    # a stream's last frames come at once (ffmpeg's decoder hands over what it held): here a whole
+    # 8-frame stream, with no start burst, so only the end's rule keeps the frames that wait
+    # longer than a frame interval (40 ms) for a consumer taking 8 ms a frame
+    monkeypatch.setattr(live_source, "BURST_S", 0.0)
+    options = SourceOptions(reconnect=0, burst_wait_s=0.3 if at_end else 0.0)
+    with publisher(pattern_input(seconds=0.32), rate=None) as (url, _), LiveSource(url, options) as source:
+        frames = read_all(source, 0.008)
+    if at_end:
+        assert [f.index for f in frames] == list(range(8)) and source.dropped == 0
+    else:
+        assert source.dropped > 0 and len(frames) + source.dropped == 8
 
 
 @pytest.mark.slow
