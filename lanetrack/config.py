@@ -186,6 +186,9 @@ class SearchConfig(StageConfig):
     look_ahead_margin: int = Field(80, ge=5, description="half width of the band searched around the prediction")
     min_fit_pixels: int = Field(200, ge=3, description="fewer pixels than this is no fit")
     min_fit_span: int = Field(120, ge=1, description="rows a line must span to fit its own curvature")
+    outlier_trigger_px: float = Field(
+        12.0, gt=0, description="a fit scattering more (px rms) is refitted on its inliers (a clean line: about 4)")
+    outlier_sigmas: float = Field(1.5, gt=0, description="inliers of such a refit are within this many rms of the first fit")
 
 
 Noise = tuple[PositiveFloat, PositiveFloat, PositiveFloat]
@@ -218,6 +221,15 @@ class TrackingConfig(StageConfig):
     vehicle_width_m: float = Field(1.8, gt=0, le=4, description="track width: a wheel over a line is a departure")
     departure_time_s: float = Field(
         1.0, ge=0, description="warn of a departure when a wheel would reach a line within this time")
+    hold_noise_inflation: float = Field(
+        4.0, ge=1, description="a lost line held off the other counts this many times less than a measurement")
+    lane_change_position_std_px: float = Field(
+        40.0, ge=0, description="after a lane change, how far (std) the new lane's far line may be from one lane width")
+    innovation_smoothing: float = Field(
+        0.3, gt=0, le=1, description="weight of the newest innovation in each coefficient's lag average")
+    manoeuvre_level: float = Field(
+        0.8, gt=0, description="a lag average beyond this (std) raises that coefficient's process noise (by its square)")
+    max_process_inflation: float = Field(50.0, ge=1, description="the most a lag raises the process noise variance")
 
     @field_validator("lane_width_m")
     @classmethod

@@ -26,27 +26,23 @@ from lanetrack.search import LineFit, SearchResult, Side, look_ahead_search, sli
 Source = Literal["sliding_window", "look_ahead", "hough", "predicted", "none"]
 STATE_DIM = 6
 COEFFS = 3
-RESIDUAL_REFERENCE_PX = 8.0  # fit residual at which measurement noise doubles
-MAX_NOISE_INFLATION = 100.0
-INITIAL_RATE_VARIANCE = 100.0  # a new line's rates are unknown: 10x their process noise (std)
-HOLD_NOISE_INFLATION = 4.0  # a held line's pseudo-measurement counts this much less
+# Fitted internals, not settings: the confidence features and their weights were fitted
+# together (tests/fit_confidence.py), so changing one of these values uncalibrates the confidence.
+# A fit whose pixels scatter by this much (canvas px rms) has its measurement noise doubled and
+# its quality (a confidence feature) halved: about twice a clean line's scatter (half its width).
+_RESIDUAL_REFERENCE_PX = 8.0
 # The confidence is the probability that the reported lane is right (every boundary within the
 # TuSimple tolerance): logistic in `LaneTracker.confidence_features`, with the weights (bias
 # first) fitted on the synthetic scenes by tests/fit_confidence.py, which prints them and the
 # reliability table on scenes of other seeds.
-CONFIDENCE_WEIGHTS = np.array([-3.389, 18.587, 4.138, -3.008, -2.863, -4.917])
-STALE_FRAMES_COUNTED = 10  # frames since the staler line's measurement, counted up to this
-LAG_COUNTED = 5.0  # the filters' innovation bias (standard deviations), counted up to this
-# After a lane change the far line of the new lane is first guessed one lane width beyond the
-# crossed line; the real lane may be narrower or wider by this much (canvas px, std).
-LANE_CHANGE_POSITION_STD_PX = 40.0
-# Innovation-adaptive process noise: a filter that lags (in a clothoid, a lane change) sees
-# innovations of one sign, white noise does not. An exponential average of each coefficient's
-# innovation (in standard deviations) beyond MANOEUVRE_LEVEL scales that coefficient's process
-# noise by its square (up to MAX_PROCESS_INFLATION), so the filter catches up, then settles.
-INNOVATION_SMOOTHING = 0.3
-MANOEUVRE_LEVEL = 0.8
-MAX_PROCESS_INFLATION = 50.0
+_CONFIDENCE_WEIGHTS = np.array([-3.389, 18.587, 4.138, -3.008, -2.863, -4.917])
+_STALE_FRAMES_COUNTED = 10  # frames since the staler line's measurement, counted up to this
+_LAG_COUNTED = 5.0  # the filters' innovation bias (standard deviations), counted up to this
+# Numerical guards: a fit on almost no pixels still gets a finite noise (its inflation is capped
+# here), and a new line's rates are unknown, so they start with this many times the variance of
+# their process noise (10x its std), which the first frames' measurements then narrow.
+_MAX_NOISE_INFLATION = 100.0
+_INITIAL_RATE_VARIANCE = 100.0
 
 
 def pivot_transform(pivot_y: float) -> np.ndarray:
@@ -120,8 +116,8 @@ class Line:
         """R (pivot form) for a fit: the configured noise of a well-supported fit, inflated when
         the fit rests on less mask area or its pixels scatter around the curve."""
         support = max(1.0, self.cfg.well_supported_pixels / max(fit.support_px, 1.0))
-        scatter = 1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2
-        return self._base_noise * min(max(support * scatter, 1.0), MAX_NOISE_INFLATION)
+        scatter = 1.0 + (fit.residual_px / _RESIDUAL_REFERENCE_PX) ** 2
+        return self._base_noise * min(max(support * scatter, 1.0), _MAX_NOISE_INFLATION)
 
     def _fold_in(self, coeffs: np.ndarray, r: np.ndarray) -> None:
         z = self._to_pivot @ coeffs
@@ -132,17 +128,20 @@ class Line:
             kf.Q = self._base_process.copy()
             kf.x = np.r_[z, np.zeros(3)].reshape(-1, 1)
             kf.P = np.block([[r, np.zeros((3, 3))],
-                             [np.zeros((3, 3)), np.diag(np.square(self.cfg.rate_noise) * INITIAL_RATE_VARIANCE)]])
+                             [np.zeros((3, 3)), np.diag(np.square(self.cfg.rate_noise) * _INITIAL_RATE_VARIANCE)]])
             self.kf = kf
         else:
             innovation = z - self.kf.x[:COEFFS, 0]
             spread = np.sqrt(np.diag(self.kf.P)[:COEFFS] + np.diag(r))
-            self.bias += INNOVATION_SMOOTHING * (innovation / spread - self.bias)
+            self.bias += self.cfg.innovation_smoothing * (innovation / spread - self.bias)
             self.kf.update(z, R=r)
 
     def predict(self) -> None:
         if self.kf is not None:
-            inflation = np.clip(np.square(self.bias / MANOEUVRE_LEVEL), 1.0, MAX_PROCESS_INFLATION)
+            # a filter that lags (in a clothoid, a lane change) sees innovations of one sign, white
+            # noise does not: a coefficient whose smoothed innovation is beyond manoeuvre_level
+            # standard deviations gets its process noise scaled by the square, so it catches up
+            inflation = np.clip(np.square(self.bias / self.cfg.manoeuvre_level), 1.0, self.cfg.max_process_inflation)
             self.kf.Q = self._base_process * np.tile(inflation, 2)[:, None]
             self.kf.predict()
 
@@ -160,7 +159,7 @@ class Line:
     def hold(self, coeffs: np.ndarray, noise: np.ndarray) -> None:
         """Pseudo-measurement (pivot-form noise) for a lost line, e.g. the other line shifted by
         the lane width, with the noise of the measurement it was derived from (inflated)."""
-        self._fold_in(coeffs, noise * HOLD_NOISE_INFLATION)
+        self._fold_in(coeffs, noise * self.cfg.hold_noise_inflation)
         self.frames_since_update += 1
 
     def miss(self) -> None:
@@ -175,7 +174,7 @@ class Line:
         kf = copy.deepcopy(other.kf)
         if shift_px:
             kf.x[2, 0] += shift_px
-            kf.P[2, 2] += LANE_CHANGE_POSITION_STD_PX**2
+            kf.P[2, 2] += self.cfg.lane_change_position_std_px**2
         self.kf, self.last_fit, self.frames_since_update = kf, other.last_fit, other.frames_since_update
         self.bias = other.bias.copy()
         self.history.clear()
@@ -415,7 +414,7 @@ class LaneTracker:
         source: Source = result.method if (accepted["left"] or accepted["right"]) else "predicted"
         time_to_crossing_s = self._departure(left, right, events)
         measurement = self._measure(left.coeffs, right.coeffs)
-        z = CONFIDENCE_WEIGHTS[0] + CONFIDENCE_WEIGHTS[1:] @ self.confidence_features(accepted)
+        z = _CONFIDENCE_WEIGHTS[0] + _CONFIDENCE_WEIGHTS[1:] @ self.confidence_features(accepted)
         confidence = float(1.0 / (1.0 + np.exp(-z)))
         return LaneEstimate(source, left.coeffs, right.coeffs, measurement, confidence,
                             (accepted["left"], accepted["right"]), tuple(events),
@@ -433,9 +432,9 @@ class LaneTracker:
         return np.array([
             min(self._fit_quality(left), self._fit_quality(right)),
             (accepted["left"] + accepted["right"]) / 2,
-            min(stale, STALE_FRAMES_COUNTED) / STALE_FRAMES_COUNTED,
+            min(stale, _STALE_FRAMES_COUNTED) / _STALE_FRAMES_COUNTED,
             float(check_pair(left.coeffs, right.coeffs, self.birdseye, self.cfg) is not None),
-            min(lag, LAG_COUNTED) / LAG_COUNTED,
+            min(lag, _LAG_COUNTED) / _LAG_COUNTED,
         ])
 
     def _fit_quality(self, line: Line) -> float:
@@ -445,7 +444,7 @@ class LaneTracker:
         if fit is None:
             return 0.0
         support = min(1.0, fit.support_px / self.cfg.well_supported_pixels)
-        return float(np.sqrt(support) / (1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2))
+        return float(np.sqrt(support) / (1.0 + (fit.residual_px / _RESIDUAL_REFERENCE_PX) ** 2))
 
     def _raw_estimate(self, result: SearchResult) -> LaneEstimate:
         """The per-frame detector's answer: fits as measured, no sanity checks."""

@@ -88,32 +88,28 @@ def mask_pixels(mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]
     return points[:, 0].copy(), points[:, 1].copy()
 
 
-def fit_line(pixels: LinePixels, scale: float, min_support_px: float) -> LineFit | None:
-    """Least-squares x = A y^2 + B y + C, or None with less support than `min_support_px`
+def fit_line(pixels: LinePixels, scale: float, cfg: SearchConfig) -> LineFit | None:
+    """Least-squares x = A y^2 + B y + C, or None with less support than `cfg.min_fit_pixels`
     (canvas pixels) or no vertical extent.
 
-    When the pixels scatter (rms above OUTLIER_TRIGGER_PX, e.g. a shadow fragment inside a
-    window), those farther than OUTLIER_SIGMAS rms from the curve are dropped and the curve is
-    fitted again once: a trimmed least squares that keeps one blob from bending the line.
+    When the pixels scatter (rms above `cfg.outlier_trigger_px`, e.g. a shadow fragment inside a
+    window), those farther than `cfg.outlier_sigmas` rms from the curve are dropped and the curve
+    is fitted again once: a trimmed least squares that keeps one blob from bending the line.
     """
-    t, x = pixels.y / np.float64(FIT_Y_UNIT), pixels.x.astype(np.float64)
+    t, x = pixels.y / np.float64(_FIT_Y_UNIT), pixels.x.astype(np.float64)
     for attempt in range(2):
         support = len(t) / scale**2
-        if len(t) < 3 or support < min_support_px:
+        if len(t) < 3 or support < cfg.min_fit_pixels:
             return None
-        y_span = float((t[-1] - t[0]) * FIT_Y_UNIT)
+        y_span = float((t[-1] - t[0]) * _FIT_Y_UNIT)
         if y_span < 1.0:
             return None
         scaled, rms = _least_squares_quadratic(t, x)
-        if rms <= OUTLIER_TRIGGER_PX or attempt == 1:
-            return LineFit(scaled / FIT_POWERS, support, rms, y_span)
-        inliers = np.abs(x - evaluate(scaled, t)) <= OUTLIER_SIGMAS * rms
+        if rms <= cfg.outlier_trigger_px or attempt == 1:
+            return LineFit(scaled / _FIT_POWERS, support, rms, y_span)
+        inliers = np.abs(x - evaluate(scaled, t)) <= cfg.outlier_sigmas * rms
         t, x = t[inliers], x[inliers]
     raise AssertionError("unreachable")
-
-
-OUTLIER_TRIGGER_PX = 12.0  # fits scattering more than this (canvas px rms) are refitted on inliers
-OUTLIER_SIGMAS = 1.5
 
 
 def fit_pair(left: LinePixels, right: LinePixels, scale: float,
@@ -121,7 +117,7 @@ def fit_pair(left: LinePixels, right: LinePixels, scale: float,
     """Fit both lines; a line whose pixels span fewer than `min_fit_span` rows (one dash, say)
     cannot fix its own curvature and heading, so it takes them from the other line (lane lines
     are parallel) and fits only its position."""
-    fits = [fit_line(left, scale, cfg.min_fit_pixels), fit_line(right, scale, cfg.min_fit_pixels)]
+    fits = [fit_line(left, scale, cfg), fit_line(right, scale, cfg)]
     for index, pixels in enumerate((left, right)):
         fit, partner = fits[index], fits[1 - index]
         if fit is not None and fit.y_span < cfg.min_fit_span:
@@ -140,14 +136,16 @@ def fit_offset(pixels: LinePixels, shape: np.ndarray, support_px: float) -> Line
     return LineFit(coeffs, support_px, rms, float(y[-1] - y[0]))
 
 
-FIT_Y_UNIT = 720.0  # rows are divided by this before forming the normal equations (conditioning)
-FIT_POWERS = np.array([FIT_Y_UNIT**2, FIT_Y_UNIT, 1.0])  # (a, b, c) in t = y / FIT_Y_UNIT -> (A, B, C) in y
+# Rows are divided by this before forming the normal equations (conditioning: t about 0..1 on a
+# 720-row canvas); a numerical detail that changes no result.
+_FIT_Y_UNIT = 720.0
+_FIT_POWERS = np.array([_FIT_Y_UNIT**2, _FIT_Y_UNIT, 1.0])  # (a, b, c) in t = y / _FIT_Y_UNIT -> (A, B, C) in y
 
 
 def _least_squares_quadratic(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float]:
     """(a, b, c) minimizing sum (a t^2 + b t + c - x)^2, and the rms of that residual: the 3x3
     normal equations, which cost a few dot products instead of an SVD (np.polyfit), on rows
-    scaled to about 0..1 (t = y / FIT_Y_UNIT). The residual's sum of squares follows from them
+    scaled to about 0..1 (t = y / _FIT_Y_UNIT). The residual's sum of squares follows from them
     too (x.x - coeffs.rhs), without evaluating the curve at every pixel."""
     t2 = t * t
     n, s1, s2 = float(len(t)), t.sum(), t2.sum()

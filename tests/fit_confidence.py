@@ -1,4 +1,4 @@
-"""Fit the tracker's confidence (lanetrack.line.CONFIDENCE_WEIGHTS) on the synthetic scenes.
+"""Fit the tracker's confidence (lanetrack.line._CONFIDENCE_WEIGHTS) on the synthetic scenes.
 
 The confidence is meant as the probability that the reported lane is right (every boundary of
 the truth within the TuSimple tolerance). This renders each case below at 640x360, tracks it,
@@ -70,7 +70,7 @@ def fit_logistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def main() -> None:
     x, y = dataset(0)
     weights = fit_logistic(x, y)
-    print("CONFIDENCE_WEIGHTS =", np.round(weights, 3).tolist())
+    print("_CONFIDENCE_WEIGHTS =", np.round(weights, 3).tolist())
     x_test, y_test = dataset(HELD_OUT_SEED_OFFSET)
     confidence = 1 / (1 + np.exp(-(np.c_[np.ones(len(x_test)), x_test] @ weights)))
     print(f"held out: {len(y_test)} frames, {y_test.mean():.1%} right")

@@ -10,7 +10,6 @@ import pytest
 from lanetrack.config import SearchConfig, ThresholdConfig, TrackingConfig
 from lanetrack.measure import measure_lane, radius_from_curvature, signed_curvature
 from lanetrack.search import (
-    OUTLIER_TRIGGER_PX,
     LinePixels,
     fit_line,
     look_ahead_search,
@@ -51,18 +50,22 @@ def test_fit_reports_its_rms_and_trims_a_blob():
     rng = np.random.default_rng(4)
     y = np.sort(rng.uniform(0, CANVAS_H, 4000)).astype(np.float32)
     x = (np.polyval(LEFT, y) + rng.normal(0, 3.0, len(y))).astype(np.float32)
-    fit = fit_line(LinePixels(x, y), 1.0, 10)
+    cfg = SearchConfig(min_fit_pixels=10)
+    fit = fit_line(LinePixels(x, y), 1.0, cfg)
     direct = np.sqrt(np.mean(np.square(x - np.polyval(fit.coeffs, y.astype(np.float64)))))
     assert fit.residual_px == pytest.approx(direct, rel=1e-6)
     assert 2.5 < fit.residual_px < 3.5
     blob = (y > 500) & (y < 560)  # a shadow fragment 80 px beside the line
     x_blob = np.where(blob, x + 80, x).astype(np.float32)
     untrimmed = np.polyfit(y, x_blob, 2)
-    trimmed = fit_line(LinePixels(x_blob, y), 1.0, 10)
-    assert np.sqrt(np.mean(np.square(x_blob - np.polyval(untrimmed, y)))) > OUTLIER_TRIGGER_PX
+    trimmed = fit_line(LinePixels(x_blob, y), 1.0, cfg)
+    assert np.sqrt(np.mean(np.square(x_blob - np.polyval(untrimmed, y)))) > SearchConfig().outlier_trigger_px
     rows = np.linspace(0, CANVAS_H, 50)
     assert np.max(np.abs(np.polyval(trimmed.coeffs, rows) - np.polyval(LEFT, rows))) < 3.0
     assert np.max(np.abs(np.polyval(untrimmed, rows) - np.polyval(LEFT, rows))) > 6.0
+    # the trigger is a setting: above the blob's scatter, the blob stays in the fit
+    kept = fit_line(LinePixels(x_blob, y), 1.0, cfg.model_copy(update={"outlier_trigger_px": 1000.0}))
+    assert np.max(np.abs(np.polyval(kept.coeffs, rows) - np.polyval(untrimmed, rows))) < 0.01
 
 
 def test_empty_mask_gives_no_fits():
