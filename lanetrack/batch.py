@@ -49,6 +49,9 @@ PROGRESS_INTERVAL_S = 0.25  # how often a task reports the frames it has done
 # how long a stopped video may take to finish its partial outputs (x264 flushes its queue),
 # on the local pool and on Ray alike
 STOP_TIMEOUT_S = 30.0
+# a worker runs one video on one core: OpenCV's thread pool and the video's ffmpeg decoder each
+# get this many threads (by default each takes every core, and N workers would not mean N cores)
+WORKER_THREADS = 1
 SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
 CSV_COLUMNS = (
     "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
@@ -282,7 +285,7 @@ class ProgressSink(Sink):
 def _track(job: VideoJob, sinks: list[Sink]) -> tuple[RunSummary, float, str | None]:
     """The library's run loop over the video, one frame at a time, into its outputs and `sinks`:
     the run's summary, the video's frame rate, and the decoder's report of lost frames or errors."""
-    info, source = video_frames(job.input, limit=job.frames)
+    info, source = video_frames(job.input, limit=job.frames, decoder_threads=WORKER_THREADS)
     pipeline = Pipeline(job.config, info)
     outputs: list[Sink] = [TelemetrySink(job.telemetry, overwrite=True)]
     annotator = None
@@ -426,7 +429,7 @@ def failed_summary(job: VideoJob, reason: str) -> dict[str, Any]:
 
 def one_core() -> None:
     """Keep this worker process on one core: OpenCV's own thread pool otherwise spreads each call
-    over every core, and N workers would not mean N cores."""
+    over every core (the decoder's threads are set where it starts, in `run_task`)."""
     import cv2
 
-    cv2.setNumThreads(1)
+    cv2.setNumThreads(WORKER_THREADS)

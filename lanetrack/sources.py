@@ -40,10 +40,11 @@ def frames_in_memory(images: Iterable[np.ndarray], fps: float) -> Iterator[Frame
 
 class VideoFrames(Iterator[Frame]):
     """The frames of a video file, decoded ahead on a thread (`lanetrack.video.FrameReader`):
-    the i-th at i / fps seconds. Close it (or read it to the end) to stop the decoder."""
+    the i-th at i / fps seconds. Close it (or read it to the end) to stop the decoder.
+    `decoder_threads`: see `FrameReader`'s `threads`."""
 
-    def __init__(self, path: Path | str, limit: int | None = None) -> None:
-        self.reader = FrameReader(path, limit)
+    def __init__(self, path: Path | str, limit: int | None = None, *, decoder_threads: int | None = None) -> None:
+        self.reader = FrameReader(path, limit, threads=decoder_threads)
         self.info = self.reader.info
         self._next_index = 0
 
@@ -60,9 +61,10 @@ class VideoFrames(Iterator[Frame]):
         return self.reader.loss_report()
 
 
-def video_frames(path: Path | str, limit: int | None = None) -> tuple[VideoInfo, VideoFrames]:
-    """A video file's info and its frames (at most `limit`)."""
-    frames = VideoFrames(path, limit)
+def video_frames(path: Path | str, limit: int | None = None, *,
+                 decoder_threads: int | None = None) -> tuple[VideoInfo, VideoFrames]:
+    """A video file's info and its frames (at most `limit`; `decoder_threads`: see `FrameReader`)."""
+    frames = VideoFrames(path, limit, decoder_threads=decoder_threads)
     return frames.info, frames
 
 

@@ -185,14 +185,20 @@ class FrameReader(Iterator[np.ndarray]):
     A background thread decodes up to READ_AHEAD_FRAMES ahead. `close()` (or leaving a `for` loop
     over it early, then dropping it) stops the thread and ffmpeg. After the last frame,
     `loss_report()` says whether the input lost frames or had decoder errors.
+
+    `threads` caps ffmpeg's decoder and its pixel-format conversion at that many threads each;
+    None leaves ffmpeg its default (as many as there are cores), the fastest for one video, while
+    a batch running one video per core wants 1, so that its decoders do not compete for the
+    cores the other videos run on. The frames are the same either way.
     """
 
-    def __init__(self, path: Path | str, limit: int | None = None) -> None:
+    def __init__(self, path: Path | str, limit: int | None = None, *, threads: int | None = None) -> None:
         self.path = Path(path)
         _check_readable(self.path)
         self.limit = limit
+        threading_options = ["-threads", str(threads), "-filter_threads", str(threads)] if threads is not None else []
         command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-nostats",
-                   "-loglevel", "level+info", "-i", str(self.path),
+                   "-loglevel", "level+info", *threading_options, "-i", str(self.path),
                    *(["-frames:v", str(limit)] if limit is not None else []),
                    "-f", "rawvideo", "-pix_fmt", "bgr24", "-vcodec", "rawvideo", "-"]
         self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,

@@ -20,7 +20,7 @@ from lanetrack.batch import BatchInputError, VideoStats, claim_batch, event_kind
 from lanetrack.config import load_config
 from lanetrack.synth import render_clip, scenario
 from lanetrack.telemetry import RECORD_FIELDS, FrameRecord, read_records
-from lanetrack.video import VideoInfo, VideoSink, probe
+from lanetrack.video import FrameReader, VideoInfo, VideoSink, probe
 from tests.conftest import PROJECT_ROOT
 
 SIZE = (160, 90)  # the Udacity preset scaled down: the batch machinery, not the tracker, is under test
@@ -151,6 +151,14 @@ def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
     assert _batch(videos, "-o", outdir) == 1
     statuses = {name: row["status"] for name, row in _rows(outdir).items()}
     assert statuses == {**dict.fromkeys(GOOD, "skipped"), **dict.fromkeys(failed, "failed")}
+
+
+def test_a_one_thread_decoder_gives_the_same_frames(udacity_clip):
+    # the batch decodes each video on one thread, `process` on all cores: the frames must not differ
+    default, single = FrameReader(udacity_clip, limit=30), FrameReader(udacity_clip, limit=30, threads=1)
+    pairs = list(zip(default, single, strict=True))
+    assert len(pairs) == 30 and all(np.array_equal(a, b) for a, b in pairs)
+    assert default.loss_report() is None and single.loss_report() is None
 
 
 @pytest.mark.slow
