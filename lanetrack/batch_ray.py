@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import re
+import socket
 from collections.abc import Generator, Sequence
 from typing import Any
 
@@ -27,6 +28,10 @@ from lanetrack.batch import (
 )
 
 LOCAL = "local"  # the address that starts a Ray instance on this machine
+CLIENT_PORT = 10001  # Ray Client's port, when a ray:// address names none
+# a cluster's head accepts a TCP connection at once: an address that does not within this long is
+# reported, where Ray's own connect would retry for minutes
+CONNECT_TIMEOUT_S = 10.0
 
 
 class RaySetupError(RuntimeError):
@@ -70,6 +75,23 @@ def check_address(address: str) -> None:
                         " with no address, put --ray after the inputs)")
 
 
+def check_listening(address: str) -> None:
+    """Refuse an address (HOST:PORT or ray://HOST[:PORT]) where nothing accepts a connection,
+    within CONNECT_TIMEOUT_S; 'auto' is left to Ray, which finds no cluster at once."""
+    match = re.fullmatch(r"(?:ray://)?\[?([^\]/]+?)\]?(?::(\d+))?/?", address)
+    if address == "auto" or match is None or (match[2] is None and not address.startswith("ray://")):
+        return
+    host, port = match[1], int(match[2] or CLIENT_PORT)
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except TimeoutError:
+        raise RaySetupError(f"cannot reach Ray at {address}: no answer from {host}:{port}"
+                            f" within {CONNECT_TIMEOUT_S:.0f} s") from None
+    except OSError as error:
+        raise RaySetupError(f"cannot reach Ray at {address}: nothing listens at {host}:{port}"
+                            f" ({(error.strerror or str(error)).lower()})") from None
+
+
 def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Generator[RunnerEvent, None, None]:
     """Run `jobs` as Ray tasks on a local instance (`address` LOCAL, `workers` CPUs) or on the
     cluster at `address` ('auto', 'ray://HOST:10001'); at most `workers` at a time when given.
@@ -77,6 +99,8 @@ def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Gene
     ray = import_ray()
     started_here = not ray.is_initialized()
     if started_here:
+        if address != LOCAL:
+            check_listening(address)
         quiet: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
         try:
             if address == LOCAL:

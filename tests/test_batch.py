@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -188,6 +189,21 @@ def test_ray_missing_is_one_line(videos, tmp_path, monkeypatch, capsys):
 def test_an_input_taken_for_a_ray_address_is_one_line(videos, tmp_path, capsys):
     assert _batch("--ray", videos / "fleet", videos / "bad", "-o", tmp_path / "out") == 1
     assert capsys.readouterr().err.startswith(f"lanetrack batch: error: --ray {videos / 'fleet'}: not a Ray address")
+
+
+@pytest.mark.slow  # the CLI in a subprocess: a hang must end in its timeout, not hold the suite
+def test_a_ray_address_nothing_listens_at_is_one_line(videos, tmp_path):
+    with socket.socket() as probe_socket:  # a port just free on loopback: nothing listens there
+        probe_socket.bind(("127.0.0.1", 0))
+        port = probe_socket.getsockname()[1]
+    command = [sys.executable, "-m", "lanetrack", "batch", str(videos / "fleet"), "-o", str(tmp_path / "out"),
+               "--ray", f"127.0.0.1:{port}"]
+    # without the check, Ray retries its connection for minutes: the timeout would fail the test
+    done = subprocess.run(command, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 1
+    assert done.stderr == (f"lanetrack batch: error: cannot reach Ray at 127.0.0.1:{port}: nothing listens at"
+                           f" 127.0.0.1:{port} (connection refused)\n")
+    assert not list((tmp_path / "out").glob("**/*.jsonl"))
 
 
 @pytest.mark.slow
