@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from lanetrack.camera_setup import fit_warnings
 from lanetrack.config import LanetrackConfig
 from lanetrack.loop import RunSummary, run
 from lanetrack.outputs import OutputFile, partial_path, write_error, write_text_output
@@ -41,6 +42,7 @@ from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.sinks import AnnotatedVideoSink, Sink, TelemetrySink
 from lanetrack.sources import video_frames
 from lanetrack.telemetry import FrameRecord
+from lanetrack.video import VideoInfo
 
 VIDEO_SUFFIXES = frozenset({
     ".mp4", ".m4v", ".mov", ".mkv", ".avi", ".webm", ".mpg", ".mpeg", ".ts", ".mts", ".m2ts", ".wmv", ".flv",
@@ -57,6 +59,7 @@ CSV_COLUMNS = (
     "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
     "duration_s", "offset_abs_mean_m", "offset_abs_p95_m", "lane_width_median_m", "curvature_min_1pm",
     "curvature_max_1pm", "events_total", "events", "fps", "preset",
+    "fit_warnings",
 )
 
 Progress = Callable[[int], None]  # called with the frames done since the last call
@@ -282,9 +285,9 @@ class ProgressSink(Sink):
         self.pending, self.last = 0, time.monotonic()
 
 
-def _track(job: VideoJob, sinks: list[Sink]) -> tuple[RunSummary, float, str | None]:
+def _track(job: VideoJob, sinks: list[Sink]) -> tuple[RunSummary, VideoInfo, str | None]:
     """The library's run loop over the video, one frame at a time, into its outputs and `sinks`:
-    the run's summary, the video's frame rate, and the decoder's report of lost frames or errors."""
+    the run's summary, the video's size and rate, and the decoder's report of lost frames or errors."""
     info, source = video_frames(job.input, limit=job.frames, decoder_threads=WORKER_THREADS)
     pipeline = Pipeline(job.config, info)
     outputs: list[Sink] = [TelemetrySink(job.telemetry, overwrite=True)]
@@ -295,7 +298,7 @@ def _track(job: VideoJob, sinks: list[Sink]) -> tuple[RunSummary, float, str | N
                                           overwrite=True))
         annotator = LaneAnnotator(job.config, pipeline.birdseye)
     summary = run(source, pipeline, [*outputs, *sinks], annotator=annotator)
-    return summary, info.fps, source.loss_report()
+    return summary, info, source.loss_report()
 
 
 def one_line(error: BaseException) -> str:
@@ -320,12 +323,14 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
     started, started_at, cpu_started = time.perf_counter(), time.time(), _cpu_s()
     stats, reporter = VideoStats(), ProgressSink(progress)
     summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None,
-                               "warning": None, "frames": None, "measured_frames": None,
+                               "warning": None, "fit_warnings": None, "frames": None, "measured_frames": None,
                                "predicted_frames": None, "none_frames": None}
     fingerprint = None
     try:
         fingerprint = job.fingerprint  # of the file as it is read (it may change while the batch runs)
-        ran, video_fps, summary["warning"] = _track(job, [stats, reporter])
+        ran, info, summary["warning"] = _track(job, [stats, reporter])
+        # why the preset may not fit this video (what `process` warns of), each with the way out
+        summary["fit_warnings"] = fit_warnings(job.config, info.size, ran.frames, ran.measured, job.input) or None
     except Exception as error:  # noqa: BLE001 - any failure of one video is that video's row, not the batch's
         summary.update(status="failed", error=one_line(error))
         ran = None
@@ -336,7 +341,7 @@ def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
                        none_frames=ran.none)
     summary.update(stats.figures())
     summary.update(
-        duration_s=round(ran.frames / video_fps, 3) if ran is not None else None,
+        duration_s=round(ran.frames / info.fps, 3) if ran is not None else None,
         fps=round(ran.fps, 1) if ran is not None else None,
         wall_s=round(wall_s, 3), cpu_s=round(_cpu_s() - cpu_started, 3),
         started_at=round(started_at, 3), finished_at=round(time.time(), 3),
@@ -375,6 +380,8 @@ def run_figures(rows: Sequence[dict[str, Any]], wall_s: float) -> dict[str, Any]
 def _csv_cell(value: Any) -> Any:
     if isinstance(value, dict):
         return "; ".join(f"{key}={count}" for key, count in value.items())
+    if isinstance(value, list):  # messages with semicolons of their own
+        return " | ".join(map(str, value))
     return "" if value is None else value
 
 

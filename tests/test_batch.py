@@ -3,6 +3,7 @@ generated videos, failures isolated to their rows, resume after SIGTERM."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
@@ -160,6 +161,41 @@ def test_a_one_thread_decoder_gives_the_same_frames(udacity_clip):
     pairs = list(zip(default, single, strict=True))
     assert len(pairs) == 30 and all(np.array_equal(a, b) for a, b in pairs)
     assert default.loss_report() is None and single.loss_report() is None
+
+
+@pytest.mark.slow
+def test_a_preset_that_may_not_fit_is_said_per_video_and_at_the_end(videos, udacity_clip, tmp_path, capsys):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    (inputs / "real.mp4").symlink_to(udacity_clip)  # the preset's own camera and size: no warning
+    (inputs / "small.mp4").symlink_to(videos / GOOD[0])  # 160x90: the 1280x720 calibration scaled onto it
+    with VideoSink(inputs / "blank.mp4", VideoInfo(1280, 720, 25.0)) as sink:  # no lane to measure
+        for _ in range(8):
+            sink.write(np.full((720, 1280, 3), 90, np.uint8))
+    outdir = tmp_path / "out"
+    assert _batch(inputs, "-o", outdir, "--no-video", "--frames", "8") == 0
+    err = capsys.readouterr().err
+    rows = _rows(outdir)
+    assert rows["real.mp4"]["fit_warnings"] is None
+    assert rows["blank.mp4"]["fit_warnings"] == [
+        "lanes measured on only 0 of 8 frames (0%): the preset 'udacity' may not fit this camera; make a preset"
+        f" from this video with: lanetrack setup {inputs / 'blank.mp4'} -o my_camera.toml"]
+    [scaled] = rows["small.mp4"]["fit_warnings"]
+    assert scaled.startswith("the calibration udacity_camera.json is for 1280x720 frames and was scaled onto this"
+                             " 160x90 video")
+    for name in rows:  # the same in the video's own summary and its CSV row
+        summary = json.loads((outdir / Path(name).with_suffix(".summary.json")).read_text())
+        assert summary["fit_warnings"] == rows[name]["fit_warnings"]
+    with (outdir / "summary.csv").open() as table:
+        cells = {row["output"]: row["fit_warnings"] for row in csv.DictReader(table)}
+    assert cells == {"real.mp4": "", "blank.mp4": rows["blank.mp4"]["fit_warnings"][0], "small.mp4": scaled}
+    assert "done    real.mp4: 8 frames" in err and "done    blank.mp4: 8 frames (0 measured" in err
+    [real_line] = [line for line in err.splitlines() if line.startswith("done    real.mp4")]
+    assert "warning" not in real_line
+    assert f"warning: {scaled}" in err
+    assert ("lanetrack batch: warning: the preset 'udacity' may not fit 2 of the 3 videos" in err
+            and err.rstrip().endswith("lanetrack setup VIDEO -o my_camera.toml"))
+    assert json.loads((outdir / "summary.json").read_text())["batch"]["fit_warnings"] == 2
 
 
 @pytest.mark.slow

@@ -83,6 +83,7 @@ def _line(row: dict[str, Any]) -> str:
     if row["status"] == "failed":
         return f"failed  {row['output']}: {row['error']}"
     warning = f"; warning: {row['warning']}" if row.get("warning") else ""
+    warning += "".join(f"; warning: {fit}" for fit in row.get("fit_warnings") or ())
     return (f"done    {row['output']}: {row['frames']} frames ({row['measured_frames']} measured,"
             f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS{warning}")
 
@@ -159,10 +160,12 @@ def run(args: argparse.Namespace) -> int:
             rows.append(late)
     counts = {status: sum(row["status"] == status for row in rows) for status in ("done", "failed", "skipped")}
     figures = run_figures(list(results.values()), wall_s)
+    misfits = sum(bool(row.get("fit_warnings")) for row in rows)  # videos the preset may not fit
     batch = {
         "started": started_at.isoformat(timespec="seconds"), "wall_s": round(wall_s, 3),
         "runner": "local" if args.ray is None else f"ray {args.ray}", "workers": workers,
-        "videos": len(jobs), **counts, "not_finished": len(jobs) - len(rows), "interrupted": interrupted is not None,
+        "videos": len(jobs), **counts, "fit_warnings": misfits, "not_finished": len(jobs) - len(rows),
+        "interrupted": interrupted is not None,
         **figures,
         "preset": config.name, "video": not args.no_video,
     }
@@ -171,6 +174,10 @@ def run(args: argparse.Namespace) -> int:
           + (f", {batch['not_finished']} not finished ({describe(interrupted)}: the same command finishes them)"
              if interrupted is not None else "")
           + (f"; {figures['frames']} frames in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
+    if misfits:
+        print(f"lanetrack batch: warning: the preset {config.name!r} may not fit {misfits} of the {len(rows)} videos"
+              f" (their fit_warnings in {csv_path}): make a preset for a camera from one of its videos with:"
+              " lanetrack setup VIDEO -o my_camera.toml", file=sys.stderr)
     print(f"wrote {json_path}, {csv_path}")
     if interrupted is not None:
         return exit_status(interrupted)
