@@ -11,7 +11,7 @@ from pathlib import Path
 
 import imageio_ffmpeg
 
-PUBLISHER_START_S = 0.3  # the publisher's listening socket is up well within this
+PUBLISHER_START_S = 10.0  # the longest wait for the publisher's listening socket (0.05-0.5 s under load)
 PUBLISHER_STOP_S = 5.0
 
 
@@ -20,6 +20,14 @@ def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
+
+
+def listening(port: int) -> bool:
+    """Whether a socket listens on 127.0.0.1:port (read from the kernel's table: a test connection
+    would be the one client an ffmpeg publisher serves)."""
+    with open("/proc/net/tcp") as table:
+        return any(fields[1] == f"0100007F:{port:04X}" and fields[3] == "0A"  # TCP_LISTEN
+                   for fields in (line.split() for line in table.readlines()[1:]))
 
 
 def pattern_input(size: str = "160x96", seconds: float = 2.0, fps: int = 25) -> list[str]:
@@ -45,7 +53,11 @@ def publisher(source: list[str], port: int | None = None, *,
                *pace, *source, "-f", "mpegts", f"tcp://127.0.0.1:{port}?listen=1"]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        time.sleep(PUBLISHER_START_S)
+        deadline = time.monotonic() + PUBLISHER_START_S
+        while not listening(port):
+            if process.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the test publisher did not listen on port {port}")
+            time.sleep(0.005)
         yield f"tcp://127.0.0.1:{port}", process
     finally:
         process.kill()

@@ -158,8 +158,8 @@ def test_track_reads_a_stream_and_raises_when_it_is_lost():
         results = list(lanetrack.track(url, source_options=SourceOptions(realtime=False, reconnect=0)))
     assert [r.index for r in results] == list(range(25)) and all(r.latency_ms is not None for r in results)
     with publisher(pattern_input(SIZE, seconds=30)) as (url, process):
-        threading.Timer(1.0, process.send_signal, (signal.SIGSTOP,)).start()
         with pytest.raises(StreamError, match="no frame for 1 s"):
-            for _ in lanetrack.track(url, source_options=SourceOptions(connect_timeout_s=1, reconnect=0)):
-                pass
+            for result in lanetrack.track(url, source_options=SourceOptions(connect_timeout_s=1, reconnect=0)):
+                if result.index == 0:  # silenced once it is open, whatever the start-up took
+                    process.send_signal(signal.SIGSTOP)
         process.send_signal(signal.SIGCONT)

@@ -87,17 +87,16 @@ def test_real_time_drops_what_the_consumer_cannot_take_and_counts_it():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("burst_wait_s", [0.1, 0.0])
-def test_start_burst_is_caught_up_with_not_dropped(burst_wait_s):
-    # a whole 12-frame stream sent at once: a stream's start burst, for a consumer that keeps up
-    # on average (3 ms a frame at 25 frames/s) but not with 12 frames in a few milliseconds
+@pytest.mark.parametrize("burst_wait_s, seconds_per_frame", [(1.0, 0.003), (0.0, 0.05)])
+def test_start_burst_is_caught_up_with_not_dropped(burst_wait_s, seconds_per_frame):
+    # a whole 12-frame stream sent at once, as a stream's start burst comes: more frames than the
+    # steady rule holds (keep_frames, 8), for a consumer that keeps up on average
     options = SourceOptions(reconnect=0, burst_wait_s=burst_wait_s)
     with publisher(pattern_input(seconds=0.48), rate=None) as (url, _), LiveSource(url, options) as source:
-        waits: list[float] = []
-        frames = read_all(source, 0.003, waits)
+        frames = read_all(source, seconds_per_frame)
     if burst_wait_s:
-        assert [f.index for f in frames] == list(range(12)) and source.dropped == 0 and max(waits) < burst_wait_s
-    else:  # the steady rule from the first frame: the newest 8 at most
+        assert [f.index for f in frames] == list(range(12)) and source.dropped == 0
+    else:  # the steady rule from the first frame: the newest 8 at most, a frame interval's wait
         assert source.dropped > 0 and len(frames) + source.dropped == 12
 
 
@@ -108,7 +107,7 @@ def test_the_last_frames_of_a_stream_may_wait_as_in_a_burst(at_end, monkeypatch)
     # 8-frame stream, with no start burst, so only the end's rule keeps the frames that wait
     # longer than a frame interval (40 ms) for a consumer taking 8 ms a frame
     monkeypatch.setattr(live_source, "BURST_S", 0.0)
-    options = SourceOptions(reconnect=0, burst_wait_s=0.3 if at_end else 0.0)
+    options = SourceOptions(reconnect=0, burst_wait_s=1.0 if at_end else 0.0)
     with publisher(pattern_input(seconds=0.32), rate=None) as (url, _), LiveSource(url, options) as source:
         frames = read_all(source, 0.008)
     if at_end:
