@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import logging
 import re
+import signal
 import socket
+import threading
 from collections.abc import Generator, Sequence
 from typing import Any
 
@@ -26,6 +28,7 @@ from lanetrack.batch import (
     one_core,
     run_task,
 )
+from lanetrack.signals import STOP_SIGNALS
 
 LOCAL = "local"  # the address that starts a Ray instance on this machine
 CLIENT_PORT = 10001  # Ray Client's port, when a ray:// address names none
@@ -104,9 +107,9 @@ def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Gene
         quiet: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
         try:
             if address == LOCAL:
-                ray.init(num_cpus=workers, include_dashboard=False, **quiet)
+                init_keeping_stop_handlers(ray, num_cpus=workers, include_dashboard=False, **quiet)
             else:
-                ray.init(address=address, **quiet)
+                init_keeping_stop_handlers(ray, address=address, **quiet)
         except Exception as error:  # noqa: BLE001 - Ray's errors for a missing cluster vary by version
             raise RaySetupError(f"cannot {'start' if address == LOCAL else 'reach'} Ray at {address}:"
                                 f" {_first_line(error)}") from None
@@ -115,6 +118,21 @@ def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Gene
     finally:
         if started_here:
             ray.shutdown()
+
+
+def init_keeping_stop_handlers(ray: Any, **options: Any) -> None:
+    """`ray.init(**options)`, with this process's stop-signal handlers put back after it. Ray
+    takes SIGTERM over in the driver (a SystemExit, and a crash report from its C++ side), so a
+    `kill` would end the batch without its summary and with the running videos' outputs in an
+    unknown state, instead of stopping it as Ctrl+C does (`lanetrack.signals`)."""
+    handlers = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    try:
+        ray.init(**options)
+    finally:
+        if threading.current_thread() is threading.main_thread():
+            for signum, handler in handlers.items():
+                if handler is not None:  # None: set outside Python, nothing to put back
+                    signal.signal(signum, handler)
 
 
 def _run(ray: Any, jobs: Sequence[VideoJob], workers: int | None) -> Generator[RunnerEvent, None, None]:

@@ -28,10 +28,6 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
 
-    @property
-    def exit_status(self) -> int:
-        return SHELL_SIGNAL_BASE + self.signum
-
 
 class _State:
     raised: Interrupted | None = None  # the first signal, once raised
@@ -95,13 +91,21 @@ def finalizing() -> Iterator[None]:
         raise _state.raised
 
 
+def _signal_of(exc: KeyboardInterrupt) -> int:
+    """The stop signal behind `exc`: its own, else the one this run's handler raised (a library
+    between the handler and the caller may re-raise it as a plain KeyboardInterrupt: Ray's
+    `wait` does), else Ctrl+C."""
+    if isinstance(exc, Interrupted):
+        return exc.signum
+    return _state.raised.signum if _state.raised is not None else signal.SIGINT
+
+
 def exit_status(exc: KeyboardInterrupt) -> int:
     """The exit status of a run stopped by `exc`: 130 for Ctrl+C, 143 for SIGTERM, 129 for SIGHUP."""
-    return exc.exit_status if isinstance(exc, Interrupted) else SHELL_SIGNAL_BASE + signal.SIGINT
+    return SHELL_SIGNAL_BASE + _signal_of(exc)
 
 
 def describe(exc: KeyboardInterrupt) -> str:
     """`interrupted` for Ctrl+C, `stopped by SIGTERM` for the others."""
-    if isinstance(exc, Interrupted) and exc.signum != signal.SIGINT:
-        return f"stopped by {signal.Signals(exc.signum).name}"
-    return "interrupted"
+    signum = _signal_of(exc)
+    return "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"

@@ -201,9 +201,11 @@ def test_a_preset_that_may_not_fit_is_said_per_video_and_at_the_end(videos, udac
 @pytest.mark.slow
 def test_ray_runs_the_same_task(videos, local_batch, tmp_path):
     ray = pytest.importorskip("ray")
+    from lanetrack.batch_ray import init_keeping_stop_handlers
+
     local, on_ray = local_batch[0] / "fleet", tmp_path / "ray"
     fleet = videos / "fleet"
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+    init_keeping_stop_handlers(ray, num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
     try:
         assert _batch(fleet, "-o", on_ray, "--no-video", "--ray") == 0
     finally:
@@ -242,6 +244,36 @@ def test_a_ray_address_nothing_listens_at_is_one_line(videos, tmp_path):
     assert not list((tmp_path / "out").glob("**/*.jsonl"))
 
 
+def _sigterm_after_the_first_video(command: list[str], outdir: Path) -> tuple[str, str]:
+    """Run the batch `command`, SIGTERM it once clip0 is finished; its stdout and stderr, after
+    checking that it exited as a SIGTERM says (143)."""
+    batch = subprocess.Popen(command, cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (outdir / "clip0.summary.json").exists() and batch.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(batch.pid, signal.SIGTERM)
+    out, err = batch.communicate(timeout=60)
+    assert batch.returncode == 143, err
+    return out, err
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_ray_batch_as_it_stops_the_pool(tmp_path):
+    pytest.importorskip("ray")
+    inputs, outdir = tmp_path / "in", tmp_path / "out"
+    inputs.mkdir()
+    names = [f"clip{i}" for i in range(3)]
+    for seed, name in enumerate(names):
+        _render(inputs / f"{name}.mp4", seed, duration_s=4.0)
+    command = [sys.executable, "-m", "lanetrack", "batch", str(inputs), "-o", str(outdir), "--ray", "--workers", "1",
+               "--no-video", "--quiet"]
+    out, err = _sigterm_after_the_first_video(command, outdir)
+    assert "stopped by SIGTERM" in out and "SIGTERM received" not in err  # Ray's own handler did not run
+    rows = _rows(outdir)
+    assert rows and all(row["status"] == "done" for row in rows.values())
+    assert set(rows) < {f"{name}.mp4" for name in names}
+
+
 @pytest.mark.slow
 def test_resume_after_sigterm(tmp_path):
     inputs, outdir = tmp_path / "in", tmp_path / "out"
@@ -250,13 +282,7 @@ def test_resume_after_sigterm(tmp_path):
     for seed, name in enumerate(names):
         _render(inputs / f"{name}.mp4", seed, duration_s=1.6)
     command = [sys.executable, "-m", "lanetrack", "batch", str(inputs), "-o", str(outdir), "--workers", "1", "--quiet"]
-    batch = subprocess.Popen(command, cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (outdir / "clip0.summary.json").exists() and batch.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    os.kill(batch.pid, signal.SIGTERM)
-    out, err = batch.communicate(timeout=60)
-    assert batch.returncode == 143, err
+    out, err = _sigterm_after_the_first_video(command, outdir)
     first = _rows(outdir)
     assert "stopped by SIGTERM" in out and first and set(first) < {f"{name}.mp4" for name in names}
     assert all(row["status"] == "done" for row in first.values())
