@@ -85,10 +85,25 @@ def test_killed_publisher_leaves_a_playable_video_and_the_telemetry_of_what_arri
                         r" \(2 reconnect attempts failed\)", err[-1])
 
 
+def _when_written(telemetry: Path, then, *args, records: int = 12, timeout_s: float = 60.0) -> None:
+    """Call `then(*args)` once the run writing `telemetry` has that many records in its
+    temporary file (or after `timeout_s`)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        written = sum(path.read_bytes().count(b"\n") for path in telemetry.parent.glob(f".{telemetry.stem}.*.tmp*"))
+        if written >= records:
+            break
+        time.sleep(0.02)
+    then(*args)
+
+
 def test_silent_stream_is_lost_with_everything_written_and_exit_1(tmp_path, capsys):
     video, telemetry = tmp_path / "stream.mp4", tmp_path / "stream.jsonl"
     with publisher(pattern_input(SIZE, seconds=30)) as (url, process):
-        threading.Timer(1.5, process.send_signal, (signal.SIGSTOP,)).start()
+        # the publisher goes silent once frames have reached the telemetry (not after a fixed
+        # time, which a loaded machine may spend starting up)
+        threading.Thread(target=_when_written, args=(telemetry, process.send_signal, signal.SIGSTOP),
+                         daemon=True).start()
         code = main(["process", url, "-o", str(video), "--telemetry", str(telemetry), "--quiet",
                      "--reconnect", "1", "--connect-timeout", "1"])
         process.send_signal(signal.SIGCONT)
