@@ -277,9 +277,21 @@ def test_second_run_on_the_same_output_is_refused_and_a_killed_run_is_cleaned_up
     assert os.listdir(tmp_path) == ["run.mp4"] and exact_frames(out) == 40
 
 
+def _wait_until_catching(pid: int, signum: int, timeout_s: float = 30.0) -> None:
+    """Until process `pid` has a handler for `signum` (its SigCgt mask in /proc)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        status = Path(f"/proc/{pid}/status").read_text()
+        caught = int(next(line for line in status.splitlines() if line.startswith("SigCgt:")).split()[1], 16)
+        if caught >> (signum - 1) & 1:
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"process {pid} did not catch signal {signum} within {timeout_s} s")
+
+
 def test_ctrl_c_during_start_up_is_one_line(tmp_path):
     process = start("process", str(SAMPLE), "-o", str(tmp_path / "o.mp4"), "--quiet")
-    time.sleep(0.4)  # python is importing numpy, OpenCV, pydantic...
+    _wait_until_catching(process.pid, signal.SIGTERM)  # lanetrack's main has begun: the imports follow
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
