@@ -5,7 +5,7 @@ Coordinates used throughout lanetrack:
 - input: pixels of the frame as decoded (lens-distorted);
 - undistorted: pixels after removing lens distortion (the perspective `src` quad lives here);
 - canvas: the bird's-eye image the perspective `dst` rectangle is given in (1280x720 by default);
-  all fits x = A y^2 + B y + C are in canvas pixels;
+  all fits x = f(y) (polynomials, see lanetrack.measure) are in canvas pixels;
 - work: the canvas scaled by `work_scale`, the resolution the mask is computed at.
 
 Undistortion and the perspective warp are fused into a single `cv2.remap` whose map goes from
@@ -23,6 +23,7 @@ import numpy as np
 
 from lanetrack.camera import CameraModel
 from lanetrack.config import ConfigError, PerspectiveConfig
+from lanetrack.measure import evaluate
 
 CURVE_SAMPLES = 48
 TELEMETRY_ROW_STEP = 10  # telemetry gives the boundaries every this many input rows (TuSimple samples them)
@@ -204,12 +205,12 @@ def _curve_y(rows: tuple[float, float], samples: int) -> np.ndarray:
 
 
 def curves_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURVE_SAMPLES) -> np.ndarray:
-    """Points (K, N, 2) of x = f(y) for K fits (K, 3) over the birdseye's curve rows, in canvas
-    pixels: one array evaluation, so drawing a fit history costs one call, not K."""
+    """Points (K, N, 2) of x = f(y) for K fits (K, terms) over the birdseye's curve rows, in
+    canvas pixels: one array evaluation, so drawing a fit history costs one call, not K."""
     y = _curve_y(birdseye.curve_rows, samples)
-    a, b, c = np.asarray(coeffs, np.float64).reshape(-1, 3).T[..., None]
-    points = np.empty((len(a), samples, 2))
-    points[..., 0] = (a * y + b) * y + c
+    fits = np.atleast_2d(np.asarray(coeffs, np.float64))
+    points = np.empty((len(fits), samples, 2))
+    points[..., 0] = evaluate(fits.T[..., None], y)
     points[..., 1] = y
     return points
 

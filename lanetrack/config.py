@@ -189,9 +189,15 @@ class SearchConfig(StageConfig):
     outlier_trigger_px: float = Field(
         12.0, gt=0, description="a fit scattering more (px rms) is refitted on its inliers (a clean line: about 4)")
     outlier_sigmas: float = Field(1.5, gt=0, description="inliers of such a refit are within this many rms of the first fit")
+    parallel_tolerance_px: float = Field(
+        6.0, gt=0, description="the two lines share one shape unless it leaves a line's pixels this much (px rms) farther"
+        " than the line's own fit (the lines do not look parallel: a preset that does not fit the camera, a pitching car)")
+    curvature_rate_prior: float = Field(
+        0.1, ge=0, description="ridge on a fit's cubic term (curvature changing along the road), in the weighted"
+        " normal equations' units (rows scaled to 0..1): solid lines outweigh it 100x, a few worn dashes do not")
 
 
-Noise = tuple[PositiveFloat, PositiveFloat, PositiveFloat]
+Noise = tuple[PositiveFloat, PositiveFloat, PositiveFloat, PositiveFloat]
 
 
 class TrackingConfig(StageConfig):
@@ -199,18 +205,18 @@ class TrackingConfig(StageConfig):
 
     enabled: bool = Field(True, description="false: the raw per-frame detector (no filter, look-ahead or checks)")
     process_noise: Noise = Field(
-        (2e-6, 3e-3, 1.0),
-        description="std per frame of (a, b, c) of x = a (y-v)^2 + b (y-v) + c about the vehicle row v",
+        (5e-9, 1e-6, 3e-3, 1.0),
+        description="std per frame of (d, a, b, c) of x = d (y-p)^3 + a (y-p)^2 + b (y-p) + c about the canvas's bottom row p",
     )
-    rate_noise: Noise = Field((5e-7, 5e-4, 0.3), description="std per frame of the coefficients' rates")
+    rate_noise: Noise = Field((1e-9, 5e-7, 5e-4, 0.45), description="std per frame of the coefficients' rates")
     rate_damping: float = Field(
         0.95, ge=0, le=1, description="rates decay by this per frame (coasting; lower lags a steady drift or curvature ramp more)")
     measurement_noise: Noise = Field(
-        (2e-5, 0.02, 3.0), description="std of a well-supported fit's (a, b, c) about the vehicle row"
+        (1e-7, 4e-5, 4e-3, 2.5), description="std of a well-supported fit's (d, a, b, c) about the canvas's bottom row"
     )
     max_residual_px: float = Field(20.0, gt=0, description="fits whose pixels scatter more are refused")
     well_supported_pixels: int = Field(3000, ge=1, description="mask area (canvas px) of a confident fit")
-    gate_chi2: float = Field(16.3, gt=0, description="Mahalanobis^2 gate (3 dof, 99.9%)")
+    gate_chi2: float = Field(16.3, gt=0, description="Mahalanobis^2 gate (4 dof, 99.7%)")
     lane_width_m: tuple[PositiveFloat, PositiveFloat] = Field((2.8, 4.6), description="plausible lane width (low, high)")
     max_width_change_m: float = Field(1.0, gt=0, description="max spread of the width along the lane")
     curvature_ratio: float = Field(4.0, ge=1, description="max ratio of the two lines' curvatures")

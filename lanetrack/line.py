@@ -1,8 +1,12 @@
 """Tracking: a Kalman-filtered `Line` per lane boundary and the `LaneTracker` that runs the
 search, checks each measurement for sanity and decides what the frame reports.
 
-Each line's state is (A, B, C, dA, dB, dC) of x = A y^2 + B y + C in canvas pixels, with a
-constant-velocity model. A measurement (a fresh fit) is folded in only when it passes a
+Each line's state is a cubic x = d u^3 + a u^2 + b u + c in canvas pixels about the canvas's
+bottom row (u = y - that row) and the four coefficients' per-frame rates, with a
+constant-velocity model. d is the change of curvature along the road (a clothoid's), so the
+curvature the tracker reports at the vehicle is the road's there, extrapolated the few meters
+from the nearest row seen, not the average over the look-ahead, which leads the vehicle by a
+second in a curve transition. A measurement (a fresh fit) is folded in only when it passes a
 Mahalanobis gate against the prediction and the lane-level checks (plausible width, parallel
 lines, similar curvature); otherwise the frame uses the prediction. Measurement noise grows
 when a fit rests on few pixels or fits them badly, so weak evidence moves the state less.
@@ -24,8 +28,10 @@ from lanetrack.measure import LaneMeasurement, evaluate, lane_widths_m, measure_
 from lanetrack.search import LineFit, SearchResult, Side, look_ahead_search, sliding_window_search
 
 Source = Literal["sliding_window", "look_ahead", "hough", "predicted", "none"]
-STATE_DIM = 6
-COEFFS = 3
+COEFFS = 4
+STATE_DIM = 2 * COEFFS
+POSITION = COEFFS - 1  # c, the line's x at the vehicle row
+SHARED = np.r_[0:POSITION, COEFFS:STATE_DIM]  # state indices of the shape (d, a, b) and every rate
 # Fitted internals, not settings: the confidence features and their weights were fitted
 # together (tests/fit_confidence.py), so changing one of these values uncalibrates the confidence.
 # A fit whose pixels scatter by this much (canvas px rms) has its measurement noise doubled and
@@ -46,22 +52,25 @@ _INITIAL_RATE_VARIANCE = 100.0
 
 
 def pivot_transform(pivot_y: float) -> np.ndarray:
-    """T with (a, b, c) = T (A, B, C), where x = a (y - p)^2 + b (y - p) + c about row p.
-
-    About the vehicle's row the three coefficients are nearly independent physical quantities
-    (curvature, heading, lateral position), which is what a diagonal process noise assumes.
+    """T with (d, a, b, c) = T (D, A, B, C), where x = d (y - p)^3 + a (y - p)^2 + b (y - p) + c
+    about row p (the fit's Taylor coefficients at p): near the vehicle they are nearly
+    independent physical quantities (curvature rate, curvature, heading, lateral position), which
+    is what a diagonal process noise assumes.
     """
     p = pivot_y
-    return np.array([[1.0, 0.0, 0.0], [2 * p, 1.0, 0.0], [p * p, p, 1.0]])
+    return np.array([[1.0, 0.0, 0.0, 0.0], [3 * p, 1.0, 0.0, 0.0], [3 * p * p, 2 * p, 1.0, 0.0],
+                     [p**3, p * p, p, 1.0]])
 
 
 @dataclass
 class Line:
     """One lane boundary: its Kalman filter and what it last saw.
 
-    The filter state `kf.x` is (a, b, c, da, db, dc): the fit written about the vehicle's canvas
-    row `pivot_y` and its per-frame rates (constant-velocity model). `coeffs` gives the filtered
-    fit in canvas form (A, B, C); `last_fit` is the last accepted measurement; `history` the
+    The filter state `kf.x` is (d, a, b, c) and their per-frame rates (constant-velocity model):
+    the fit written about the canvas row `pivot_y`, the nearest the camera sees, where a fit's
+    coefficients are best determined and least correlated (about the vehicle's row, beyond the
+    view, they would be extrapolations with strongly correlated errors, which a diagonal
+    measurement noise misstates). `coeffs` gives the filtered fit in canvas form (D, A, B, C); `last_fit` is the last accepted measurement; `history` the
     recent filtered fits (for display); `frames_since_update` counts frames without an accepted
     measurement (0 on a frame that had one). `update(None)` on a miss keeps the prediction.
     `curvature_1pm` and `base_m` give the filtered line in meters at the vehicle (`vehicle`,
@@ -72,16 +81,17 @@ class Line:
     cfg: TrackingConfig
     vehicle: tuple[float, float]
     scale_m: tuple[float, float]
+    pivot_y: float
     kf: KalmanFilter | None = None
     last_fit: LineFit | None = None
     frames_since_update: int = 0
     history: deque = field(init=False, repr=False)
-    bias: np.ndarray = field(init=False, repr=False)  # smoothed normalized innovation of (a, b, c)
+    bias: np.ndarray = field(init=False, repr=False)  # smoothed normalized innovation of (d, a, b, c)
 
     def __post_init__(self) -> None:
         self.history = deque(maxlen=self.cfg.history)
         self.bias = np.zeros(COEFFS)
-        self._to_pivot = pivot_transform(self.vehicle[1])
+        self._to_pivot = pivot_transform(self.pivot_y)
         self._from_pivot = np.linalg.inv(self._to_pivot)
         self._base_noise = np.diag(np.square(self.cfg.measurement_noise))
         self._base_process = np.diag(np.square([*self.cfg.process_noise, *self.cfg.rate_noise]))
@@ -117,18 +127,22 @@ class Line:
         the fit rests on less mask area or its pixels scatter around the curve."""
         support = max(1.0, self.cfg.well_supported_pixels / max(fit.support_px, 1.0))
         scatter = 1.0 + (fit.residual_px / _RESIDUAL_REFERENCE_PX) ** 2
-        return self._base_noise * min(max(support * scatter, 1.0), _MAX_NOISE_INFLATION)
+        noise = self._base_noise * min(max(support * scatter, 1.0), _MAX_NOISE_INFLATION)
+        if fit.covariance is not None:  # what the pixels' spread leaves unsure, correlations kept
+            noise = noise + self._to_pivot @ fit.covariance @ self._to_pivot.T
+        return noise
 
     def _fold_in(self, coeffs: np.ndarray, r: np.ndarray) -> None:
         z = self._to_pivot @ coeffs
         if self.kf is None:
             kf = KalmanFilter(dim_x=STATE_DIM, dim_z=COEFFS)
-            kf.F = np.block([[np.eye(3), np.eye(3)], [np.zeros((3, 3)), np.eye(3) * self.cfg.rate_damping]])
-            kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+            eye, zeros = np.eye(COEFFS), np.zeros((COEFFS, COEFFS))
+            kf.F = np.block([[eye, eye], [zeros, eye * self.cfg.rate_damping]])
+            kf.H = np.hstack([eye, zeros])
             kf.Q = self._base_process.copy()
-            kf.x = np.r_[z, np.zeros(3)].reshape(-1, 1)
-            kf.P = np.block([[r, np.zeros((3, 3))],
-                             [np.zeros((3, 3)), np.diag(np.square(self.cfg.rate_noise) * _INITIAL_RATE_VARIANCE)]])
+            kf.x = np.r_[z, np.zeros(COEFFS)].reshape(-1, 1)
+            kf.P = np.block([[r, zeros],
+                             [zeros, np.diag(np.square(self.cfg.rate_noise) * _INITIAL_RATE_VARIANCE)]])
             self.kf = kf
         else:
             innovation = z - self.kf.x[:COEFFS, 0]
@@ -173,8 +187,8 @@ class Line:
         one lane width beyond it (shifted, with its position less certain until it is measured)."""
         kf = copy.deepcopy(other.kf)
         if shift_px:
-            kf.x[2, 0] += shift_px
-            kf.P[2, 2] += self.cfg.lane_change_position_std_px**2
+            kf.x[POSITION, 0] += shift_px
+            kf.P[POSITION, POSITION] += self.cfg.lane_change_position_std_px**2
         self.kf, self.last_fit, self.frames_since_update = kf, other.last_fit, other.frames_since_update
         self.bias = other.bias.copy()
         self.history.clear()
@@ -182,8 +196,8 @@ class Line:
     @property
     def position_rate_px(self) -> float:
         """How fast the line moves sideways at the vehicle row, canvas px per frame (the filter's
-        rate of c): the vehicle's lateral motion relative to the lane, negated."""
-        return float(self.kf.x[5, 0])
+        rates carried to that row): the vehicle's lateral motion relative to the lane, negated."""
+        return float(evaluate(self._from_pivot @ self.kf.x[COEFFS:, 0], self.vehicle[1]))
 
     def remember(self) -> None:
         if self.kf is not None:
@@ -244,7 +258,8 @@ class LaneTracker:
         """`fps`, the video's frame rate, turns per-frame lateral motion into time to crossing."""
         self.birdseye, self.search_cfg, self.cfg, self.fps = birdseye, search, tracking, fps
         scale_m = (birdseye.xm_per_px, birdseye.ym_per_px)
-        self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m) for side in ("left", "right")}
+        pivot_y = float(birdseye.canvas_size[1])  # the nearest row the camera sees, see `Line`
+        self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m, pivot_y) for side in ("left", "right")}
         self.lane_width_px: float | None = None
         self.lane_index = 0  # kept through a search restart: a lost lane is not a lane change
         self.departure: Side | None = None
@@ -290,16 +305,17 @@ class LaneTracker:
         return self._estimate(result, accepted, events)
 
     def _share_lateral_rate(self, accepted: dict[str, bool]) -> None:
-        """Both lines move sideways at the vehicle's lateral speed (the lane keeps its width):
-        with both measured, each filter's rate of c is replaced by their precision-weighted
-        mean, so one line's measurement noise does not make the width jitter."""
+        """Both lines move sideways at the vehicle's lateral speed and have one shape (the lane
+        keeps its width): with both measured, each filter's rate of c and its shape (d, a, b)
+        and their rates are replaced by their precision-weighted means, so one line's
+        measurement noise does not make the width jitter."""
         if not (accepted["left"] and accepted["right"]):
             return
         filters = [self.lines[side].kf for side in ("left", "right")]
-        weights = [1.0 / kf.P[5, 5] for kf in filters]
-        rate = sum(w * kf.x[5, 0] for w, kf in zip(weights, filters)) / sum(weights)
+        weights = [1.0 / np.diagonal(kf.P)[SHARED] for kf in filters]
+        value = sum(w * kf.x[SHARED, 0] for w, kf in zip(weights, filters)) / sum(weights)
         for kf in filters:
-            kf.x[5, 0] = rate
+            kf.x[SHARED, 0] = value
 
     def _follow_lane_change(self, events: list[str]) -> None:
         """When the vehicle's center has crossed a tracked line, that line becomes the other side
@@ -362,7 +378,7 @@ class LaneTracker:
                 gated[side] = True
         left_fit, right_fit = result.left, result.right
         if gated["left"] and gated["right"]:
-            problem = check_pair(left_fit.coeffs, right_fit.coeffs, self.birdseye, self.cfg)
+            problem = check_pair(left_fit.own_coeffs, right_fit.own_coeffs, self.birdseye, self.cfg)
             if problem is None:
                 return gated
             events.append(f"measurement rejected: {problem}")
@@ -370,7 +386,8 @@ class LaneTracker:
         for side, other in (("left", "right"), ("right", "left")):
             partner = self.lines[other].coeffs
             if gated[side] and partner is not None and self.lines[other].frames_since_update <= self.cfg.hold_frames:
-                pair = (result.fit(side).coeffs, partner) if side == "left" else (partner, result.fit(side).coeffs)
+                own = result.fit(side).own_coeffs
+                pair = (own, partner) if side == "left" else (partner, own)
                 problem = check_pair(*pair, self.birdseye, self.cfg)
                 if problem is not None:
                     events.append(f"{side} measurement rejected: {problem}")
@@ -391,7 +408,7 @@ class LaneTracker:
                     and line.frames_since_update < self.cfg.hold_frames):
                 shift = -self.lane_width_px if side == "left" else self.lane_width_px
                 partner = self.lines[other]
-                line.hold(partner.coeffs + np.array([0.0, 0.0, shift]),
+                line.hold(partner.coeffs + np.r_[np.zeros(POSITION), shift],
                           partner.measurement_noise(partner.last_fit))
             else:
                 line.miss()

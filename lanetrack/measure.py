@@ -1,7 +1,9 @@
 """Lane geometry in meters from canvas-pixel fits: curvature, radius, vehicle offset, lane width.
 
-Conventions (shared with telemetry and ground truth): a fit is x = A y^2 + B y + C in canvas
-pixels, y growing toward the vehicle. Signed curvature is positive when the road bends to the
+Conventions (shared with telemetry and ground truth): a fit is a polynomial x = f(y) in canvas
+pixels, its coefficients highest power first (the tracker's are cubic, x = D y^3 + A y^2 + B y + C:
+a clothoid's curvature changes linearly along the road; a straight-line detector's may have fewer
+terms), y growing toward the vehicle. Signed curvature is positive when the road bends to the
 right; the offset is positive when the vehicle is right of the lane center. A straight road has
 curvature 0 and its radius is reported as MAX_RADIUS_M.
 """
@@ -17,14 +19,18 @@ MAX_RADIUS_M = 100_000.0
 
 
 def signed_curvature(coeffs: np.ndarray, y_px: float, xm_per_px: float, ym_per_px: float) -> float:
-    """Signed curvature (1/m) of x = f(y) at canvas row y_px; positive bends right. The fit is
-    rescaled to meters (x and y) first; plain float arithmetic, as the tracker calls it several
-    times a frame."""
+    """Signed curvature (1/m) of x = f(y) at canvas row y_px; positive bends right. f' and f''
+    at y_px are rescaled to meters (x and y); plain float arithmetic, as the tracker calls it
+    several times a frame."""
     aspect = xm_per_px / ym_per_px  # divided first: ym_per_px**2 can underflow to zero
-    a = float(coeffs[0]) * aspect / ym_per_px
-    b = float(coeffs[1]) * aspect
-    slope = 2 * a * (y_px * ym_per_px) + b
-    return 2 * a / (1 + slope * slope) ** 1.5
+    slope_px = bend_px = 0.0
+    for power, coeff in enumerate(reversed([float(value) for value in coeffs])):
+        if power >= 1:
+            slope_px += power * coeff * y_px ** (power - 1)
+        if power >= 2:
+            bend_px += power * (power - 1) * coeff * y_px ** (power - 2)
+    slope = slope_px * aspect
+    return bend_px * aspect / ym_per_px / (1 + slope * slope) ** 1.5
 
 
 def radius_from_curvature(curvature_1pm: float) -> float:
@@ -33,10 +39,12 @@ def radius_from_curvature(curvature_1pm: float) -> float:
 
 
 def evaluate(coeffs: np.ndarray, y: np.ndarray | float) -> np.ndarray:
-    """x of the fit at canvas rows y."""
-    a, b, c = coeffs
+    """x of the fit at canvas rows y (Horner's scheme, any degree)."""
     y = np.asarray(y, dtype=np.float64)
-    return (a * y + b) * y + c
+    x = coeffs[0]
+    for coeff in coeffs[1:]:
+        x = x * y + coeff
+    return x
 
 
 WIDTH_SAMPLE_ROWS = 9  # canvas rows, top to bottom, at which the lane width is sampled

@@ -4,7 +4,8 @@ The confidence is meant as the probability that the reported lane is right (ever
 the truth within the TuSimple tolerance). This renders each case below at 640x360, tracks it,
 records `LaneTracker.confidence_features` and whether the frame's lane is right, fits a logistic
 regression on the scenes' own seeds and prints the weights and the reliability table on the same
-scenes with other seeds (held out). The cases include scenes the tracker gets wrong (paint almost
+scenes with other seeds (held out), and that table for the weights in use too (a refit is taken
+only where it does better there). The cases include scenes the tracker gets wrong (paint almost
 gone, deep shadows over faded paint), so that wrong lanes are in the data:
 
     python tests/fit_confidence.py            # minutes: 30 clips of 100 frames
@@ -16,6 +17,7 @@ import numpy as np
 
 from lanetrack.config import CONFIG_DIR, load_config
 from lanetrack.evaluate import evaluate
+from lanetrack.line import _CONFIDENCE_WEIGHTS
 from lanetrack.pipeline import Pipeline
 from lanetrack.sources import Frame
 from lanetrack.synth import SCENARIOS, renderer_for, scenario
@@ -46,7 +48,7 @@ def collect(name: str, seed_offset: int, **overrides) -> tuple[np.ndarray, np.nd
         features.append(pipeline.detector.confidence_features(dict(zip(("left", "right"), result.lane.accepted))))
         report = evaluate([rendered.truth], [result.record.to_dict()])
         right.append(report.confidence[0].share_right == 1.0)
-    return np.array(features), np.array(right, float)
+    return np.array(features).reshape(-1, len(_CONFIDENCE_WEIGHTS) - 1), np.array(right, float)  # a case may detect nothing
 
 
 def dataset(seed_offset: int) -> tuple[np.ndarray, np.ndarray]:
@@ -67,21 +69,28 @@ def fit_logistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return weights
 
 
+def reliability(weights: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    """The reliability table (confidence bins vs share right) of `weights` on frames `x`, `y`."""
+    confidence = 1 / (1 + np.exp(-(np.c_[np.ones(len(x)), x] @ weights)))
+    print("| confidence | frames | share right |\n|---|---|---|")
+    for low in np.arange(0, 1, 0.1):
+        inside = (confidence >= low) & (confidence < low + 0.1 + 1e-9 * (low > 0.85))
+        if inside.any():
+            print(f"| {low:.1f}-{low + 0.1:.1f} | {inside.sum()} | {y[inside].mean():.1%} |")
+    high, wrong = confidence >= 0.8, y == 0
+    print(f"confidence >= 0.8: right {y[high].mean():.1%} of {high.sum()};"
+          f" wrong frames below 0.3: {(wrong & (confidence < 0.3)).sum()} of {wrong.sum()}")
+
+
 def main() -> None:
     x, y = dataset(0)
     weights = fit_logistic(x, y)
     print("_CONFIDENCE_WEIGHTS =", np.round(weights, 3).tolist())
     x_test, y_test = dataset(HELD_OUT_SEED_OFFSET)
-    confidence = 1 / (1 + np.exp(-(np.c_[np.ones(len(x_test)), x_test] @ weights)))
-    print(f"held out: {len(y_test)} frames, {y_test.mean():.1%} right")
-    print("| confidence | frames | share right |\n|---|---|---|")
-    for low in np.arange(0, 1, 0.1):
-        inside = (confidence >= low) & (confidence < low + 0.1 + 1e-9 * (low > 0.85))
-        if inside.any():
-            print(f"| {low:.1f}-{low + 0.1:.1f} | {inside.sum()} | {y_test[inside].mean():.1%} |")
-    high, wrong = confidence >= 0.8, y_test == 0
-    print(f"confidence >= 0.8: right {y_test[high].mean():.1%} of {high.sum()};"
-          f" wrong frames below 0.3: {(wrong & (confidence < 0.3)).sum()} of {wrong.sum()}")
+    print(f"held out: {len(y_test)} frames, {y_test.mean():.1%} right; the weights fitted now:")
+    reliability(weights, x_test, y_test)
+    print("the weights in use (lanetrack.line._CONFIDENCE_WEIGHTS):")
+    reliability(_CONFIDENCE_WEIGHTS, x_test, y_test)
 
 
 if __name__ == "__main__":

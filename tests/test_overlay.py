@@ -30,7 +30,7 @@ from lanetrack.sources import frames_in_memory
 from lanetrack.video import VideoInfo
 from tests.conftest import draw_lane_mask
 
-LEFT, RIGHT = np.array([0.0, 0.0, 320.0]), np.array([0.0, 0.0, 960.0])
+LEFT, RIGHT = np.array([0.0, 0.0, 0.0, 320.0]), np.array([0.0, 0.0, 0.0, 960.0])  # the tracker's cubics
 
 
 def estimate(left=LEFT, right=RIGHT) -> LaneEstimate:
@@ -60,7 +60,7 @@ def test_lane_area_is_drawn_between_the_projected_boundaries(udacity_birdseye):
 def test_boundaries_follow_the_lens(udacity_birdseye):
     """A straight road line (the next lane's, toward the image corner) stays straight in the
     undistorted image and bends in the input image, as the barrel distortion bends it."""
-    far_left = np.array([0.0, 0.0, 0.0])
+    far_left = np.array([0.0, 0.0, 0.0, 0.0])
 
     def bend(points: np.ndarray) -> float:
         inside = points[(points[:, 1] > 470) & (points[:, 1] < 715)]
@@ -79,7 +79,7 @@ def test_text():
 
 def measured(left_c: float) -> LaneEstimate:
     """A detected lane whose left line is at canvas x `left_c` (so the HUD's numbers differ)."""
-    left = np.array([0.0, 0.0, left_c])
+    left = np.array([0.0, 0.0, 0.0, left_c])
     return LaneEstimate("look_ahead", left, RIGHT, measure_lane(left, RIGHT, (640.0, 700.0), 720, 0.0058, 0.048),
                         1.0, (True, True))
 

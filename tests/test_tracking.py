@@ -141,8 +141,9 @@ def test_reset_forgets_the_lane(birdseye):
 
 
 def test_pivot_transform_rewrites_the_same_curve():
-    coeffs = np.array([1e-4, -0.1, 400.0])
+    coeffs = np.array([2e-8, 1e-4, -0.1, 400.0])
     pivot = 818.0
-    a, b, c = pivot_transform(pivot) @ coeffs
+    d, a, b, c = pivot_transform(pivot) @ coeffs
     y = np.linspace(0, 900, 7)
-    assert np.allclose(a * (y - pivot) ** 2 + b * (y - pivot) + c, evaluate(coeffs, y))
+    u = y - pivot
+    assert np.allclose(d * u**3 + a * u**2 + b * u + c, evaluate(coeffs, y))
