@@ -128,7 +128,8 @@ def _trimmed(pixels: LinePixels, scale: float, cfg: SearchConfig) -> _Trimmed | 
     t, x = pixels.y / np.float64(_FIT_Y_UNIT), pixels.x.astype(np.float64)
     for attempt in range(2):
         support = len(t) / scale**2
-        if len(t) < 4 or support < cfg.min_fit_pixels:
+        # pixels on fewer than three rows (a tiny frame's few mask rows) fix no curve: singular
+        if len(t) < 4 or support < cfg.min_fit_pixels or np.count_nonzero(np.diff(t)) < 2:
             return None
         y_span = float((t[-1] - t[0]) * _FIT_Y_UNIT)
         if y_span < 1.0:

@@ -74,6 +74,13 @@ def test_empty_mask_gives_no_fits():
     assert result.left is None and result.right is None
 
 
+def test_pixels_on_two_rows_give_no_fit_not_an_error():
+    # a 160x90 video's work mask is a few rows high: a line's pixels can lie on just two of them
+    y = np.repeat(np.array([300.0, 620.0], np.float32), 40)
+    x = np.tile(np.arange(400, 440, dtype=np.float32), 2)
+    assert fit_line(LinePixels(x, y), 1 / 8, SearchConfig()) is None
+
+
 @pytest.mark.parametrize("radius_m, direction", [(400.0, 1), (1000.0, -1)])
 def test_circle_gives_its_radius_within_5_percent(radius_m, direction):
     xm, ym = 3.7 / 640, 0.0476
