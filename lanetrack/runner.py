@@ -13,8 +13,7 @@ For as long as the runner is open (`with`) it sets, and restores after:
   OpenCV call waits for the GIL until the running one yields it, and the 5 ms default stalls the
   video reader and writer threads behind 1-5 ms stages;
 - OpenCV's threads to one per call, with workers (its own splitting of small images costs more
-  than it saves once the stages use the cores);
-- glibc's malloc thresholds (`lanetrack.heap`), so frame-sized buffers are reused.
+  than it saves once the stages use the cores).
 """
 
 from __future__ import annotations
@@ -30,7 +29,6 @@ from typing import Self
 import cv2
 import numpy as np
 
-from lanetrack.heap import keep_frame_buffers_in_heap, restore_default_heap
 from lanetrack.pipeline import FrameResult, Pipeline
 from lanetrack.sources import Frame
 from lanetrack.workers import Job, PrepareWorkers, SharedFrames, WorkerUsage
@@ -70,7 +68,6 @@ class ParallelRunner:
     def __enter__(self) -> Self:
         self._restore = sys.getswitchinterval(), cv2.getNumThreads()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-        keep_frame_buffers_in_heap()
         try:
             if self.threads > 1:
                 cv2.setNumThreads(1)
@@ -91,7 +88,6 @@ class ParallelRunner:
             switch_interval, opencv_threads = self._restore
             sys.setswitchinterval(switch_interval)
             cv2.setNumThreads(opencv_threads)
-            restore_default_heap()
             self._restore = None
 
     def reset(self) -> None:

@@ -30,7 +30,6 @@ import numpy as np
 from lanetrack.birdseye import build_birdseye
 from lanetrack.camera import camera_for
 from lanetrack.config import LanetrackConfig
-from lanetrack.heap import keep_frame_buffers_in_heap
 from lanetrack.pipeline import prepare_frame
 
 START_TIMEOUT_S = 60.0  # importing numpy and OpenCV takes 0.5 s here; a loaded machine, longer
@@ -138,7 +137,6 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
     """A worker's loop: prepare the frames it is sent, in order, until told to stop (None)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the caller stops us
     cv2.setNumThreads(1)
-    keep_frame_buffers_in_heap()
     attached: dict[str, shared_memory.SharedMemory] = {}
     try:
         birdseye = build_birdseye(camera_for(config, size), config.perspective)
