@@ -66,6 +66,13 @@ _URL = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*)://")
 _OPEN_ERROR = re.compile(r"Error opening input(?: files)?: (.+)")
 _GENERIC_ERRORS = ("Conversion failed", "Error opening", "Error parsing options")  # say nothing of why
 _PASSWORD = re.compile(r"(://[^/@:]*):[^/@]*@")
+# ffmpeg's v4l2 demuxer: the camera lacks the asked format; the descriptor is no V4L2 device
+_NO_SUCH_FORMAT = "Cannot find a proper format"
+_NOT_A_CAMERA = "Inappropriate ioctl for device"
+# `-list_formats all`: "[video4linux2,v4l2 @ 0x..] Raw       :     yuyv422 :  YUYV 4:2:2 : 640x360 320x180"
+_CAMERA_FORMAT = re.compile(r"\] (?:Raw|Compressed)\s*:\s*(\S+)\s*:.*:\s*(.+?)\s*$")
+FORMATS_TIMEOUT_S = 5.0
+FPS_TOLERANCE = 0.01  # a driver's 1/30 s frame period reads 30 fps, give or take rounding
 
 
 EventHandler = Callable[[str], None]
@@ -203,6 +210,8 @@ class _Session:
         lines = [line for line in self._log.lines if line.strip()]
         if any("matches no streams" in line for line in lines):
             return "no video stream"
+        if any(_NO_SUCH_FORMAT in line for line in lines):  # more than the "Invalid argument" after it
+            return _NO_SUCH_FORMAT
         for line in reversed(lines):
             if found := _OPEN_ERROR.search(line):
                 return found.group(1)
@@ -276,6 +285,7 @@ class LiveSource:
         self._done = False
         self._stop = threading.Event()
         self._ready = threading.Condition()
+        self._camera_mode_event()
         self._thread = threading.Thread(target=self._read, name="lanetrack-source", daemon=True)
         self._thread.start()
 
@@ -283,11 +293,31 @@ class LiveSource:
         try:
             return _Session(self.spec, self.kind, self._input_args, self.options.connect_timeout_s, size)
         except StreamError as error:
+            name = display_name(self.spec)
             if "Protocol not found" in str(error):
                 scheme = self.spec.split("://", 1)[0]
-                raise StreamError(f"cannot open {display_name(self.spec)}: unknown scheme {scheme}://"
+                raise StreamError(f"cannot open {name}: unknown scheme {scheme}://"
                                   f" (the bundled ffmpeg reads {', '.join(url_schemes())})") from None
+            if self.kind is SourceKind.DEVICE and _NO_SUCH_FORMAT in str(error):
+                raise StreamError(f"cannot open {name}: the camera does not offer --input-format"
+                                  f" {self.options.input_format} (it offers {camera_formats(self.spec)})") from None
+            if self.kind is SourceKind.DEVICE and _NOT_A_CAMERA in str(error):
+                raise StreamError(f"cannot open {name}: not a V4L2 camera") from None
             raise
+
+    def _camera_mode_event(self) -> None:
+        """Say so when a camera runs at another size or rate than asked: a driver answers a
+        mode it lacks with the nearest one it has rather than refuse it."""
+        if self.kind is not SourceKind.DEVICE:
+            return
+        asked = []
+        if self.options.size and self.options.size != self.info.size:
+            asked.append("{}x{}".format(*self.options.size))
+        if self.options.fps and abs(self.options.fps - self.info.fps) > FPS_TOLERANCE:
+            asked.append(f"{self.options.fps:g} fps")
+        if asked:
+            self._event(f"the camera gives {self.info.width}x{self.info.height} at {self.info.fps:g} fps,"
+                        f" not the {' at '.join(asked)} asked")
 
     @property
     def reconnectable(self) -> bool:
@@ -338,7 +368,7 @@ class LiveSource:
                 error = self._read_session()
                 if self._stop.is_set():
                     break
-                reason = "stream ended" if error is None else f"stream stopped: {error}"
+                reason = f"{self._noun} ended" if error is None else f"{self._noun} stopped: {error}"
                 if self.reconnectable and self._reconnect(reason):
                     continue
                 if not self._stop.is_set():
@@ -356,8 +386,12 @@ class LiveSource:
         tries = self.options.reconnect if self.reconnectable else 0
         failed = f" ({tries} reconnect attempt{'s' * (tries > 1)} failed)" if tries else ""
         if error is not None:
-            return f"stream stopped: {error}{failed}"
-        return f"stream ended at frame {self.received} and did not come back{failed}" if tries else None
+            return f"{self._noun} stopped: {error}{failed}"
+        return f"{self._noun} ended at frame {self.received} and did not come back{failed}" if tries else None
+
+    @property
+    def _noun(self) -> str:
+        return "camera" if self.kind is SourceKind.DEVICE else "stream"
 
     def _read_session(self) -> str | None:
         """Read frames until the session ends; None if ffmpeg ended cleanly, else why not."""
@@ -462,6 +496,17 @@ class _Watchdog:
                 self._expire()
                 return
             self._fed.clear()
+
+
+def camera_formats(device: str) -> str:
+    """What a V4L2 camera offers, as ffmpeg lists it: "yuyv422 at 640x360 320x180, mjpeg at ..."."""
+    try:
+        listing = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-f", "v4l2", "-list_formats", "all",
+                                  "-i", device], capture_output=True, text=True, timeout=FORMATS_TIMEOUT_S).stderr
+    except subprocess.TimeoutExpired:
+        return "formats it did not list in time"
+    formats = [f"{found.group(1)} at {found.group(2)}" for found in map(_CAMERA_FORMAT.search, listing.splitlines()) if found]
+    return ", ".join(formats) or "no format ffmpeg lists"
 
 
 @cache

@@ -154,6 +154,7 @@ def test_live_plots_the_latency_with_its_running_percentiles(tmp_path, capsys, m
     (["process", "tcp://127.0.0.1:{port}"], "error: cannot open tcp://127.0.0.1:{port}: Connection refused"),
     (["live", "foo://127.0.0.1:{port}", "--save", "x.rrd"], "error: cannot open foo://127.0.0.1:{port}: unknown scheme"),
     (["process", "/dev/video99"], "error: camera not found: /dev/video99"),
+    (["process", "/dev/null"], "error: cannot open /dev/null: not a V4L2 camera"),
     (["process", "--no-video", "-o", "x.mp4"], "error: --no-video writes no MP4"),
     (["live", "--fast", "--realtime", "--save", "x.rrd"], "error: --fast plays a file as fast as it can"),
 ])

@@ -1,0 +1,113 @@
+"""`process` on a V4L2 camera through the bundled ffmpeg's real v4l2 demuxer. The machine has no
+camera, so tests/fake_v4l2.c, built here and preloaded into ffmpeg, answers the V4L2 ioctls on one
+path as a webcam driver does: YUYV frames of a generated road on the sensor's clock, the one mode
+it has offered for any mode asked, and an unplug on demand."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import uuid
+from pathlib import Path
+
+import imageio_ffmpeg
+import numpy as np
+import pytest
+
+from lanetrack.config import CONFIG_DIR, load_config
+from lanetrack.synth import renderer_for, scenario
+from lanetrack.telemetry import read_records
+from lanetrack_cli.cli import main
+from tests.test_live_cli import REALTIME_LINE, frame_count, gaps
+
+pytestmark = pytest.mark.slow  # a camera in real time
+
+DRIVER_SOURCE = Path(__file__).with_name("fake_v4l2.c")
+DEVICE_DIR = Path("/dev/shm")  # a path under /dev/ (a camera to lanetrack) that a test may create
+CAMERA_SIZE = (320, 180)
+CAMERA_FPS = 25
+CAMERA_FRAMES = 50  # played in a loop, as a camera never ends
+
+
+@pytest.fixture(scope="module")
+def driver(tmp_path_factory) -> Path:
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        pytest.skip("needs a C compiler (cc) to build the test camera's driver")
+    if not DEVICE_DIR.is_dir():
+        pytest.skip(f"needs {DEVICE_DIR} for the test camera's device path")
+    library = tmp_path_factory.mktemp("driver") / "fake_v4l2.so"
+    subprocess.run([compiler, "-shared", "-fPIC", "-O2", "-o", str(library), str(DRIVER_SOURCE), "-ldl"], check=True)
+    return library
+
+
+@pytest.fixture(scope="module")
+def sensor_frames(tmp_path_factory) -> Path:
+    """The camera's frames: a straight generated road, as raw YUYV (the bundled ffmpeg converts)."""
+    scene = scenario("easy_straight", size=CAMERA_SIZE, duration_s=CAMERA_FRAMES / CAMERA_FPS)
+    renderer = renderer_for(scene, load_config(CONFIG_DIR / "udacity.toml"))
+    bgr = np.stack([renderer.frame(index).image for index in range(CAMERA_FRAMES)])
+    path = tmp_path_factory.mktemp("sensor") / "frames.yuyv"
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-f", "rawvideo", "-pix_fmt", "bgr24",
+                    "-s", "{}x{}".format(*CAMERA_SIZE), "-i", "pipe:0", "-f", "rawvideo", "-pix_fmt", "yuyv422",
+                    str(path)], input=bgr.tobytes(), check=True)
+    return path
+
+
+@pytest.fixture
+def camera(driver, sensor_frames, monkeypatch):
+    """A camera's device path (ffmpeg, a child of this process, inherits the preload)."""
+    device = DEVICE_DIR / f"lanetrack-test-camera-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    device.touch()
+    for name, value in {"LD_PRELOAD": driver, "FAKE_V4L2_DEVICE": device, "FAKE_V4L2_FRAMES": sensor_frames,
+                        "FAKE_V4L2_SIZE": "{}x{}".format(*CAMERA_SIZE), "FAKE_V4L2_FPS": CAMERA_FPS}.items():
+        monkeypatch.setenv(name, str(value))
+    yield device
+    device.unlink(missing_ok=True)
+
+
+def test_a_camera_is_tracked_in_real_time_with_every_frame_timed(camera, tmp_path, capsys):
+    video, telemetry = tmp_path / "camera.mp4", tmp_path / "camera.jsonl"
+    code = main(["process", str(camera), "--input-format", "yuyv422", "--size", "320x180", "--fps", "25",
+                 "--frames", "40", "-o", str(video), "--telemetry", str(telemetry), "--quiet"])
+    captured = capsys.readouterr()
+    assert code == 0 and "not the" not in captured.err  # the mode asked is the camera's
+    records = read_records(telemetry)
+    processed, dropped, *_ = REALTIME_LINE.search(captured.out).groups()
+    assert int(processed) == len(records) == frame_count(video) == 40
+    assert int(dropped) == gaps([r["frame"] for r in records])
+    assert all(r["latency_ms"] > 0 for r in records)
+    measured = sum(r["source"] in ("sliding_window", "look_ahead") for r in records)
+    assert measured >= 36  # the road is found on the camera's frames, not only predicted
+
+
+def test_an_unplugged_camera_ends_the_run_with_what_arrived_written(camera, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("FAKE_V4L2_UNPLUG_AFTER", "30")
+    video, telemetry = tmp_path / "camera.mp4", tmp_path / "camera.jsonl"
+    code = main(["process", str(camera), "--reconnect", "1", "-o", str(video), "--telemetry", str(telemetry),
+                 "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and not camera.exists()
+    assert f"reconnect 1/1 failed: cannot open {camera}: No such file or directory" in err
+    assert err.splitlines()[-1] == ("lanetrack process: error: camera ended at frame 30 and did not come back"
+                                    " (1 reconnect attempt failed)")
+    records = read_records(telemetry)
+    assert len(records) == frame_count(video) and records[-1]["frame"] == 29
+
+
+def test_a_format_the_camera_lacks_is_one_line_naming_what_it_offers(camera, tmp_path, capsys):
+    assert main(["process", str(camera), "--input-format", "mjpeg", "--no-video"]) == 1
+    err = capsys.readouterr().err
+    assert err == (f"lanetrack process: error: cannot open {camera}: the camera does not offer --input-format mjpeg"
+                   " (it offers yuyv422 at 320x180)\n")
+
+
+def test_a_mode_the_camera_lacks_is_said_and_the_camera_runs_in_its_own(camera, tmp_path, capsys):
+    telemetry = tmp_path / "camera.jsonl"
+    code = main(["process", str(camera), "--size", "1280x720", "--fps", "30", "--frames", "5", "--no-video",
+                 "--telemetry", str(telemetry), "--quiet"])
+    notice = "the camera gives 320x180 at 25 fps, not the 1280x720 at 30 fps asked"
+    assert code == 0 and f"{camera}: {notice}" in capsys.readouterr().err
+    records = read_records(telemetry)
+    assert len(records) == 5 and notice in records[0]["events"]
