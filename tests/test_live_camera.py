@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import uuid
 from pathlib import Path
 
@@ -16,10 +17,12 @@ import numpy as np
 import pytest
 
 from lanetrack.config import CONFIG_DIR, load_config
+from lanetrack.rerun_sink import LATENCY
 from lanetrack.synth import renderer_for, scenario
 from lanetrack.telemetry import read_records
 from lanetrack_cli.cli import main
 from tests.test_live_cli import REALTIME_LINE, frame_count, gaps
+from tests.test_rerun import read_entity
 
 pytestmark = pytest.mark.slow  # a camera in real time
 
@@ -111,3 +114,14 @@ def test_a_mode_the_camera_lacks_is_said_and_the_camera_runs_in_its_own(camera, 
     assert code == 0 and f"{camera}: {notice}" in capsys.readouterr().err
     records = read_records(telemetry)
     assert len(records) == 5 and notice in records[0]["events"]
+
+
+def test_live_is_ready_before_the_camera_opens_so_no_frame_is_dropped_at_the_start(camera, tmp_path):
+    # the one-time costs (rerun-sdk's import above all: a second or more) come before the camera
+    # starts to deliver: paid after, they would drop its first frames
+    # (its own process: this one has imported rerun-sdk already)
+    recording = tmp_path / "camera.rrd"
+    run = subprocess.run([sys.executable, "-m", "lanetrack", "live", str(camera), "--frames", "15", "--save",
+                          str(recording)], capture_output=True, text=True)
+    assert run.returncode == 0 and "15 frames processed, 0 dropped" in run.stdout
+    assert read_entity(recording, f"/{LATENCY}")["frame"] == list(range(15))

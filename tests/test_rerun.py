@@ -18,7 +18,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from lanetrack_cli.commands.common import add_input_argument
-from lanetrack_cli.commands.rerun_options import add_rerun_options, open_rerun_sink
+from lanetrack_cli.commands.rerun_options import add_rerun_options, rerun_sink_factory
 from lanetrack_cli.errors import USER_ERRORS, UserError
 from lanetrack.config import DEFAULT_CONFIG, LanetrackConfig, load_config
 from lanetrack.loop import results, run
@@ -254,16 +254,16 @@ def headless(monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
 
 
-def test_live_without_display_says_what_to_do(engine, headless):
+def test_live_without_display_says_what_to_do(headless):
     with pytest.raises(UserError, match="--serve.*--save"):
-        open_rerun_sink(rerun_args(), engine[0].config, engine[1], spawn_by_default=True)
+        rerun_sink_factory(rerun_args(), spawn_by_default=True)
 
 
 def test_headless_save_records_only_and_process_needs_a_flag(engine, headless, tmp_path):
-    sink = open_rerun_sink(rerun_args("--save", str(tmp_path / "a.rrd")), engine[0].config, engine[1],
-                           spawn_by_default=True)
+    open_sink = rerun_sink_factory(rerun_args("--save", str(tmp_path / "a.rrd")), spawn_by_default=True)
+    sink = open_sink(engine[0].config, engine[1])
     assert sink.save_path == tmp_path / "a.rrd" and not (sink.spawn or sink.serve or sink.connect)
-    assert open_rerun_sink(rerun_args(), engine[0].config, engine[1]) is None
+    assert rerun_sink_factory(rerun_args()) is None
 
 
 def test_paced_keeps_the_frame_rate_without_bursts():

@@ -10,7 +10,7 @@ from contextlib import closing
 from ..cli import EXIT_ERROR
 from ..errors import UserError
 from .common import add_config_options, add_detector_option, config_from_args, fit_warnings_of, positive_int
-from .rerun_options import add_rerun_options, open_rerun_sink
+from .rerun_options import add_rerun_options, rerun_sink_factory
 from .source_options import add_source_options, input_file, input_label, source_options
 from lanetrack.live_source import is_realtime
 from lanetrack.loop import open_input
@@ -47,13 +47,14 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--fast plays a file as fast as it can: it cannot be combined with real time"
                         " (a stream, a camera, stdin or --realtime)")
     label = input_label(args.input)
+    open_sink = rerun_sink_factory(args, spawn_by_default=True)
+    assert open_sink is not None  # spawn_by_default: a viewer when no other output is asked for
     info, frames = open_input(args.input, config, options, limit=args.frames,
                               on_event=lambda event: print(f"{label}: {event}", file=sys.stderr, flush=True))
     with closing(frames):  # `paced` does not close what it paces
         pipeline = Pipeline(config, info)
         annotator = LaneAnnotator(config, pipeline.birdseye)
-        sink = open_rerun_sink(args, config, annotator, spawn_by_default=True)
-        assert sink is not None  # spawn_by_default: a viewer when no other output is asked for
+        sink = open_sink(config, annotator)
         # in real time one frame at a time: frames prepared ahead would wait in the runner
         # instead of being dropped by the reader when the pipeline falls behind
         with ParallelRunner(pipeline, 1 if realtime else None) as runner:

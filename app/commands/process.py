@@ -13,7 +13,7 @@ from ..errors import UserError
 from .common import (
     add_config_options, add_detector_option, add_threads_option, config_from_args, fit_warnings_of, positive_int,
 )
-from .rerun_options import add_rerun_options, open_rerun_sink
+from .rerun_options import add_rerun_options, rerun_sink_factory
 from .source_options import add_source_options, input_file, input_label, source_options
 from lanetrack.config import X264_PRESETS as PRESETS, LanetrackConfig
 from lanetrack.live_source import EventHandler, SourceOptions, is_realtime, source_name
@@ -124,11 +124,12 @@ def run(args: argparse.Namespace) -> int:
     check_distinct({"-o": output, "--telemetry": args.telemetry, "--tusimple": args.tusimple, "--save": args.save},
                    {"the input": input_file(args.input)})
     label, options = input_label(args.input), source_options(args)
+    open_rerun_sink = rerun_sink_factory(args)
     job = VideoJob(args.input, output, config, frames=args.frames, threads=args.threads, overwrite=args.overwrite,
                    source_options=options, on_event=lambda event: tqdm.write(f"{label}: {event}", file=sys.stderr))
     # the Rerun sink closes last, so the files are finished before a --serve stream is held open
-    if (rerun := open_rerun_sink(args, config, job.annotator)) is not None:
-        job.sinks.append(rerun)
+    if open_rerun_sink is not None:
+        job.sinks.append(open_rerun_sink(config, job.annotator))
     if args.tusimple:
         job.sinks.append(TuSimpleSink(args.tusimple, label, overwrite=args.overwrite))
     if args.telemetry:

@@ -7,6 +7,7 @@ import os
 import socket
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -61,12 +62,14 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def open_rerun_sink(args: argparse.Namespace, config: LanetrackConfig, annotator: LaneAnnotator, *,
-                    spawn_by_default: bool = False) -> RerunSink | None:
-    """The sink the Rerun flags ask for (None without any flag).
+def rerun_sink_factory(args: argparse.Namespace, *,
+                       spawn_by_default: bool = False) -> Callable[[LanetrackConfig, LaneAnnotator], RerunSink] | None:
+    """What opens the sink the Rerun flags ask for (None without any flag), given the run's config
+    and annotator. Decided before the input opens, and rerun-sdk imported then too: its import
+    takes a second or more, and a live source's frames start to arrive as it opens.
 
-    With --serve the URL to open is printed here, so every command shows it the same way, and
-    the stream stays up after the video until Ctrl+C.
+    With --serve the URL to open is printed as the sink opens, so every command shows it the same
+    way, and the stream stays up after the video until Ctrl+C.
 
     With `spawn_by_default` (`lanetrack live`) a desktop viewer is spawned unless --serve or
     --connect is given; without a display that is an error, unless --save alone was asked for.
@@ -82,22 +85,25 @@ def open_rerun_sink(args: argparse.Namespace, config: LanetrackConfig, annotator
         return None
     from lanetrack.rerun_sink import RerunSink  # rerun-sdk takes seconds to import: only when asked
 
-    sink = RerunSink(
-        config, annotator, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
-        web_port=args.web_port, memory_limit=args.memory_limit, jpeg_quality=args.jpeg_quality,
-        raw_images=args.raw_images, recording_name=input_label(args.input), overwrite=args.overwrite,
-        linger=keep_serving if args.serve else None,
-        bind=args.bind,
-    )
-    if sink.url:
-        print(f"Rerun web viewer: {sink.url}", flush=True)
-        print(f"  native viewer: rerun --connect {grpc_url(sink.port)}", flush=True)
-        if args.bind == LOOPBACK:
-            print(f"  from another machine: an SSH tunnel to ports {sink.port} and {sink.web_port}"
-                  " (or --bind 0.0.0.0)", flush=True)
-        else:
-            print(f"  from another machine: {socket.gethostname()} instead of {LOOPBACK}", flush=True)
-    return sink
+    def open_sink(config: LanetrackConfig, annotator: LaneAnnotator) -> RerunSink:
+        sink = RerunSink(
+            config, annotator, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
+            web_port=args.web_port, memory_limit=args.memory_limit, jpeg_quality=args.jpeg_quality,
+            raw_images=args.raw_images, recording_name=input_label(args.input), overwrite=args.overwrite,
+            linger=keep_serving if args.serve else None,
+            bind=args.bind,
+        )
+        if sink.url:
+            print(f"Rerun web viewer: {sink.url}", flush=True)
+            print(f"  native viewer: rerun --connect {grpc_url(sink.port)}", flush=True)
+            if args.bind == LOOPBACK:
+                print(f"  from another machine: an SSH tunnel to ports {sink.port} and {sink.web_port}"
+                      " (or --bind 0.0.0.0)", flush=True)
+            else:
+                print(f"  from another machine: {socket.gethostname()} instead of {LOOPBACK}", flush=True)
+        return sink
+
+    return open_sink
 
 
 def keep_serving(sink: RerunSink) -> None:
