@@ -6,6 +6,7 @@ it has offered for any mode asked, and an unplug on demand."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from lanetrack.rerun_sink import LATENCY
 from lanetrack.synth import renderer_for, scenario
 from lanetrack.telemetry import read_records
 from lanetrack_cli.cli import main
+from lanetrack_cli.commands.source_options import input_label
 from tests.test_live_cli import REALTIME_LINE, frame_count, gaps
 from tests.test_rerun import read_entity
 
@@ -125,3 +127,26 @@ def test_live_is_ready_before_the_camera_opens_so_no_frame_is_dropped_at_the_sta
                           str(recording)], capture_output=True, text=True)
     assert run.returncode == 0 and "15 frames processed, 0 dropped" in run.stdout
     assert read_entity(recording, f"/{LATENCY}")["frame"] == list(range(15))
+
+
+def test_setup_samples_a_camera_over_its_duration_into_a_preset_that_tracks_it(camera, tmp_path, capsys):
+    preset, telemetry = tmp_path / "camera.toml", tmp_path / "camera.jsonl"
+    assert main(["setup", str(camera), "-o", str(preset), "--duration", "2", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    sampled, seen = map(int, re.search(r"320x180, (\d+) frames sampled of (\d+)", out).groups())
+    assert sampled == 60 and 45 <= seen <= 60 + 3  # one frame each 1/30 of the 2 s, from a 25 fps camera
+    assert f"next: lanetrack process {camera} --config {preset}" in out
+    assert main(["process", str(camera), "--config", str(preset), "--frames", "25", "--no-video",
+                 "--telemetry", str(telemetry), "--quiet"]) == 0
+    records = read_records(telemetry)
+    assert all(3.2 < r["lane_width_m"] < 4.2 for r in records if r["lane_width_m"] is not None)
+    assert sum(r["lane_width_m"] is not None for r in records) >= 20
+
+
+def test_setup_of_a_camera_unplugged_before_enough_frames_is_one_line(camera, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("FAKE_V4L2_UNPLUG_AFTER", "10")
+    assert main(["setup", str(camera), "-o", str(tmp_path / "camera.toml"), "--reconnect", "0", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert re.fullmatch(f"lanetrack setup: error: {input_label(str(camera))}: the source ended after [0-9] of the 60"
+                        f" frames to sample\n", err)
+    assert not list(tmp_path.iterdir())

@@ -30,15 +30,25 @@ def _frame_size(text: str) -> tuple[int, int]:
     return int(width), int(height)
 
 
+INPUT_HELP = ("video file (any format ffmpeg reads), stream URL (rtsp://, rtmp://, http(s)://, udp://, tcp://,"
+              " srt://), camera (/dev/video0) or - for stdin")
+
+
 def add_source_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("input", nargs="?", default=str(SAMPLE_VIDEO),
-                        help="video file (any format ffmpeg reads), stream URL (rtsp://, rtmp://, http(s)://,"
-                             " udp://, tcp://, srt://), camera (/dev/video0) or - for stdin"
-                             " (default: the embedded sample)")
+    parser.add_argument("input", nargs="?", default=str(SAMPLE_VIDEO), help=f"{INPUT_HELP} (default: the embedded sample)")
+    add_live_options(parser)
+
+
+def add_live_options(parser: argparse.ArgumentParser, *, realtime_option: bool = True) -> None:
+    """How a live source is read (the input argument is the command's own); without
+    `realtime_option` a live source is read in real time and a file as it is."""
     live = parser.add_argument_group("live sources")
-    live.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
-                      help="keep up with the source by dropping frames the pipeline has no time for (default:"
-                           " on for streams, cameras and stdin; on a file it paces the file at its frame rate)")
+    if realtime_option:
+        live.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
+                          help="keep up with the source by dropping frames the pipeline has no time for (default:"
+                               " on for streams, cameras and stdin; on a file it paces the file at its frame rate)")
+    else:
+        parser.set_defaults(realtime=None)
     default = SourceOptions()
     live.add_argument("--connect-timeout", type=_at_least(float, "--connect-timeout", 0.1),
                       default=default.connect_timeout_s, metavar="S",
