@@ -71,6 +71,8 @@ _NO_SUCH_FORMAT = "Cannot find a proper format"
 _NOT_A_CAMERA = "Inappropriate ioctl for device"
 # `-list_formats all`: "[video4linux2,v4l2 @ 0x..] Raw       :     yuyv422 :  YUYV 4:2:2 : 640x360 320x180"
 _CAMERA_FORMAT = re.compile(r"\] (?:Raw|Compressed)\s*:\s*(\S+)\s*:.*:\s*(.+?)\s*$")
+# "Stream #0:0: Video: rawvideo (YUY2 / 0x32595559), yuyv422, 640x360, ..." or "Video: mjpeg (Baseline), yuvj420p(pc, ...)"
+_INPUT_STREAM = re.compile(r"Stream #0:\d+.*?: Video: (?P<codec>\w+)(?: \([^)]*\))*, (?P<pixels>\w+)")
 FORMATS_TIMEOUT_S = 5.0
 FPS_TOLERANCE = 0.01  # a driver's 1/30 s frame period reads 30 fps, give or take rounding
 
@@ -203,6 +205,7 @@ class _Session:
             self.close()
             raise StreamError(f"cannot open {self.name}: {self.reason()}")
         self.info = info
+        self.format = _input_format(self._log.header)
 
     def reason(self) -> str:
         """Why ffmpeg stopped, in ffmpeg's words (its most specific error line)."""
@@ -311,13 +314,15 @@ class LiveSource:
         if self.kind is not SourceKind.DEVICE:
             return
         asked = []
+        if self.options.input_format and self.options.input_format != self._session.format:
+            asked.append(self.options.input_format)
         if self.options.size and self.options.size != self.info.size:
             asked.append("{}x{}".format(*self.options.size))
         if self.options.fps and abs(self.options.fps - self.info.fps) > FPS_TOLERANCE:
-            asked.append(f"{self.options.fps:g} fps")
+            asked.append(f"at {self.options.fps:g} fps")
         if asked:
-            self._event(f"the camera gives {self.info.width}x{self.info.height} at {self.info.fps:g} fps,"
-                        f" not the {' at '.join(asked)} asked")
+            self._event(f"the camera gives {self._session.format} {self.info.width}x{self.info.height} at"
+                        f" {self.info.fps:g} fps, not the {' '.join(asked)} asked")
 
     @property
     def reconnectable(self) -> bool:
@@ -496,6 +501,15 @@ class _Watchdog:
                 self._expire()
                 return
             self._fed.clear()
+
+
+def _input_format(header: list[str]) -> str | None:
+    """The input's codec as ffmpeg names it (`mjpeg`, `h264`), or its pixel format for raw video
+    (`yuyv422`): what `-input_format` names."""
+    stream = next((found for line in header if (found := _INPUT_STREAM.search(line))), None)
+    if stream is None:
+        return None
+    return stream["pixels"] if stream["codec"] == "rawvideo" else stream["codec"]
 
 
 def camera_formats(device: str) -> str:

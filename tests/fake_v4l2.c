@@ -4,14 +4,16 @@
  *
  *   FAKE_V4L2_DEVICE   the path it serves (an existing file: ffmpeg opens it for real, the ioctls
  *                      on that descriptor are answered here)
- *   FAKE_V4L2_FRAMES   raw YUYV 4:2:2 frames (ffmpeg -pix_fmt yuyv422 -f rawvideo), played in a loop
+ *   FAKE_V4L2_FORMAT   yuyv (default) or mjpeg: the one format the camera has
+ *   FAKE_V4L2_FRAMES   its frames, played in a loop: raw YUYV 4:2:2 (ffmpeg -pix_fmt yuyv422 -f rawvideo),
+ *                      or JPEGs one after another (ffmpeg -f mjpeg)
  *   FAKE_V4L2_SIZE     WxH of those frames, the one size the camera has
  *   FAKE_V4L2_FPS      the camera's frame rate (frames are delivered on its clock, as a sensor does)
  *   FAKE_V4L2_UNPLUG_AFTER  optional: after this many frames the camera is unplugged (the next
  *                      dequeue fails with ENODEV and the device path is removed, as udev does)
  *
- * The camera offers YUYV only, so a request for another format (-input_format mjpeg) is refused
- * the way a driver refuses it: S_FMT answers with the format it has.
+ * The camera offers one format, so a request for another (-input_format) is refused the way a
+ * driver refuses it: S_FMT answers with the format it has.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -31,7 +33,9 @@
 static int camera_fd = -1;
 static unsigned width, height, fps, unplug_after, delivered;
 static unsigned char *frames;
-static size_t frame_bytes, frame_count;
+static size_t frame_bytes, frame_count;  /* frame_bytes: a buffer's size, the most a frame takes */
+static size_t *frame_starts, *frame_sizes;
+static unsigned pixel_format = V4L2_PIX_FMT_YUYV;
 static void *buffers[BUFFERS];
 static int queued[BUFFERS];
 static struct timespec started;
@@ -49,16 +53,31 @@ static int configured(void) {
     if (!size || !rate || !path || sscanf(size, "%ux%u", &width, &height) != 2) return 0;
     fps = (unsigned)atoi(rate);
     unplug_after = unplug ? (unsigned)atoi(unplug) : 0;
-    frame_bytes = (size_t)width * height * 2;
+    const char *format = getenv("FAKE_V4L2_FORMAT");
+    if (format && strcmp(format, "mjpeg") == 0) pixel_format = V4L2_PIX_FMT_MJPEG;
+    frame_bytes = (size_t)width * height * 2;  /* a YUYV frame; a JPEG of it is smaller */
     FILE *file = fopen(path, "rb");
     if (!file) return 0;
     fseek(file, 0, SEEK_END);
-    long total = ftell(file);
+    size_t total = (size_t)ftell(file);
     fseek(file, 0, SEEK_SET);
-    frame_count = (size_t)total / frame_bytes;
-    frames = malloc(frame_count * frame_bytes);
-    if (!frames || fread(frames, frame_bytes, frame_count, file) != frame_count) frame_count = 0;
+    frames = malloc(total);
+    size_t read = frames ? fread(frames, 1, total, file) : 0;
     fclose(file);
+    if (read != total) return 0;
+    frame_starts = calloc(total / 4 + 1, sizeof *frame_starts);
+    frame_sizes = calloc(total / 4 + 1, sizeof *frame_sizes);
+    if (pixel_format == V4L2_PIX_FMT_YUYV) {
+        for (frame_count = 0; (frame_count + 1) * frame_bytes <= total; frame_count++) {
+            frame_starts[frame_count] = frame_count * frame_bytes;
+            frame_sizes[frame_count] = frame_bytes;
+        }
+    } else {  /* each JPEG starts with its SOI marker, FF D8 FF (FF is never unescaped in the data) */
+        for (size_t at = 0; at + 2 < total; at++)
+            if (frames[at] == 0xFF && frames[at + 1] == 0xD8 && frames[at + 2] == 0xFF) frame_starts[frame_count++] = at;
+        for (size_t i = 0; i < frame_count; i++)
+            frame_sizes[i] = (i + 1 < frame_count ? frame_starts[i + 1] : total) - frame_starts[i];
+    }
     return frame_count > 0;
 }
 
@@ -127,9 +146,9 @@ int munmap(void *address, size_t length) {
 static void set_format(struct v4l2_pix_format *format) {
     format->width = width;
     format->height = height;
-    format->pixelformat = V4L2_PIX_FMT_YUYV;
+    format->pixelformat = pixel_format;
     format->field = V4L2_FIELD_NONE;
-    format->bytesperline = width * 2;
+    format->bytesperline = pixel_format == V4L2_PIX_FMT_YUYV ? width * 2 : 0;
     format->sizeimage = (unsigned)frame_bytes;
     format->colorspace = V4L2_COLORSPACE_SRGB;
 }
@@ -152,14 +171,15 @@ static int dequeue(struct v4l2_buffer *buffer) {
         struct timespec wait = {(due_ns - elapsed_ns) / 1000000000LL, (due_ns - elapsed_ns) % 1000000000LL};
         nanosleep(&wait, NULL);
     }
-    memcpy(buffers[index], frames + (delivered % frame_count) * frame_bytes, frame_bytes);
+    size_t frame = delivered % frame_count;
+    memcpy(buffers[index], frames + frame_starts[frame], frame_sizes[frame]);
     queued[index] = 0;
     clock_gettime(CLOCK_MONOTONIC, &now);
     memset(buffer, 0, sizeof *buffer);
     buffer->type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
     buffer->memory = V4L2_MEMORY_MMAP;
     buffer->index = (unsigned)index;
-    buffer->bytesused = (unsigned)frame_bytes;
+    buffer->bytesused = (unsigned)frame_sizes[frame];
     buffer->length = (unsigned)frame_bytes;
     buffer->sequence = delivered++;
     buffer->flags = V4L2_BUF_FLAG_MAPPED | V4L2_BUF_FLAG_DONE | V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
@@ -198,14 +218,15 @@ static int camera_ioctl(unsigned long request, void *argument) {
     case VIDIOC_ENUM_FMT: {
         struct v4l2_fmtdesc *description = argument;
         if (description->index != 0) return fail(EINVAL);
-        description->flags = 0;
-        description->pixelformat = V4L2_PIX_FMT_YUYV;
-        strcpy((char *)description->description, "YUYV 4:2:2");
+        int compressed = pixel_format == V4L2_PIX_FMT_MJPEG;
+        description->flags = compressed ? V4L2_FMT_FLAG_COMPRESSED : 0;
+        description->pixelformat = pixel_format;
+        strcpy((char *)description->description, compressed ? "Motion-JPEG" : "YUYV 4:2:2");
         return 0;
     }
     case VIDIOC_ENUM_FRAMESIZES: {
         struct v4l2_frmsizeenum *sizes = argument;
-        if (sizes->index != 0 || sizes->pixel_format != V4L2_PIX_FMT_YUYV) return fail(EINVAL);
+        if (sizes->index != 0 || sizes->pixel_format != pixel_format) return fail(EINVAL);
         sizes->type = V4L2_FRMSIZE_TYPE_DISCRETE;
         sizes->discrete.width = width;
         sizes->discrete.height = height;

@@ -1,6 +1,6 @@
 """`process` on a V4L2 camera through the bundled ffmpeg's real v4l2 demuxer. The machine has no
 camera, so tests/fake_v4l2.c, built here and preloaded into ffmpeg, answers the V4L2 ioctls on one
-path as a webcam driver does: YUYV frames of a generated road on the sensor's clock, the one mode
+path as a webcam driver does: YUYV or Motion-JPEG frames of a generated road on the sensor's clock, the one mode
 it has offered for any mode asked, and an unplug on demand."""
 
 from __future__ import annotations
@@ -60,6 +60,16 @@ def sensor_frames(tmp_path_factory) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def sensor_jpegs(sensor_frames) -> Path:
+    """The same frames as a Motion-JPEG camera gives them: JPEGs one after another."""
+    path = sensor_frames.with_suffix(".mjpeg")
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-f", "rawvideo", "-pix_fmt", "yuyv422",
+                    "-s", "{}x{}".format(*CAMERA_SIZE), "-i", str(sensor_frames), "-f", "mjpeg", "-q:v", "3",
+                    str(path)], check=True)
+    return path
+
+
 @pytest.fixture
 def camera(driver, sensor_frames, monkeypatch):
     """A camera's device path (ffmpeg, a child of this process, inherits the preload)."""
@@ -112,7 +122,7 @@ def test_a_mode_the_camera_lacks_is_said_and_the_camera_runs_in_its_own(camera, 
     telemetry = tmp_path / "camera.jsonl"
     code = main(["process", str(camera), "--size", "1280x720", "--fps", "30", "--frames", "5", "--no-video",
                  "--telemetry", str(telemetry), "--quiet"])
-    notice = "the camera gives 320x180 at 25 fps, not the 1280x720 at 30 fps asked"
+    notice = "the camera gives yuyv422 320x180 at 25 fps, not the 1280x720 at 30 fps asked"
     assert code == 0 and f"{camera}: {notice}" in capsys.readouterr().err
     records = read_records(telemetry)
     assert len(records) == 5 and notice in records[0]["events"]
@@ -150,3 +160,18 @@ def test_setup_of_a_camera_unplugged_before_enough_frames_is_one_line(camera, tm
     assert re.fullmatch(f"lanetrack setup: error: {input_label(str(camera))}: the source ended after [0-9] of the 60"
                         f" frames to sample\n", err)
     assert not list(tmp_path.iterdir())
+
+
+def test_a_motion_jpeg_camera_is_decoded_and_a_raw_format_it_lacks_is_replaced_and_said(
+        camera, sensor_jpegs, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("FAKE_V4L2_FORMAT", "mjpeg")
+    monkeypatch.setenv("FAKE_V4L2_FRAMES", str(sensor_jpegs))
+    telemetry = tmp_path / "camera.jsonl"
+    assert main(["process", str(camera), "--input-format", "mjpeg", "--frames", "25", "--no-video",
+                 "--telemetry", str(telemetry), "--quiet"]) == 0
+    assert "the camera gives" not in capsys.readouterr().err
+    records = read_records(telemetry)
+    assert len(records) == 25 and sum(r["source"] in ("sliding_window", "look_ahead") for r in records) >= 20
+    # asked for raw frames it lacks, ffmpeg takes the Motion-JPEG it has
+    assert main(["process", str(camera), "--input-format", "yuyv422", "--frames", "5", "--no-video", "--quiet"]) == 0
+    assert "the camera gives mjpeg 320x180 at 25 fps, not the yuyv422 asked" in capsys.readouterr().err
