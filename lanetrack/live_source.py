@@ -54,6 +54,7 @@ from lanetrack.video import READ_AHEAD_FRAMES, FfmpegLog, VideoError, VideoInfo,
 
 STDIN = "-"
 DEVICE_PREFIX = "/dev/"
+CAMERA_GLOB = "video*"  # V4L2 capture devices: /dev/video0, /dev/video1...
 FIRST_BACKOFF_S = 0.5  # wait before the first reconnect; doubled for each further one
 MAX_BACKOFF_S = 4.0
 BURST_S = 1.0  # how long a session's start burst is given (an ffmpeg publisher sends 0.5 s ahead)
@@ -273,7 +274,8 @@ class LiveSource:
         if self.kind is SourceKind.FILE and not Path(spec).is_file():
             raise StreamError(f"input not found: {spec}")
         if self.kind is SourceKind.DEVICE and not Path(spec).exists():
-            raise StreamError(f"camera not found: {spec}")
+            cameras = sorted(map(str, Path(DEVICE_PREFIX).glob(CAMERA_GLOB)))
+            raise StreamError(f"camera not found: {spec} ({'cameras here: ' + ', '.join(cameras) if cameras else 'no camera here'})")
         self._input_args = ffmpeg_input_args(spec, self.kind, options)
         self._session = self._open()
         self.info: VideoInfo = self._session.info

@@ -3,12 +3,14 @@ stream loss and bounded one-line errors."""
 
 from __future__ import annotations
 
+import re
 import signal
 import socket
 import subprocess
 import threading
 import time
 from itertools import pairwise
+from pathlib import Path
 
 import imageio_ffmpeg
 import numpy as np
@@ -184,7 +186,9 @@ def test_host_that_never_sends_times_out():
 
 
 def test_missing_camera_and_camera_options_elsewhere():
-    with pytest.raises(StreamError, match="camera not found: /dev/video99"):
+    cameras = sorted(map(str, Path("/dev").glob("video*")))  # the machine's own: none on most test machines
+    named = f"cameras here: {', '.join(cameras)}" if cameras else "no camera here"
+    with pytest.raises(StreamError, match=re.escape(f"camera not found: /dev/video99 ({named})")):
         LiveSource("/dev/video99")
     with pytest.raises(StreamError, match=r"--size applies to a camera \(/dev/videoN\), not to tcp://"):
         LiveSource("tcp://127.0.0.1:9", SourceOptions(size=(640, 480)))
