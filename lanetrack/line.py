@@ -41,9 +41,20 @@ _RESIDUAL_REFERENCE_PX = 8.0
 # TuSimple tolerance): logistic in `LaneTracker.confidence_features`, with the weights (bias
 # first) fitted on the synthetic scenes by tests/fit_confidence.py, which prints them and the
 # reliability table on scenes of other seeds.
-_CONFIDENCE_WEIGHTS = np.array([-3.389, 18.587, 4.138, -3.008, -2.863, -4.917])
+_CONFIDENCE_WEIGHTS = np.array([-7.263, 8.927, 3.515, -3.509, -18.81, 5.952])
+# The lane's recent width: a mean over the frames with both lines measured, each moving it by
+# this share of its difference (about the last 50 such frames). A line that is re-acquired on the
+# wrong paint (a seam, the next lane's line, a car's edge) passes the width checks but moves the
+# width away from it, while a road's width changes slowly.
+_WIDTH_MEMORY_GAIN = 0.02
+# The width's distance from the recent one counts from 0 at the first value (less is a road's
+# own variation and the filter's noise) to 1 at the second (m).
+_WIDTH_JUMP_M = (0.15, 0.5)
 _STALE_FRAMES_COUNTED = 10  # frames since the staler line's measurement, counted up to this
-_LAG_COUNTED = 5.0  # the filters' innovation bias (standard deviations), counted up to this
+# The weaker line's fit quality is counted up to this, about the best the scenes give: a cleaner
+# fit is not more likely the right line (a clean seam is still a seam), and the logistic
+# would extrapolate a weight fitted on the scenes' range.
+_QUALITY_COUNTED = 0.5
 # Numerical guards: a fit on almost no pixels still gets a finite noise (its inflation is capped
 # here), and a new line's rates are unknown, so they start with this many times the variance of
 # their process noise (10x its std), which the first frames' measurements then narrow.
@@ -261,13 +272,14 @@ class LaneTracker:
         pivot_y = float(birdseye.canvas_size[1])  # the nearest row the camera sees, see `Line`
         self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m, pivot_y) for side in ("left", "right")}
         self.lane_width_px: float | None = None
+        self.recent_width_px: float | None = None  # see _WIDTH_MEMORY_GAIN
         self.lane_index = 0  # kept through a search restart: a lost lane is not a lane change
         self.departure: Side | None = None
 
     def reset(self) -> None:
         for line in self.lines.values():
             line.reset()
-        self.lane_width_px = None
+        self.lane_width_px = self.recent_width_px = None
         self.departure = None
 
     def _search(self, mask: np.ndarray) -> SearchResult:
@@ -400,6 +412,8 @@ class LaneTracker:
         if accepted["left"] and accepted["right"]:  # the width at the vehicle, where it is measured
             row = self.birdseye.vehicle_point[1]
             self.lane_width_px = float(evaluate(self.lines["right"].coeffs, row) - evaluate(self.lines["left"].coeffs, row))
+            recent = self.lane_width_px if self.recent_width_px is None else self.recent_width_px
+            self.recent_width_px = recent + _WIDTH_MEMORY_GAIN * (self.lane_width_px - recent)
         for side, other in (("left", "right"), ("right", "left")):
             line = self.lines[side]
             if accepted[side]:
@@ -441,27 +455,37 @@ class LaneTracker:
     def confidence_features(self, accepted: dict[str, bool]) -> np.ndarray:
         """What the confidence is computed from, each about 0..1: the weaker line's last fit
         (support and scatter), the share of lines measured this frame, how long ago the staler
-        line was measured, whether the two filtered lines fail the lane checks, and how far the
-        filters lag (their innovation bias)."""
+        line was measured, how far the lane's width at the vehicle is from its recent width, and
+        the weaker line's support alone (a line seen only at the canvas's edge, as when the
+        preset does not fit the camera)."""
         left, right = self.lines["left"], self.lines["right"]
         stale = max(left.frames_since_update, right.frames_since_update)
-        lag = max(float(np.abs(left.bias).max()), float(np.abs(right.bias).max()))
+        jump = 0.0
+        if self.recent_width_px is not None:
+            row = self.birdseye.vehicle_point[1]
+            width_px = float(evaluate(right.coeffs, row) - evaluate(left.coeffs, row))
+            low, high = _WIDTH_JUMP_M
+            jump = float(np.clip((abs(width_px - self.recent_width_px) * self.birdseye.xm_per_px - low) / (high - low),
+                                 0.0, 1.0))
         return np.array([
-            min(self._fit_quality(left), self._fit_quality(right)),
+            min(self._fit_quality(left), self._fit_quality(right), _QUALITY_COUNTED) / _QUALITY_COUNTED,
             (accepted["left"] + accepted["right"]) / 2,
             min(stale, _STALE_FRAMES_COUNTED) / _STALE_FRAMES_COUNTED,
-            float(check_pair(left.coeffs, right.coeffs, self.birdseye, self.cfg) is not None),
-            min(lag, _LAG_COUNTED) / _LAG_COUNTED,
+            jump,
+            min(self._support(left), self._support(right)),
         ])
 
+    def _support(self, line: Line) -> float:
+        """0..1: the square root of the last accepted fit's share of a well-supported fit."""
+        fit = line.last_fit
+        return 0.0 if fit is None else float(np.sqrt(min(1.0, fit.support_px / self.cfg.well_supported_pixels)))
+
     def _fit_quality(self, line: Line) -> float:
-        """0..1: the last accepted fit's support (square root of its share of a well-supported
-        fit) over its scatter."""
+        """0..1: the last accepted fit's support (`_support`) over its scatter."""
         fit = line.last_fit
         if fit is None:
             return 0.0
-        support = min(1.0, fit.support_px / self.cfg.well_supported_pixels)
-        return float(np.sqrt(support) / (1.0 + (fit.residual_px / _RESIDUAL_REFERENCE_PX) ** 2))
+        return self._support(line) / (1.0 + (fit.residual_px / _RESIDUAL_REFERENCE_PX) ** 2)
 
     def _raw_estimate(self, result: SearchResult) -> LaneEstimate:
         """The per-frame detector's answer: fits as measured, no sanity checks."""

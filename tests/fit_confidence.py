@@ -6,9 +6,10 @@ records `LaneTracker.confidence_features` and whether the frame's lane is right,
 regression on the scenes' own seeds and prints the weights and the reliability table on the same
 scenes with other seeds (held out), and that table for the weights in use too (a refit is taken
 only where it does better there). The cases include scenes the tracker gets wrong (paint almost
-gone, deep shadows over faded paint), so that wrong lanes are in the data:
+gone, deep shadows over faded paint, a camera the preset does not fit), so that wrong lanes are
+in the data:
 
-    python tests/fit_confidence.py            # minutes: 30 clips of 100 frames
+    python tests/fit_confidence.py            # minutes: 31 clips of 100 frames
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from lanetrack.evaluate import evaluate
 from lanetrack.line import _CONFIDENCE_WEIGHTS
 from lanetrack.pipeline import Pipeline
 from lanetrack.sources import Frame
-from lanetrack.synth import SCENARIOS, renderer_for, scenario
+from lanetrack.synth import PRESET_CAMERA, SCENARIOS, renderer_for, scenario
 from lanetrack.video import VideoInfo
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
@@ -28,17 +29,21 @@ SIZE = (640, 360)
 FRAMES = 100
 HELD_OUT_SEED_OFFSET = 100
 L2 = 1e-2
-HARD_CASES = [("worn_paint", {"paint_contrast": 0.12, "paint_wear": 0.8}),
-              ("shadows_concrete", {"shadows": 0.7, "paint_contrast": 0.3}),
-              ("gentle_curves", {"camera_yaw_deg": 4.0}), ("mixed", {"camera_yaw_deg": -3.5}),
-              ("tight_curves", {"curvature_scale": 2.5})]
+# (scene, its overrides, the camera filming it); the rolled wide camera is not the preset's:
+# its lane is off by ~0.7 m (tests/test_confidence.py checks another scene of the unrolled one)
+HARD_CASES = [("worn_paint", {"paint_contrast": 0.12, "paint_wear": 0.8}, PRESET_CAMERA),
+              ("shadows_concrete", {"shadows": 0.7, "paint_contrast": 0.3}, PRESET_CAMERA),
+              ("gentle_curves", {"camera_yaw_deg": 4.0}, PRESET_CAMERA),
+              ("mixed", {"camera_yaw_deg": -3.5}, PRESET_CAMERA),
+              ("tight_curves", {"curvature_scale": 2.5}, PRESET_CAMERA), ("mixed", {}, "wide_rolled")]
 
 
-def collect(name: str, seed_offset: int, **overrides) -> tuple[np.ndarray, np.ndarray]:
+def collect(name: str, seed_offset: int, camera: str = PRESET_CAMERA,
+            **overrides) -> tuple[np.ndarray, np.ndarray]:
     """Features and rightness of the detected frames of one case."""
     base = scenario(name, size=SIZE, duration_s=FRAMES / 25.0, **overrides)
     scene = scenario(name, size=SIZE, duration_s=FRAMES / 25.0, seed=base.seed + seed_offset, **overrides)
-    renderer, pipeline = renderer_for(scene, CONFIG), Pipeline(CONFIG, VideoInfo(*SIZE, scene.fps, FRAMES))
+    renderer, pipeline = renderer_for(scene, CONFIG, camera), Pipeline(CONFIG, VideoInfo(*SIZE, scene.fps, FRAMES))
     features, right = [], []
     for index in range(FRAMES):
         rendered = renderer.frame(index)
@@ -51,10 +56,15 @@ def collect(name: str, seed_offset: int, **overrides) -> tuple[np.ndarray, np.nd
     return np.array(features).reshape(-1, len(_CONFIDENCE_WEIGHTS) - 1), np.array(right, float)  # a case may detect nothing
 
 
-def dataset(seed_offset: int) -> tuple[np.ndarray, np.ndarray]:
-    parts = [collect(name, seed_offset) for name in SCENARIOS]
-    parts += [collect(name, seed_offset, **overrides) for name, overrides in HARD_CASES]
-    return np.vstack([x for x, _ in parts]), np.concatenate([y for _, y in parts])
+def dataset(seed_offset: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Features, rightness and case (its description) of the detected frames of every case."""
+    cases = [(name, {}, PRESET_CAMERA) for name in SCENARIOS] + HARD_CASES
+    parts = [collect(name, seed_offset, camera, **overrides) for name, overrides, camera in cases]
+    labels = [" ".join([name, *(f"{key}={value}" for key, value in overrides.items()),
+                        *([] if camera == PRESET_CAMERA else [f"camera={camera}"])])
+              for name, overrides, camera in cases]
+    return (np.vstack([x for x, _ in parts]), np.concatenate([y for _, y in parts]),
+            np.repeat(labels, [len(y) for _, y in parts]))
 
 
 def fit_logistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -69,8 +79,9 @@ def fit_logistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return weights
 
 
-def reliability(weights: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
-    """The reliability table (confidence bins vs share right) of `weights` on frames `x`, `y`."""
+def reliability(weights: np.ndarray, x: np.ndarray, y: np.ndarray, cases: np.ndarray) -> None:
+    """The reliability table (confidence bins vs share right) of `weights` on frames `x`, `y`,
+    and per case with wrong frames how many of them are below 0.3."""
     confidence = 1 / (1 + np.exp(-(np.c_[np.ones(len(x)), x] @ weights)))
     print("| confidence | frames | share right |\n|---|---|---|")
     for low in np.arange(0, 1, 0.1):
@@ -80,17 +91,20 @@ def reliability(weights: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
     high, wrong = confidence >= 0.8, y == 0
     print(f"confidence >= 0.8: right {y[high].mean():.1%} of {high.sum()};"
           f" wrong frames below 0.3: {(wrong & (confidence < 0.3)).sum()} of {wrong.sum()}")
+    for case in dict.fromkeys(cases[wrong]):
+        inside = wrong & (cases == case)
+        print(f"  {case}: {(inside & (confidence < 0.3)).sum()} of {inside.sum()} wrong frames below 0.3")
 
 
 def main() -> None:
-    x, y = dataset(0)
+    x, y, _ = dataset(0)
     weights = fit_logistic(x, y)
     print("_CONFIDENCE_WEIGHTS =", np.round(weights, 3).tolist())
-    x_test, y_test = dataset(HELD_OUT_SEED_OFFSET)
+    x_test, y_test, cases = dataset(HELD_OUT_SEED_OFFSET)
     print(f"held out: {len(y_test)} frames, {y_test.mean():.1%} right; the weights fitted now:")
-    reliability(weights, x_test, y_test)
+    reliability(weights, x_test, y_test, cases)
     print("the weights in use (lanetrack.line._CONFIDENCE_WEIGHTS):")
-    reliability(_CONFIDENCE_WEIGHTS, x_test, y_test)
+    reliability(_CONFIDENCE_WEIGHTS, x_test, y_test, cases)
 
 
 if __name__ == "__main__":

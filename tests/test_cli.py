@@ -43,6 +43,7 @@ def test_real_clip_gives_full_video_and_telemetry(udacity_clip, tmp_path):
     assert all(3.2 <= r["lane_width_m"] <= 4.2 for r in records)
     assert all(r["radius_m"] > 300 for r in records)
     assert sum(r["curvature_1pm"] < 0 for r in records) > 150  # the road bends gently left
+    assert sorted(r["confidence"] for r in records)[9] >= 0.8  # tracked right: confident (95 % of frames)
     assert all(len(r["left_x"]) == len(r["rows"]) == len(r["right_x"]) for r in records)
 
 
