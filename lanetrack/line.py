@@ -41,7 +41,7 @@ _RESIDUAL_REFERENCE_PX = 8.0
 # TuSimple tolerance): logistic in `LaneTracker.confidence_features`, with the weights (bias
 # first) fitted on the synthetic scenes by tests/fit_confidence.py, which prints them and the
 # reliability table on scenes of other seeds.
-_CONFIDENCE_WEIGHTS = np.array([-7.263, 8.927, 3.515, -3.509, -18.81, 5.952])
+_CONFIDENCE_WEIGHTS = np.array([-8.371, 9.674, 3.197, -3.647, -19.078, 6.906])
 # The lane's recent width: a mean over the frames with both lines measured, each moving it by
 # this share of its difference (about the last 50 such frames). A line that is re-acquired on the
 # wrong paint (a seam, the next lane's line, a car's edge) passes the width checks but moves the
