@@ -117,7 +117,8 @@ class ThresholdConfig(StageConfig):
     ridge_alone_contrast: int | None = Field(
         20, ge=0, le=255, description="a ridge this strong (along the line) counts alone, for worn paint; unset: off"
     )
-    max_line_width: int = Field(60, ge=3, description="canvas px; wider yellow regions are blobs, not paint")
+    max_line_width: int = Field(
+        60, ge=3, description="canvas px; paint is narrower: wider yellow regions are blobs, wider pale bands other surfacing")
 
     @field_validator("hls_s", "hls_l", "lab_b", "sobel_x", "magnitude")
     @classmethod

@@ -4,7 +4,8 @@ Lane paint is yellow (LAB b), bright (HLS lightness) or saturated (HLS saturatio
 edges are strong, near-vertical gradients once the road is seen from above. The brightness,
 saturation and gradient tests also fire on pale concrete, tar seams and shadow edges, so they
 only count where the pixel is a ridge: lighter than the road beside it by `ridge_contrast`
-(paint is a bright stripe narrower than `ridge_width`; a seam is dark, an edge is one-sided).
+(paint is a bright stripe narrower than `ridge_width`; a seam is dark, an edge is one-sided),
+and not in the middle of a pale band wider than `max_line_width` (a strip of other surfacing).
 Working on the bird's-eye image means lines are near vertical everywhere, so one direction
 window fits the whole image. The ridge test runs on every pixel; the others, ANDed with it, only
 at the few percent of pixels it passes. All tests run on uint8/int16/int32 arrays.
@@ -13,7 +14,7 @@ at the few percent of pixels it passes. All tests run on uint8/int16/int32 array
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import cv2
 import numpy as np
@@ -107,30 +108,86 @@ def bright_mask(hls: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
     return bright_test(hls[..., 1], hls[..., 2], cfg).astype(np.uint8) * MASK_ON
 
 
-def road_beside(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
-    """The lightness of the road beside each pixel: the lighter of the mean lightness of a strip
-    `ridge_width / 2` wide starting `max_line_width` away on each side (so a pixel anywhere
-    inside a line compares with road, not paint; the image's edge columns are repeated)."""
-    side = max(1, round(cfg.ridge_width * scale / 2))
-    reach = max(1, round(cfg.max_line_width * scale)) + side // 2  # from the pixel to a strip's middle
-    strips = cv2.blur(lightness, (side, 1), borderType=cv2.BORDER_REPLICATE)
-    padded = cv2.copyMakeBorder(strips, 0, 0, reach, reach, cv2.BORDER_REPLICATE)
-    return cv2.max(padded[:, : lightness.shape[1]], padded[:, 2 * reach :])
+class RoadStrips(NamedTuple):
+    """The mean lightness of the strip `ridge_width / 2` wide centred on each pixel, padded by
+    `reach` columns on each side (the image's edge columns repeated): column x + reach is the
+    strip centred on x, and columns x and x + 2 reach are the road strips that start
+    `max_line_width` left and right of it (so a pixel anywhere inside a line compares with
+    road, not paint)."""
+
+    padded: np.ndarray
+    reach: int  # px from a pixel to the middle of its road strips
+    side: int  # px, a strip's width
+
+    @classmethod
+    def of(cls, lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> RoadStrips:
+        side = max(1, round(cfg.ridge_width * scale / 2))
+        reach = max(1, round(cfg.max_line_width * scale)) + side // 2
+        strips = cv2.blur(lightness, (side, 1), borderType=cv2.BORDER_REPLICATE)
+        return cls(cv2.copyMakeBorder(strips, 0, 0, reach, reach, cv2.BORDER_REPLICATE), reach, side)
+
+    def road(self, width: int, padded: np.ndarray | None = None) -> np.ndarray:
+        """The lighter of each pixel's two road strips (of `padded`, another image's strips)."""
+        padded = self.padded if padded is None else padded
+        return cv2.max(padded[:, :width], padded[:, 2 * self.reach :])
+
+
+def ridge_pixels(lightness: np.ndarray, cfg: ThresholdConfig, scale: float,
+                 strips: RoadStrips | None = None) -> np.ndarray:
+    """Flat indices (ascending) of the pixels lighter by `ridge_contrast` than the road on BOTH
+    sides (`RoadStrips`), except inside a pale band wider than paint. `strips` are the image's,
+    if the caller has them.
+
+    Taking the lighter side makes a one-sided step, such as a shadow edge or the border of a
+    concrete patch, fail, while a painted stripe passes. So would the middle of a pale strip of
+    surfacing (a seam's filler, a strip of older pavement) up to twice the sides' reach wide;
+    its width gives it away. A pixel's band is its horizontal run of pixels lighter than the
+    *darker* side by twice `ridge_contrast` (once would let pale concrete's own blotches join
+    a line to its surroundings): that spans a whole pale strip, each of whose pixels has road
+    on one side at least, but only a line. On a band at least `max_line_width` long a pixel
+    counts only if it stands out of the `ridge_width / 2` beside it on both sides, by the share
+    1 - max_line_width / ridge_width of its contrast (over the lighter road side) that a stripe
+    as wide as `max_line_width` would keep: paint on a pale strip or in a sunlit gap between
+    shadows does, the strip (even its edge beside a dark seam) does not.
+
+    The band test runs on every other column of every fourth row (an eighth of the pixels; a
+    run as long as a line is wide is still 7 or more samples, and a strip is long), and what it
+    drops, it drops in blocks of 2 columns by 4 rows, and the blocks beside them.
+    """
+    strips = RoadStrips.of(lightness, cfg, scale) if strips is None else strips
+    width, reach = lightness.shape[1], strips.reach
+    ridge = cv2.compare(cv2.subtract(lightness, strips.road(width)), cfg.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
+    coarse = np.ascontiguousarray(strips.padded[::4, ::2])  # padded column 2 c is column c here
+    lit = np.ascontiguousarray(lightness[::4, ::2])
+    columns = lit.shape[1]
+    left, right = coarse[:, :columns], coarse[:, reach : reach + columns]
+    band = cv2.compare(cv2.subtract(lit, cv2.min(left, right)), 2 * cfg.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
+    # the long runs: a horizontal opening (erode's default border does not erode: a run cut by
+    # the image's edge counts as long from half the width, as in `narrow_runs`)
+    kernel = np.ones((1, max(3, round(cfg.max_line_width * scale / 2) | 1)), np.uint8)
+    long_runs = cv2.dilate(cv2.erode(band, kernel), kernel)
+    if cv2.countNonZero(long_runs):
+        # beside: the lighter of the centred strips just left and right of the pixel
+        centre, step = reach // 2, max(1, strips.side // 4)
+        beside = cv2.max(coarse[:, centre - step : centre - step + columns],
+                         coarse[:, centre + step : centre + step + columns])
+        share = 1 - cfg.max_line_width / cfg.ridge_width  # stands out: beside <= lit - share (lit - road)
+        road = cv2.max(left, right)
+        on_band = cv2.compare(beside, cv2.addWeighted(lit, 1 - share, road, share, 0), cv2.CMP_GT)  # type: ignore[call-overload]
+        # a block decided from its first column: the next one's too (a band's edge column)
+        drop = cv2.dilate(cv2.bitwise_and(long_runs, on_band), np.ones((1, 3), np.uint8))
+        if cv2.countNonZero(drop):
+            flat = _nonzero(ridge)
+            rows, cols = np.divmod(flat, width)
+            return np.compress(drop.ravel().take((rows >> 2) * columns + (cols >> 1)) == 0, flat)
+    return _nonzero(ridge)
 
 
 def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
-    """Pixels lighter by `ridge_contrast` than the road on BOTH sides (`road_beside`): taking the
-    lighter side makes a one-sided step, such as a shadow edge or the border of a concrete
-    patch, fail, while a painted stripe passes."""
-    road = road_beside(lightness, cfg, scale)
-    return cv2.compare(cv2.subtract(lightness, road), cfg.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
-
-
-def ridge_at(lightness: np.ndarray, flat: np.ndarray, cfg: ThresholdConfig, scale: float,
-             contrast: int) -> np.ndarray:
-    """`ridge_mask`'s test, with another contrast, read at the given pixels (flat indices)."""
-    road = road_beside(lightness, cfg, scale).ravel().take(flat)
-    return lightness.ravel().take(flat).astype(np.int16) - road >= contrast
+    """`ridge_pixels` as a 0/255 mask."""
+    mask = np.zeros(lightness.shape, np.uint8)
+    mask.ravel()[ridge_pixels(lightness, cfg, scale)] = MASK_ON
+    return mask
 
 
 def _sobel(lightness: np.ndarray, cfg: ThresholdConfig) -> tuple[np.ndarray, np.ndarray, float]:
@@ -173,7 +230,8 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     lightness, saturation = cv2.extractChannel(hls, 1), cv2.extractChannel(hls, 2)
     mask = np.zeros(bgr.shape[:2], np.uint8)
     mask.ravel()[narrow_runs(yellow_pixels(bgr, saturation, cfg), bgr.shape[1], cfg, scale)] = MASK_ON
-    flat = _nonzero(ridge_mask(lightness, cfg, scale))
+    strips = RoadStrips.of(lightness, cfg, scale)
+    flat = ridge_pixels(lightness, cfg, scale, strips)
     if not len(flat):
         return mask
     lit = lightness.ravel().take(flat)
@@ -183,7 +241,9 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     if cfg.ridge_alone_contrast is not None:
         along = max(1, round(RIDGE_ALONE_SMOOTHING_PX * scale))
         smoothed = cv2.blur(lightness, (1, along), borderType=cv2.BORDER_REPLICATE)
-        keep |= ridge_at(smoothed, flat, cfg, scale, cfg.ridge_alone_contrast)
+        # the smoothed image's road strips: box filters commute, so the strips smoothed
+        road = strips.road(bgr.shape[1], cv2.blur(strips.padded, (1, along), borderType=cv2.BORDER_REPLICATE))
+        keep |= smoothed.ravel().take(flat).astype(np.int16) - road.ravel().take(flat) >= cfg.ridge_alone_contrast
     mask.ravel()[np.compress(keep, flat)] = MASK_ON
     return mask
 

@@ -50,6 +50,25 @@ def test_pale_concrete_and_dark_seams_are_not_ridges():
     assert not ridge[:, :130].any()
 
 
+def test_a_pale_strip_wider_than_paint_is_not_a_ridge_but_paint_on_it_is():
+    """Bird's-eye lightness at the preset's work scale (0.5: 1 px = 1.16 cm): a strip of pale
+    surfacing 0.45 m wide beside a dark tar seam, a 0.15 m line, and a 0.15 m line painted on a
+    0.9 m pale strip. The strip is lighter than the road on both sides, as paint is."""
+    rng = np.random.default_rng(3)
+    lightness = np.full((120, 640), 100.0)
+    lightness[:, 195:200] = 55  # the seam
+    lightness[:, 200:239] = 150  # the pale strip, 39 px
+    lightness[:, 400:413] = 220  # a line, 13 px
+    lightness[:, 480:560] = 150  # a wider pale strip
+    lightness[:, 514:527] = 220  # and a line on it
+    lightness = cv2.GaussianBlur(np.clip(lightness + rng.normal(0, 3, lightness.shape), 0, 255).astype(np.uint8), (3, 3), 0)
+    ridge = ridge_mask(lightness, ThresholdConfig(), 0.5) > 0
+    assert not ridge[:, 190:250].any()
+    assert ridge[:, 401:412].mean() > 0.95
+    assert ridge[:, 518:523].mean() > 0.95  # its middle: beside the strip, its edges do not stand out
+    assert not ridge[:, 470:512].any() and not ridge[:, 529:570].any()
+
+
 def test_gradient_needs_vertical_edges():
     horizontal = np.full((100, 100), 90, np.uint8)
     horizontal[50:] = 220
