@@ -64,6 +64,8 @@ ASPHALT_GRAY, CONCRETE_GRAY = 0.39, 0.66
 JOINT_DARKENING = 0.35
 SEAM_WIDTH_M, SEAM_DARKENING = 0.12, 0.45  # a tar-filled pavement seam
 SEAM_STEP_GRAY = 0.08  # the pavement right of the seam is lighter (another surfacing)
+SEAM_STRIP_GRAY = 0.14  # a strip of older, paler surfacing right of the seam (an edge on each side)
+SEAM_WANDER_PERIOD_M = 160.0  # a seam laid by hand is not parallel to lines painted by machine
 OVERPASS_SHADOW_M, OVERPASS_DEPTH = 14.0, 0.7
 OVERPASS_SLANT = 0.6  # m along the road per m across: the shadow's edges cross the lines obliquely
 GRAVEL_M = 1.0  # gravel strip beyond the paved shoulder
@@ -127,6 +129,10 @@ class Scene(BaseModel):
         " positive, on top of the drift; a shift of one lane width is a lane change")
     seam_m: float | None = Field(
         None, description="lateral position d of a tar seam along the road, the pavement right of it lighter")
+    seam_strip_m: float = Field(
+        0.0, ge=0, le=1.5, description="width of a pale strip of surfacing right of the seam (0: none)")
+    seam_wander_m: float = Field(
+        0.0, ge=0, le=1.0, description="amplitude of the seam's sideways wander along the road")
     overpass_spacing_m: float | None = Field(
         None, gt=0, description="distance between the oblique shadow bands of overpasses (none if unset)")
 
@@ -173,9 +179,11 @@ SCENARIOS: dict[str, Scene] = {
     "drift": Scene(seed=9, duration_s=12.0, radius_range_m=(1000, 3000), straight_probability=0.5,
                    drift_m=0.05, vehicles=1, lateral_moves=((1.0, 2.5, 1.2), (4.0, 2.5, -1.2),
                                                             (6.5, 2.5, -1.2), (9.5, 2.5, 1.2))),
-    # A straight road with a tar seam in the lane beside lighter pavement, under overpass shadows.
-    "seam_overpass": Scene(seed=10, straight_probability=1.0, seam_m=0.7, overpass_spacing_m=90.0,
-                           vehicles=2),
+    # A straight road with a tar seam in the lane beside lighter pavement, under overpass shadows;
+    # a pale strip of surfacing right of the seam, wandering toward the dashed line and away,
+    # looks like paint to the brightness and edge tests and is solid where the line is dashed.
+    "seam_overpass": Scene(seed=10, straight_probability=1.0, seam_m=1.0, seam_strip_m=0.45,
+                           seam_wander_m=0.2, overpass_spacing_m=90.0, vehicles=2),
 }
 SAMPLE_SCENARIO = "mixed"
 
@@ -676,9 +684,13 @@ class Renderer:
             JOINT_WIDTH_M / 2 - np.abs(_wrap(s_abs, JOINT_SPACING_M) - JOINT_SPACING_M / 2), fp_s)
         pavement = (ASPHALT_GRAY + concrete * (CONCRETE_GRAY - ASPHALT_GRAY)) * (1 - JOINT_DARKENING * joints)
         if scene.seam_m is not None:
-            seam = np.float32(scene.seam_m)
-            pavement = (pavement + SEAM_STEP_GRAY * _coverage(d - seam, fp_d)) \
-                * (1 - SEAM_DARKENING * _coverage(SEAM_WIDTH_M / 2 - np.abs(d - seam), fp_d))
+            across = d - np.float32(scene.seam_m)  # from the seam
+            if scene.seam_wander_m:
+                across -= np.float32(scene.seam_wander_m) * np.sin(s_abs * np.float32(2 * np.pi / SEAM_WANDER_PERIOD_M))
+            strip = scene.seam_strip_m / 2 + SEAM_WIDTH_M / 4  # from the seam's middle to the strip's
+            pavement = (pavement + SEAM_STEP_GRAY * _coverage(across, fp_d)
+                        + SEAM_STRIP_GRAY * _coverage(scene.seam_strip_m / 2 - np.abs(across - np.float32(strip)), fp_d)) \
+                * (1 - SEAM_DARKENING * _coverage(SEAM_WIDTH_M / 2 - np.abs(across), fp_d))
         edge = 1.5 * w + SHOULDER_M
         paved = _coverage(edge - np.abs(d), fp_d)
         gravel = _coverage(edge + GRAVEL_M - np.abs(d), fp_d)[..., None]

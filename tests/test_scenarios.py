@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
 from lanetrack.config import CONFIG_DIR, SAMPLE_TRUTH, SAMPLE_VIDEO, load_config
@@ -22,7 +23,7 @@ from lanetrack.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate,
 from lanetrack.loop import track
 from lanetrack.pipeline import Pipeline
 from lanetrack.sources import Frame
-from lanetrack.synth import SCENARIOS, render_clip, renderer_for, scenario
+from lanetrack.synth import SCENARIOS, Scene, render_clip, renderer_for, scenario
 from lanetrack.telemetry import read_records
 from lanetrack.video import VideoInfo
 
@@ -50,16 +51,43 @@ def test_tracker_meets_targets_on_scenario(name, tmp_path):
         truth = read_records(summary.truth)
         telemetry = [result.record.to_dict() for result in track(summary.video, CONFIG)]
     else:
-        renderer = renderer_for(scene, CONFIG)
-        pipeline = Pipeline(CONFIG, VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count))
-        truth, telemetry = [], []
-        for index in range(scene.frame_count):
-            rendered = renderer.frame(index)
-            truth.append(rendered.truth)
-            frame = Frame(index, index / scene.fps, rendered.image, 0.0)
-            telemetry.append(pipeline.process(frame).record.to_dict())
+        truth, telemetry = render_and_track(scene)
     assert len(telemetry) == len(truth) == scene.frame_count
     check_targets(f"{name} ({scene.frame_count} frames at {scene.size[0]}x{scene.size[1]})", evaluate(truth, telemetry))
+
+
+def render_and_track(scene: Scene) -> tuple[list[dict], list[dict]]:
+    """The scene's truth and the pipeline's telemetry, frame by frame in-process."""
+    renderer = renderer_for(scene, CONFIG)
+    pipeline = Pipeline(CONFIG, VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count))
+    truth, telemetry = [], []
+    for index in range(scene.frame_count):
+        rendered = renderer.frame(index)
+        truth.append(rendered.truth)
+        frame = Frame(index, index / scene.fps, rendered.image, 0.0)
+        telemetry.append(pipeline.process(frame).record.to_dict())
+    return truth, telemetry
+
+
+def test_a_straight_road_with_a_pale_strip_and_overpass_shadows_reads_straight():
+    """`seam_overpass`: a pale strip of surfacing beside a tar seam runs in the lane, solid where
+    the right line is dashed, wandering to within 0.15 m of it, under overpass shadows. It must
+    lose against the line: the lane as wide as it is, the road straight, the boundaries on the
+    paint (the issue's targets for new scenarios)."""
+    scene = scenario("seam_overpass", size=SIZE, duration_s=REDUCED_S)
+    truth, telemetry = render_and_track(scene)
+    report = evaluate(truth, telemetry)
+    assert report.detection_rate == 1.0
+    widths = [record["lane_width_m"] for record in telemetry]
+    assert np.std(widths) <= 0.03 and abs(np.mean(widths) - scene.lane_width_m) <= 0.05, widths
+    # straight: no frame curves tighter than a 3 km radius (the strip read as the line bends
+    # the fit toward it, 500-900 m)
+    assert max(abs(record["curvature_1pm"]) for record in telemetry) < 1 / 3000
+    for lane in ("left", "right"):
+        near = report.x_error_px[lane]["near"]
+        assert near.median is not None and near.p95 is not None
+        assert abs(near.median) <= 2 and near.p95 <= 8, (lane, near)
+    assert report.offset_error_m.median is not None and abs(report.offset_error_m.median) <= 0.05
 
 
 def test_tracker_meets_targets_on_embedded_sample():
