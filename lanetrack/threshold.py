@@ -13,6 +13,7 @@ at the few percent of pixels it passes. All tests run on uint8/int16/int32 array
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -164,7 +165,7 @@ def ridge_pixels(lightness: np.ndarray, cfg: ThresholdConfig, scale: float,
     band = cv2.compare(cv2.subtract(lit, cv2.min(left, right)), 2 * cfg.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
     # the long runs: a horizontal opening (erode's default border does not erode: a run cut by
     # the image's edge counts as long from half the width, as in `narrow_runs`)
-    kernel = np.ones((1, max(3, round(cfg.max_line_width * scale / 2) | 1)), np.uint8)
+    kernel = _row_kernel(max(3, round(cfg.max_line_width * scale / 2) | 1))
     long_runs = cv2.dilate(cv2.erode(band, kernel), kernel)
     if cv2.countNonZero(long_runs):
         # beside: the lighter of the centred strips just left and right of the pixel
@@ -175,12 +176,20 @@ def ridge_pixels(lightness: np.ndarray, cfg: ThresholdConfig, scale: float,
         road = cv2.max(left, right)
         on_band = cv2.compare(beside, cv2.addWeighted(lit, 1 - share, road, share, 0), cv2.CMP_GT)  # type: ignore[call-overload]
         # a block decided from its first column: the next one's too (a band's edge column)
-        drop = cv2.dilate(cv2.bitwise_and(long_runs, on_band), np.ones((1, 3), np.uint8))
-        if cv2.countNonZero(drop):
-            flat = _nonzero(ridge)
-            rows, cols = np.divmod(flat, width)
-            return np.compress(drop.ravel().take((rows >> 2) * columns + (cols >> 1)) == 0, flat)
+        drop = cv2.dilate(cv2.bitwise_and(long_runs, on_band), _row_kernel(3))
+        if cv2.countNonZero(drop):  # clear each sample's block of 4 rows by 2 columns
+            keep = cv2.resize(cv2.compare(drop, 0, cv2.CMP_EQ), (width, lit.shape[0]),  # type: ignore[call-overload]
+                              interpolation=cv2.INTER_NEAREST)
+            for first in range(4):
+                rows = ridge[first::4]
+                cv2.bitwise_and(rows, keep[: len(rows)], dst=rows)
     return _nonzero(ridge)
+
+
+@functools.lru_cache(maxsize=8)
+def _row_kernel(length: int) -> np.ndarray:
+    """A 1 x `length` morphology kernel (made once: allocating it costs as much as using it)."""
+    return np.ones((1, length), np.uint8)
 
 
 def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
