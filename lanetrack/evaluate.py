@@ -34,7 +34,7 @@ MAX_LAG_FRAMES = 40  # a quadratic fit sees curves coming: its curvature can lea
 DEFAULT_VEHICLE_WIDTH_M = 1.8
 CONFIDENCE_BINS = 10
 
-# Acceptance targets of the tracker on synthetic clips (issue 4).
+# Acceptance targets of the tracker on synthetic clips.
 TARGETS = {
     "detection_rate": (">=", 0.99),
     "near_x_error_median_px": ("<", 4.0),

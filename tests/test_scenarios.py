@@ -1,4 +1,4 @@
-"""Issue 4 acceptance: the tracker meets the targets on every named scenario and on the sample.
+"""Acceptance: the tracker meets the targets on every named scenario and on the sample.
 
 - Each named scenario (fixed seed, the road exactly as defined) is rendered fresh for its first
   REDUCED_S seconds at SIZE, tracked from a cold start and scored; `easy_straight` goes through
@@ -39,7 +39,7 @@ MIN_RADIUS_FRAMES = 100  # the sample must really test the radius target
 
 def check_targets(label: str, report: EvalReport) -> None:
     failures = report.failures()
-    assert not failures, (f"{label}: tracker misses the issue-4 targets {TARGETS}:\n  "
+    assert not failures, (f"{label}: tracker misses the targets {TARGETS}:\n  "
                           + "\n  ".join(failures) + "\n" + format_report(report))
 
 
