@@ -355,8 +355,10 @@ def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
             pixels[side] = LinePixels(xs[:0], ys[:0])
             continue
         offsets = xs - evaluate(coeffs, ys).astype(np.float32)
-        near = np.flatnonzero(np.abs(offsets) < cfg.look_ahead_margin)
-        near = near[_nearest_cluster(offsets[near], cfg.look_ahead_margin, cfg)]
+        near = np.abs(offsets) < cfg.look_ahead_margin
+        cluster = _nearest_cluster(offsets[near], cfg.look_ahead_margin, cfg)
+        if cluster is not _ALL:
+            near = np.flatnonzero(near)[cluster]
         pixels[side] = LinePixels(xs[near], ys[near])
     return SearchResult(
         "look_ahead",
@@ -366,24 +368,32 @@ def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
     )
 
 
-def _nearest_cluster(offsets: np.ndarray, half_width: float, cfg: SearchConfig) -> np.ndarray:
+_ALL, _NONE = slice(None), slice(0, 0)  # index all or none of an array without copying or comparing
+
+
+def _nearest_cluster(offsets: np.ndarray, half_width: float, cfg: SearchConfig) -> np.ndarray | slice:
     """Which of `offsets` (x from where the line is expected, within +-`half_width`: a window's or
     the band's) belong to the cluster nearest 0: clusters are runs of 1 px bins without a gap
     wider than `cfg.cluster_gap_px` between pixels, and none is taken when the nearest's closest
     pixel is `cfg.cluster_reach_px` away. A pale strip or a seam's edge beside the line, with road
     between them, does not pull its fit, nor take its place in a dashed line's gap. A histogram
-    of the offsets rather than a sort: linear in the pixels."""
+    of the offsets rather than a sort: linear in the pixels. A boolean mask, or a slice when it is
+    all or none of them (most calls: one cluster), which indexes without a copy."""
     half = math.ceil(half_width)
     bins = (offsets + half).astype(np.intp)
     occupied = np.flatnonzero(np.bincount(bins, minlength=2 * half + 1)) - half  # px from 0, ascending
     if occupied.size == 0:
-        return np.zeros(offsets.shape, bool)
-    breaks = np.flatnonzero(np.diff(occupied) > cfg.cluster_gap_px) + 1
-    lows, highs = occupied[np.r_[0, breaks]], occupied[np.r_[breaks, occupied.size] - 1]
+        return _NONE
+    gaps = np.diff(occupied) > cfg.cluster_gap_px
+    if not gaps.any():  # one cluster, the usual case: all the pixels or none, without comparing each
+        low, high = int(occupied[0]), int(occupied[-1])
+        return _ALL if max(low, -high - 1, 0) <= cfg.cluster_reach_px else _NONE
+    breaks = np.flatnonzero(gaps) + 1
+    lows, highs = occupied[np.concatenate(([0], breaks))], occupied[np.concatenate((breaks, [occupied.size])) - 1]
     distance = np.maximum(np.maximum(lows, -highs - 1), 0)
     best = int(np.argmin(distance))
     if distance[best] > cfg.cluster_reach_px:
-        return np.zeros(offsets.shape, bool)
+        return _NONE
     return (bins >= lows[best] + half) & (bins <= highs[best] + half)
 
 
