@@ -181,19 +181,9 @@ class SearchConfig(StageConfig):
 
     histogram_fraction: float = Field(0.5, gt=0, le=1, description="lower part of the mask for the bases")
     base_margin: int = Field(100, ge=0, description="ignore this many px at each side for the bases")
-    expected_lane_width_m: float = Field(
-        3.7, gt=0, description="how far apart the bases are expected before the tracker has measured the lane's width")
-    base_width_std_px: float = Field(
-        35.0, gt=0, description="how far (std) the bases' separation may be from the expected lane width")
     n_windows: int = Field(9, ge=2, le=50, description="sliding windows stacked over the canvas height")
     margin: int = Field(100, ge=5, description="half width of a sliding window")
     minpix: int = Field(50, ge=1, description="pixels that recenter a window")
-    cluster_gap_px: float = Field(
-        12.0, gt=0, description="a window or band keeps only its pixels nearest where the line is expected:"
-        " those without a gap this wide (px of road across) between them")
-    cluster_reach_px: float = Field(
-        30.0, gt=0, description="a window or band keeps no pixels when that cluster's nearest is farther than this"
-        " from where the line is expected (a strip beside a dashed line, seen in its gap)")
     look_ahead_margin: int = Field(80, ge=5, description="half width of the band searched around the prediction")
     min_fit_pixels: int = Field(200, ge=3, description="fewer pixels than this is no fit")
     min_fit_span: int = Field(120, ge=1, description="rows a line must span to fit its own curvature")

@@ -290,10 +290,7 @@ class LaneTracker:
         center_x = b.vehicle_point[0]
         if left.coeffs is not None and right.coeffs is not None:
             center_x = float(evaluate((left.coeffs + right.coeffs) / 2, b.canvas_size[1]))
-        width_px = self.lane_width_px
-        if width_px is None:
-            width_px = self.search_cfg.expected_lane_width_m / b.xm_per_px
-        return sliding_window_search(mask, b.work_scale, self.search_cfg, b.canvas_size[1], center_x, width_px)
+        return sliding_window_search(mask, b.work_scale, self.search_cfg, b.canvas_size[1], center_x)
 
     def search(self, mask: np.ndarray) -> SearchResult:
         """Predict both lines to this frame, then search the mask (look-ahead when tracked)."""

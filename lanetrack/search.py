@@ -265,14 +265,8 @@ class _Moments:
         return math.sqrt(max(float(sse), 0.0) / self.weight)
 
 
-def line_bases(mask: np.ndarray, scale: float, cfg: SearchConfig, lane_center_x: float,
-               lane_width_px: float | None = None) -> tuple[float, float]:
-    """Starting x (canvas px) of the left and right line: peaks of the lower mask's column
-    histogram, one each side of `lane_center_x`. Without `lane_width_px` each side's strongest;
-    with it, the pair of peaks (each side's `_BASE_CANDIDATES` strongest) whose product of heights
-    times a Gaussian of their separation's distance from that width (std `cfg.base_width_std_px`)
-    is the greatest: a solid pale strip or a seam's edge a few decimetres inside the lane
-    outweighs a dashed line, but not at the wrong distance from the solid line on the other side."""
+def line_bases(mask: np.ndarray, scale: float, cfg: SearchConfig, lane_center_x: float) -> tuple[float, float]:
+    """Histogram peaks of the lower mask: starting x (canvas px) of the left and right line."""
     height, width = mask.shape
     top = round(height * (1 - cfg.histogram_fraction))
     histogram = cv2.reduce(mask[top:], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
@@ -282,43 +276,14 @@ def line_bases(mask: np.ndarray, scale: float, cfg: SearchConfig, lane_center_x:
     right_part = histogram[center : max(center + 1, width - edge)]
     left = edge + int(np.argmax(left_part)) if left_part.size else center // 2
     right = center + int(np.argmax(right_part)) if right_part.size else (center + width) // 2
-    if lane_width_px is not None and left_part.size and right_part.size:
-        left_x, left_h = _peaks(left_part, edge, scale)
-        right_x, right_h = _peaks(right_part, center, scale)
-        miss = ((right_x[None, :] - left_x[:, None]) / scale - lane_width_px) / cfg.base_width_std_px
-        score = np.outer(left_h, right_h) * np.exp(-0.5 * miss * miss)
-        if score.max() > 0:
-            i, j = np.unravel_index(int(np.argmax(score)), score.shape)
-            left, right = int(left_x[i]), int(right_x[j])
     return (left + 0.5) / scale - 0.5, (right + 0.5) / scale - 0.5
 
 
-_BASE_CANDIDATES = 4  # peaks per side a pair of bases is chosen from
-_PEAK_SPACING_PX = 40  # canvas px: peaks closer than this are one line's (its width, its noise)
-
-
-def _peaks(histogram: np.ndarray, offset: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """The `_BASE_CANDIDATES` highest local maxima of a histogram part (x in its mask columns,
-    `offset` added, and heights), each the highest within `_PEAK_SPACING_PX` of it (or an
-    equal's first column)."""
-    reach = max(1, round(_PEAK_SPACING_PX * scale / 2))
-    heights = histogram.astype(np.float32)
-    local_max = cv2.dilate(heights.reshape(1, -1), np.ones((1, 2 * reach + 1), np.uint8)).ravel()
-    # a plateau's first column only (as np.argmax), so a wide flat peak takes one place
-    rising = heights > np.r_[0.0, heights[:-1]]
-    x = np.flatnonzero((heights == local_max) & rising)
-    if not x.size:
-        x = np.array([int(np.argmax(heights))])
-    x = x[np.argsort(heights[x])[::-1][:_BASE_CANDIDATES]]
-    return x + offset, heights[x]
-
-
 def sliding_window_search(mask: np.ndarray, scale: float, cfg: SearchConfig, canvas_height: int,
-                          lane_center_x: float, lane_width_px: float | None = None) -> SearchResult:
-    """Search from scratch: windows stacked from the bottom (from `line_bases`), each recentered
-    on its pixels."""
+                          lane_center_x: float) -> SearchResult:
+    """Search from scratch: windows stacked from the bottom, each recentered on its pixels."""
     xs, ys = mask_pixels(mask, scale)
-    bases = line_bases(mask, scale, cfg, lane_center_x, lane_width_px)
+    bases = line_bases(mask, scale, cfg, lane_center_x)
     window_height = canvas_height / cfg.n_windows
     minpix = max(1, round(cfg.minpix * scale * scale))
     windows: list[Window] = []
@@ -332,7 +297,6 @@ def sliding_window_search(mask: np.ndarray, scale: float, cfg: SearchConfig, can
         for side in ("left", "right"):
             x_low, x_high = centers[side] - cfg.margin, centers[side] + cfg.margin
             inside = np.flatnonzero((row_x >= x_low) & (row_x < x_high)) + start
-            inside = inside[_nearest_cluster(xs[inside] - centers[side], cfg.margin, cfg)]
             windows.append(Window(side, x_low, x_high, y_low, y_high, len(inside)))
             chosen[side].append(inside)
             if len(inside) >= minpix:
@@ -354,11 +318,7 @@ def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
         if coeffs is None:
             pixels[side] = LinePixels(xs[:0], ys[:0])
             continue
-        offsets = xs - evaluate(coeffs, ys).astype(np.float32)
-        near = np.abs(offsets) < cfg.look_ahead_margin
-        cluster = _nearest_cluster(offsets[near], cfg.look_ahead_margin, cfg)
-        if cluster is not _ALL:
-            near = np.flatnonzero(near)[cluster]
+        near = np.abs(xs - evaluate(coeffs, ys).astype(np.float32)) < cfg.look_ahead_margin
         pixels[side] = LinePixels(xs[near], ys[near])
     return SearchResult(
         "look_ahead",
@@ -366,35 +326,6 @@ def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
         pixels["left"], pixels["right"],
         band_fits=(left, right), band_margin=float(cfg.look_ahead_margin),
     )
-
-
-_ALL, _NONE = slice(None), slice(0, 0)  # index all or none of an array without copying or comparing
-
-
-def _nearest_cluster(offsets: np.ndarray, half_width: float, cfg: SearchConfig) -> np.ndarray | slice:
-    """Which of `offsets` (x from where the line is expected, within +-`half_width`: a window's or
-    the band's) belong to the cluster nearest 0: clusters are runs of 1 px bins without a gap
-    wider than `cfg.cluster_gap_px` between pixels, and none is taken when the nearest's closest
-    pixel is `cfg.cluster_reach_px` away. A pale strip or a seam's edge beside the line, with road
-    between them, does not pull its fit, nor take its place in a dashed line's gap. A histogram
-    of the offsets rather than a sort: linear in the pixels. A boolean mask, or a slice when it is
-    all or none of them (most calls: one cluster), which indexes without a copy."""
-    half = math.ceil(half_width)
-    bins = (offsets + half).astype(np.intp)
-    occupied = np.flatnonzero(np.bincount(bins, minlength=2 * half + 1)) - half  # px from 0, ascending
-    if occupied.size == 0:
-        return _NONE
-    gaps = np.diff(occupied) > cfg.cluster_gap_px
-    if not gaps.any():  # one cluster, the usual case: all the pixels or none, without comparing each
-        low, high = int(occupied[0]), int(occupied[-1])
-        return _ALL if max(low, -high - 1, 0) <= cfg.cluster_reach_px else _NONE
-    breaks = np.flatnonzero(gaps) + 1
-    lows, highs = occupied[np.concatenate(([0], breaks))], occupied[np.concatenate((breaks, [occupied.size])) - 1]
-    distance = np.maximum(np.maximum(lows, -highs - 1), 0)
-    best = int(np.argmin(distance))
-    if distance[best] > cfg.cluster_reach_px:
-        return _NONE
-    return (bins >= lows[best] + half) & (bins <= highs[best] + half)
 
 
 def _gather(xs: np.ndarray, ys: np.ndarray, parts: list[np.ndarray]) -> LinePixels:

@@ -69,15 +69,12 @@ def render_and_track(scene: Scene) -> tuple[list[dict], list[dict]]:
     return truth, telemetry
 
 
-@pytest.mark.parametrize("strip_m", [SCENARIOS["seam_overpass"].seam_strip_m, 0.3])
-def test_a_straight_road_with_a_pale_strip_and_overpass_shadows_reads_straight(strip_m):
+def test_a_straight_road_with_a_pale_strip_and_overpass_shadows_reads_straight():
     """`seam_overpass`: a pale strip of surfacing beside a tar seam runs in the lane, solid where
     the right line is dashed, wandering to within 0.15 m of it, under overpass shadows. It must
     lose against the line: the lane as wide as it is, the road straight, the boundaries on the
-    paint (the issue's targets for new scenarios). The scene's strip is wider than paint; a
-    0.3 m one is not (the threshold keeps it), so the search must tell it by its distance
-    from the other line."""
-    scene = scenario("seam_overpass", size=SIZE, duration_s=REDUCED_S, seam_strip_m=strip_m)
+    paint (the issue's targets for new scenarios)."""
+    scene = scenario("seam_overpass", size=SIZE, duration_s=REDUCED_S)
     truth, telemetry = render_and_track(scene)
     report = evaluate(truth, telemetry)
     assert report.detection_rate == 1.0

@@ -46,33 +46,6 @@ def test_look_ahead_follows_the_given_fits_and_ignores_far_pixels():
     assert np.all(np.abs(result.left_pixels.x - np.polyval(shifted[0], result.left_pixels.y)) < margin)
 
 
-STRAIGHT_LEFT, STRAIGHT_RIGHT, STRIP = (np.array([0.0, 0.0, x]) for x in (320.0, 960.0, 860.0))
-
-
-def strip_mask() -> np.ndarray:
-    """A solid left line, a dashed right line 640 px (one 3.7 m lane) from it, and a solid pale
-    strip 30 px wide (0.17 m: it passes for paint) 100 px inside the dashed line."""
-    mask = draw_lane_mask(WORK_SHAPE, SCALE, [STRAIGHT_LEFT, STRAIGHT_RIGHT], dashed=(1,))
-    return mask | draw_lane_mask(WORK_SHAPE, SCALE, [STRIP], width_px=30)
-
-
-def test_sliding_windows_take_the_line_at_the_lane_width_over_a_stronger_strip():
-    mask = strip_mask()
-    # without a width, the solid strip outweighs the dashed line in the histogram and wins
-    blind = sliding_window_search(mask, SCALE, SearchConfig(), CANVAS_H, 640)
-    assert abs(blind.right.coeffs[-1] - STRIP[2]) < 5
-    result = sliding_window_search(mask, SCALE, SearchConfig(), CANVAS_H, 640, lane_width_px=640)
-    assert abs(result.left.coeffs[-1] - STRAIGHT_LEFT[2]) < 2 and abs(result.right.coeffs[-1] - STRAIGHT_RIGHT[2]) < 2
-    # the windows keep the dashed line's pixels only, in its gaps too (where only the strip is)
-    assert np.all(np.abs(result.right_pixels.x - STRAIGHT_RIGHT[2]) <= 8)
-
-
-def test_look_ahead_keeps_the_pixels_of_the_line_not_of_a_strip_beside_it():
-    result = look_ahead_search(strip_mask(), SCALE, SearchConfig(), STRAIGHT_LEFT, STRAIGHT_RIGHT + [0, 0, -10])
-    assert np.all(np.abs(result.right_pixels.x - STRAIGHT_RIGHT[2]) <= 8)
-    assert abs(result.right.coeffs[-1] - STRAIGHT_RIGHT[2]) < 2
-
-
 def test_fit_reports_its_rms_and_trims_a_blob():
     rng = np.random.default_rng(4)
     y = np.sort(rng.uniform(0, CANVAS_H, 4000)).astype(np.float32)
