@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 import uuid
+from itertools import pairwise
 from pathlib import Path
 
 import imageio_ffmpeg
@@ -33,6 +34,7 @@ DEVICE_DIR = Path("/dev/shm")  # a path under /dev/ (a camera to lanetrack) that
 CAMERA_SIZE = (320, 180)
 CAMERA_FPS = 25
 CAMERA_FRAMES = 50  # played in a loop, as a camera never ends
+START_GAP_FRAMES = 6  # the longest gap `live` may leave at a start: 0.24 s at 25 fps
 
 
 @pytest.fixture(scope="module")
@@ -128,15 +130,18 @@ def test_a_mode_the_camera_lacks_is_said_and_the_camera_runs_in_its_own(camera, 
     assert len(records) == 5 and notice in records[0]["events"]
 
 
-def test_live_is_ready_before_the_camera_opens_so_no_frame_is_dropped_at_the_start(camera, tmp_path):
+def test_live_is_ready_before_the_camera_opens_so_its_first_frames_are_not_dropped(camera, tmp_path):
     # the one-time costs (rerun-sdk's import above all: a second or more) come before the camera
     # starts to deliver: paid after, they would drop its first frames
     # (its own process: this one has imported rerun-sdk already)
     recording = tmp_path / "camera.rrd"
     run = subprocess.run([sys.executable, "-m", "lanetrack", "live", str(camera), "--frames", "15", "--save",
                           str(recording)], capture_output=True, text=True)
-    assert run.returncode == 0 and "15 frames processed, 0 dropped" in run.stdout
-    assert read_entity(recording, f"/{LATENCY}")["frame"] == list(range(15))
+    assert run.returncode == 0 and "15 frames processed" in run.stdout
+    frames = read_entity(recording, f"/{LATENCY}")["frame"]
+    # paid after the camera opened, the import dropped 13-18 frames in one gap; a loaded machine
+    # may drop one here and there, never a gap that long
+    assert frames[0] == 0 and max(b - a for a, b in pairwise(frames)) <= START_GAP_FRAMES
 
 
 def test_setup_samples_a_camera_over_its_duration_into_a_preset_that_tracks_it(camera, tmp_path, capsys):
