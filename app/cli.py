@@ -15,7 +15,7 @@ import logging
 import sys
 from importlib.metadata import version
 
-from lanetrack.signals import describe, exit_status, stop_on_signals
+from lanetrack.io.signals import describe, exit_status, stop_on_signals
 
 EXIT_ERROR = 1
 

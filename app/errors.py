@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from lanetrack.camera import CalibrationError
 from lanetrack.config import ConfigError
-from lanetrack.outputs import OutputError, OutputExistsError
-from lanetrack.rerun_settings import RerunError
-from lanetrack.video import VideoError
-from lanetrack.workers import WorkerError
+from lanetrack.engine.workers import WorkerError
+from lanetrack.geometry.camera import CalibrationError
+from lanetrack.io.files import OutputError, OutputExistsError
+from lanetrack.io.video import VideoError
+from lanetrack.outputs.rerun_settings import RerunError
 
 
 class UserError(Exception):

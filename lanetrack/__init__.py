@@ -5,7 +5,7 @@
         print(result.index, result.record.offset_m, result.record.radius_m)
 
 The names below load on first use, so that a prepare worker process (which imports
-`lanetrack.workers`) does not import the tracker, the sinks and the rest with this package.
+`lanetrack.engine.workers`) does not import the tracker, the sinks and the rest with this package.
 """
 
 from __future__ import annotations
@@ -15,27 +15,27 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from lanetrack.config import LanetrackConfig, load_config
-    from lanetrack.live_source import SourceOptions, StreamError, open_source
-    from lanetrack.loop import RunSummary, results, run, track
-    from lanetrack.overlay import LaneAnnotator
-    from lanetrack.pipeline import FrameResult, Pipeline
-    from lanetrack.rerun_sink import RerunSink
-    from lanetrack.runner import ParallelRunner
-    from lanetrack.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
-    from lanetrack.sources import Frame, frames_in_memory, video_frames
-    from lanetrack.telemetry import FrameRecord
+    from lanetrack.engine.loop import RunSummary, results, run, track
+    from lanetrack.engine.pipeline import Pipeline
+    from lanetrack.engine.runner import ParallelRunner
+    from lanetrack.frame import Frame, FrameRecord, FrameResult
+    from lanetrack.outputs.annotator import LaneAnnotator
+    from lanetrack.outputs.rerun_sink import RerunSink
+    from lanetrack.outputs.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
+    from lanetrack.sources.files import frames_in_memory, video_frames
+    from lanetrack.sources.live import SourceOptions, StreamError, open_source
 
 _WHERE = {
     "LanetrackConfig": "config", "load_config": "config",
-    "SourceOptions": "live_source", "StreamError": "live_source", "open_source": "live_source",
-    "track": "loop", "run": "loop", "results": "loop", "RunSummary": "loop",
-    "LaneAnnotator": "overlay",
-    "Pipeline": "pipeline", "FrameResult": "pipeline",
-    "RerunSink": "rerun_sink",
-    "ParallelRunner": "runner",
-    "Sink": "sinks", "AnnotatedVideoSink": "sinks", "TelemetrySink": "sinks", "TuSimpleSink": "sinks",
-    "Frame": "sources", "frames_in_memory": "sources", "video_frames": "sources",
-    "FrameRecord": "telemetry",
+    "SourceOptions": "sources.live", "StreamError": "sources.live", "open_source": "sources.live",
+    "track": "engine.loop", "run": "engine.loop", "results": "engine.loop", "RunSummary": "engine.loop",
+    "LaneAnnotator": "outputs.annotator",
+    "Pipeline": "engine.pipeline", "FrameResult": "frame",
+    "RerunSink": "outputs.rerun_sink",
+    "ParallelRunner": "engine.runner",
+    "Sink": "outputs.sinks", "AnnotatedVideoSink": "outputs.sinks", "TelemetrySink": "outputs.sinks", "TuSimpleSink": "outputs.sinks",
+    "Frame": "frame", "frames_in_memory": "sources.files", "video_frames": "sources.files",
+    "FrameRecord": "frame",
 }
 __all__ = [
     "AnnotatedVideoSink", "Frame", "FrameRecord", "FrameResult", "LaneAnnotator", "LanetrackConfig",

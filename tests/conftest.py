@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from lanetrack.birdseye import build_birdseye
-from lanetrack.camera import CameraModel
 from lanetrack.config import CONFIG_DIR, load_config
-from lanetrack.synth import SAMPLE_SCENARIO, renderer_for, scenario
+from lanetrack.geometry.birdseye import build_birdseye
+from lanetrack.geometry.camera import CameraModel
+from lanetrack.synth.renderer import SAMPLE_SCENARIO, renderer_for, scenario
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DATA_DIR = PROJECT_ROOT.parent / "shared" / "data"
@@ -54,7 +54,7 @@ def udacity_clip() -> Path:
 
 @pytest.fixture(scope="session")
 def generated_images(udacity_config) -> list[np.ndarray]:
-    """1280x720 road frames rendered by lanetrack.synth through the calibrated Udacity camera (its
+    """1280x720 road frames rendered by lanetrack.synth.renderer through the calibrated Udacity camera (its
     lens included), so the checks made on the real test images run without ../shared/data too."""
     renderer = renderer_for(scenario(SAMPLE_SCENARIO, duration_s=1.0), udacity_config)
     return [renderer.frame(index).image for index in GENERATED_FRAMES]

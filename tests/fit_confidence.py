@@ -1,4 +1,4 @@
-"""Fit the tracker's confidence (lanetrack.line._CONFIDENCE_WEIGHTS) on the synthetic scenes.
+"""Fit the tracker's confidence (lanetrack.tracking.line._CONFIDENCE_WEIGHTS) on the synthetic scenes.
 
 The confidence is meant as the probability that the reported lane is right (every boundary of
 the truth within the TuSimple tolerance). This renders each case below at 640x360, tracks it,
@@ -17,12 +17,12 @@ from __future__ import annotations
 import numpy as np
 
 from lanetrack.config import CONFIG_DIR, load_config
-from lanetrack.evaluate import evaluate
-from lanetrack.line import _CONFIDENCE_WEIGHTS
-from lanetrack.pipeline import Pipeline
-from lanetrack.sources import Frame
-from lanetrack.synth import PRESET_CAMERA, SCENARIOS, renderer_for, scenario
-from lanetrack.video import VideoInfo
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import Frame
+from lanetrack.io.video import VideoInfo
+from lanetrack.synth.renderer import PRESET_CAMERA, SCENARIOS, renderer_for, scenario
+from lanetrack.tools.evaluate import evaluate
+from lanetrack.tracking.line import _CONFIDENCE_WEIGHTS
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
 SIZE = (640, 360)
@@ -104,7 +104,7 @@ def main() -> None:
     x_test, y_test, cases = dataset(HELD_OUT_SEED_OFFSET)
     print(f"held out: {len(y_test)} frames, {y_test.mean():.1%} right; the weights fitted now:")
     reliability(weights, x_test, y_test, cases)
-    print("the weights in use (lanetrack.line._CONFIDENCE_WEIGHTS):")
+    print("the weights in use (lanetrack.tracking.line._CONFIDENCE_WEIGHTS):")
     reliability(_CONFIDENCE_WEIGHTS, x_test, y_test, cases)
 
 

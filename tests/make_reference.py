@@ -18,12 +18,13 @@ import numpy as np
 from conftest import UDACITY_CLIP
 
 from lanetrack.config import CONFIG_DIR, LanetrackConfig, PerspectiveConfig, load_config
-from lanetrack.loop import track
-from lanetrack.pipeline import FrameResult, Pipeline
-from lanetrack.sources import frames_in_memory
-from lanetrack.synth import SAMPLE_SCENARIO, renderer_for, scenario
-from lanetrack.telemetry import write_records
-from lanetrack.video import VideoInfo
+from lanetrack.engine.loop import track
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import FrameResult
+from lanetrack.io.video import VideoInfo
+from lanetrack.outputs.telemetry import write_records
+from lanetrack.sources.files import frames_in_memory
+from lanetrack.synth.renderer import SAMPLE_SCENARIO, renderer_for, scenario
 
 REFERENCE_DIR = Path(__file__).resolve().parent / "data"
 FIELDS = ("frame", "rows", "left_x", "right_x")
@@ -43,7 +44,7 @@ DRIFT_PX = 20  # peak sideways drift of the whole lane
 CYCLE_FRAMES = 600  # frames of one bend-and-drift cycle: real roads change curvature slowly
 NOISE_LEVEL = 8  # +- grey levels of per-pixel noise
 SYNTHETIC_YM_PER_PX = 30 / 720  # an ideal camera cannot derive it; the classic Udacity figure
-SYNTH_SIZE, SYNTH_DURATION_S = (640, 360), 1.0  # lanetrack.synth's clip: the preset's work resolution
+SYNTH_SIZE, SYNTH_DURATION_S = (640, 360), 1.0  # lanetrack.synth.renderer's clip: the preset's work resolution
 
 
 # Built-in defaults with no calibration: the ideal-camera path.
@@ -100,7 +101,7 @@ def udacity_records() -> list[dict[str, Any]]:
 
 
 def synth_records() -> list[dict[str, Any]]:
-    """The calibrated path on generated frames: the Udacity preset on lanetrack.synth's sample
+    """The calibrated path on generated frames: the Udacity preset on lanetrack.synth.renderer's sample
     scene (lens included), rendered in memory."""
     config = load_config("udacity")
     scene = scenario(SAMPLE_SCENARIO, size=SYNTH_SIZE, duration_s=SYNTH_DURATION_S)

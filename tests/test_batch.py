@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 from lanetrack_cli.cli import main
 
-from lanetrack.batch import BatchInputError, VideoStats, claim_batch, event_kind, expand_inputs
+from lanetrack.batch.task import BatchInputError, VideoStats, claim_batch, event_kind, expand_inputs
 from lanetrack.config import load_config
-from lanetrack.synth import render_clip, scenario
-from lanetrack.telemetry import RECORD_FIELDS, FrameRecord, read_records
-from lanetrack.video import FrameReader, VideoInfo, VideoSink, probe
+from lanetrack.frame import RECORD_FIELDS, FrameRecord
+from lanetrack.io.video import FrameReader, VideoInfo, VideoSink, probe
+from lanetrack.outputs.telemetry import read_records
+from lanetrack.synth.renderer import render_clip, scenario
 from tests.conftest import PROJECT_ROOT
 
 SIZE = (160, 90)  # the Udacity preset scaled down: the batch machinery, not the tracker, is under test
@@ -114,7 +115,7 @@ def test_stats_fold_the_telemetry():
 def local_batch(videos, tmp_path_factory) -> tuple[Path, int, str]:
     """The whole input folder through the local pool: OUTDIR, exit status, stderr."""
     outdir = tmp_path_factory.mktemp("local") / "out"
-    result = subprocess.run([sys.executable, "-m", "lanetrack", "batch", str(videos), "-o", str(outdir),
+    result = subprocess.run([sys.executable, "-m", "lanetrack_cli", "batch", str(videos), "-o", str(outdir),
                              "--workers", "2"], check=False, cwd=PROJECT_ROOT, capture_output=True, text=True)
     return outdir, result.returncode, result.stderr
 
@@ -201,7 +202,7 @@ def test_a_preset_that_may_not_fit_is_said_per_video_and_at_the_end(videos, udac
 @pytest.mark.slow
 def test_ray_runs_the_same_task(videos, local_batch, tmp_path):
     ray = pytest.importorskip("ray")
-    from lanetrack.batch_ray import init_keeping_stop_handlers
+    from lanetrack.batch.ray_runner import init_keeping_stop_handlers
 
     local, on_ray = local_batch[0] / "fleet", tmp_path / "ray"
     fleet = videos / "fleet"
@@ -234,7 +235,7 @@ def test_a_ray_address_nothing_listens_at_is_one_line(videos, tmp_path):
     with socket.socket() as probe_socket:  # a port just free on loopback: nothing listens there
         probe_socket.bind(("127.0.0.1", 0))
         port = probe_socket.getsockname()[1]
-    command = [sys.executable, "-m", "lanetrack", "batch", str(videos / "fleet"), "-o", str(tmp_path / "out"),
+    command = [sys.executable, "-m", "lanetrack_cli", "batch", str(videos / "fleet"), "-o", str(tmp_path / "out"),
                "--ray", f"127.0.0.1:{port}"]
     # without the check, Ray retries its connection for minutes: the timeout would fail the test
     done = subprocess.run(command, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=60, check=False)
@@ -265,7 +266,7 @@ def test_sigterm_stops_a_ray_batch_as_it_stops_the_pool(tmp_path):
     names = [f"clip{i}" for i in range(3)]
     for seed, name in enumerate(names):
         _render(inputs / f"{name}.mp4", seed, duration_s=4.0)
-    command = [sys.executable, "-m", "lanetrack", "batch", str(inputs), "-o", str(outdir), "--ray", "--workers", "1",
+    command = [sys.executable, "-m", "lanetrack_cli", "batch", str(inputs), "-o", str(outdir), "--ray", "--workers", "1",
                "--no-video", "--quiet"]
     out, err = _sigterm_after_the_first_video(command, outdir)
     assert "stopped by SIGTERM" in out and "SIGTERM received" not in err  # Ray's own handler did not run
@@ -281,7 +282,7 @@ def test_resume_after_sigterm(tmp_path):
     names = [f"clip{i}" for i in range(3)]
     for seed, name in enumerate(names):
         _render(inputs / f"{name}.mp4", seed, duration_s=1.6)
-    command = [sys.executable, "-m", "lanetrack", "batch", str(inputs), "-o", str(outdir), "--workers", "1", "--quiet"]
+    command = [sys.executable, "-m", "lanetrack_cli", "batch", str(inputs), "-o", str(outdir), "--workers", "1", "--quiet"]
     out, err = _sigterm_after_the_first_video(command, outdir)
     first = _rows(outdir)
     assert "stopped by SIGTERM" in out and first and set(first) < {f"{name}.mp4" for name in names}

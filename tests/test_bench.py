@@ -10,11 +10,14 @@ import statistics
 from pathlib import Path
 
 import pytest
-from make_reference import SYNTHETIC_CONFIG, synthetic_frames
-
 from lanetrack_cli.commands import bench as bench_command
 from lanetrack_cli.errors import USER_ERRORS, UserError
-from lanetrack.bench import (
+from make_reference import SYNTHETIC_CONFIG, synthetic_frames
+
+from lanetrack.engine.runner import ParallelRunner, usable_cores
+from lanetrack.frame import STAGES
+from lanetrack.io.video import VideoSink, probe
+from lanetrack.tools.bench import (
     BenchResult,
     cpu_ticks,
     format_table,
@@ -22,9 +25,6 @@ from lanetrack.bench import (
     memory_trend_mb,
     steal_percent,
 )
-from lanetrack.pipeline import STAGES
-from lanetrack.runner import ParallelRunner, usable_cores
-from lanetrack.video import VideoSink, probe
 
 CLIP_FRAMES = 6
 BENCH_FRAMES = 4

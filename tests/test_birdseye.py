@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from lanetrack.birdseye import build_birdseye, derive_ym_per_px, homography, road_pose
-from lanetrack.camera import CameraModel
 from lanetrack.config import PerspectiveConfig
+from lanetrack.geometry.birdseye import build_birdseye, derive_ym_per_px, homography, road_pose
+from lanetrack.geometry.camera import CameraModel
 
 
 def test_fused_remap_equals_undistort_then_warp(udacity_camera, road_images):

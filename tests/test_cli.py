@@ -13,10 +13,10 @@ from pathlib import Path
 
 import imageio_ffmpeg
 import pytest
-
 from lanetrack_cli.cli import main
+
 from lanetrack.config import SAMPLE_VIDEO as SAMPLE
-from lanetrack.video import probe
+from lanetrack.io.video import probe
 from tests.conftest import P1, PROJECT_ROOT, require
 
 
@@ -25,7 +25,7 @@ def exact_frames(path: Path) -> int:
 
 
 def run_cli(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "lanetrack", *argv], capture_output=True, text=True, check=False,
+    return subprocess.run([sys.executable, "-m", "lanetrack_cli", *argv], capture_output=True, text=True, check=False,
                           cwd=cwd or PROJECT_ROOT, timeout=600)
 
 
@@ -103,7 +103,7 @@ def test_existing_output_needs_overwrite(tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_leaves_a_playable_partial_video(tmp_path):
     out = tmp_path / "long.mp4"
-    process = subprocess.Popen([sys.executable, "-m", "lanetrack", "process", str(SAMPLE), "-o", str(out), "--quiet"],
+    process = subprocess.Popen([sys.executable, "-m", "lanetrack_cli", "process", str(SAMPLE), "-o", str(out), "--quiet"],
                                cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not any(p.stat().st_size > 0 for p in tmp_path.glob(".long.*.tmp.mp4")):  # encoding has begun

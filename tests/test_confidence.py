@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 from test_tracking import render, run, truth_fits
 
-from lanetrack.birdseye import build_birdseye
-from lanetrack.camera import CameraModel
 from lanetrack.config import CONFIG_DIR, PerspectiveConfig, SearchConfig, TrackingConfig, load_config
-from lanetrack.evaluate import evaluate
-from lanetrack.line import LaneTracker
-from lanetrack.pipeline import Pipeline
-from lanetrack.sources import Frame
-from lanetrack.synth import PRESET_CAMERA, renderer_for, scenario
-from lanetrack.video import VideoInfo
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import Frame
+from lanetrack.geometry.birdseye import build_birdseye
+from lanetrack.geometry.camera import CameraModel
+from lanetrack.io.video import VideoInfo
+from lanetrack.synth.renderer import PRESET_CAMERA, renderer_for, scenario
+from lanetrack.tools.evaluate import evaluate
+from lanetrack.tracking.line import LaneTracker
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
 SIZE = (640, 360)

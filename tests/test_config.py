@@ -6,10 +6,9 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from lanetrack_cli.cli import main
 from pydantic import BaseModel
 
-from lanetrack.birdseye import build_birdseye
-from lanetrack.camera import camera_for
 from lanetrack.config import (
     CONFIG_DIR,
     ConfigError,
@@ -18,7 +17,8 @@ from lanetrack.config import (
     load_config,
     preset_names,
 )
-from lanetrack_cli.cli import main
+from lanetrack.geometry.birdseye import build_birdseye
+from lanetrack.geometry.camera import camera_for
 
 
 def write(path: Path, text: str) -> Path:

@@ -7,11 +7,11 @@ import copy
 import json
 
 import pytest
-
 from lanetrack_cli.commands import eval as eval_cmd
 from lanetrack_cli.errors import UserError
-from lanetrack.evaluate import evaluate, format_report, tusimple_record
-from lanetrack.measure import radius_from_curvature
+
+from lanetrack.geometry.measure import radius_from_curvature
+from lanetrack.tools.evaluate import evaluate, format_report, tusimple_record
 
 ROWS = list(range(460, 720))
 FRAMES = 20

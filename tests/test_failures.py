@@ -26,7 +26,7 @@ import pytest
 
 from lanetrack.config import SAMPLE_TRUTH
 from lanetrack.config import SAMPLE_VIDEO as SAMPLE
-from lanetrack.video import probe
+from lanetrack.io.video import probe
 from tests.conftest import PROJECT_ROOT, UDACITY, require
 
 pytestmark = pytest.mark.slow  # every test runs the CLI in subprocesses, several under signals
@@ -36,7 +36,7 @@ SMALL = "320x180"  # the sample's aspect ratio, so the preset scales to it
 
 
 def lanetrack(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "lanetrack", *argv], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "lanetrack_cli", *argv], capture_output=True, text=True,
                           check=False, cwd=cwd or PROJECT_ROOT, timeout=300)
 
 
@@ -47,7 +47,7 @@ def _default_hangup() -> None:
 
 
 def start(*argv: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "lanetrack", *argv], cwd=PROJECT_ROOT, text=True,
+    return subprocess.Popen([sys.executable, "-m", "lanetrack_cli", *argv], cwd=PROJECT_ROOT, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_default_hangup)
 
 

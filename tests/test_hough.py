@@ -10,16 +10,16 @@ import pytest
 from lanetrack_cli.cli import main
 
 from lanetrack.config import HoughConfig, load_config
-from lanetrack.evaluate import evaluate
-from lanetrack.birdseye import build_birdseye
-from lanetrack.camera import camera_for
-from lanetrack.hough import canvas_line, side_lines
-from lanetrack.loop import track
-from lanetrack.measure import MAX_RADIUS_M
-from lanetrack.pipeline import Pipeline
-from lanetrack.sources import Frame
-from lanetrack.synth import render_clip, renderer_for, scenario
-from lanetrack.video import VideoInfo, VideoSink
+from lanetrack.engine.loop import track
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import Frame
+from lanetrack.geometry.birdseye import build_birdseye
+from lanetrack.geometry.camera import camera_for
+from lanetrack.geometry.measure import MAX_RADIUS_M
+from lanetrack.io.video import VideoInfo, VideoSink
+from lanetrack.synth.renderer import render_clip, renderer_for, scenario
+from lanetrack.tools.evaluate import evaluate
+from lanetrack.tracking.hough import canvas_line, side_lines
 
 HOUGH = load_config(overrides=["detector=hough"])
 SIZE = (640, 360)

@@ -15,7 +15,7 @@ from tests.conftest import PROJECT_ROOT
 
 pytestmark = pytest.mark.slow  # a wheel build and an install: about 30 s
 
-SOURCE_FILES = ("pyproject.toml", "README.md")
+SOURCE_FILES = ("pyproject.toml", "setup.py", "README.md")
 SOURCE_FOLDERS = ("lanetrack", "app", "configs", "sample_videos")
 
 

@@ -17,13 +17,13 @@ from pathlib import Path
 import imageio_ffmpeg
 import numpy as np
 import pytest
-
-from lanetrack.config import CONFIG_DIR, load_config
-from lanetrack.rerun_sink import LATENCY
-from lanetrack.synth import renderer_for, scenario
-from lanetrack.telemetry import read_records
 from lanetrack_cli.cli import main
 from lanetrack_cli.commands.source_options import input_label
+
+from lanetrack.config import CONFIG_DIR, load_config
+from lanetrack.outputs.rerun_sink import LATENCY
+from lanetrack.outputs.telemetry import read_records
+from lanetrack.synth.renderer import renderer_for, scenario
 from tests.test_live_cli import REALTIME_LINE, frame_count, gaps
 from tests.test_rerun import read_entity
 
@@ -135,7 +135,7 @@ def test_live_is_ready_before_the_camera_opens_so_its_first_frames_are_not_dropp
     # starts to deliver: paid after, they would drop its first frames
     # (its own process: this one has imported rerun-sdk already)
     recording = tmp_path / "camera.rrd"
-    run = subprocess.run([sys.executable, "-m", "lanetrack", "live", str(camera), "--frames", "15", "--save",
+    run = subprocess.run([sys.executable, "-m", "lanetrack_cli", "live", str(camera), "--frames", "15", "--save",
                           str(recording)], capture_output=True, text=True)
     assert run.returncode == 0 and "15 frames processed" in run.stdout
     frames = read_entity(recording, f"/{LATENCY}")["frame"]

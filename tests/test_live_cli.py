@@ -14,12 +14,12 @@ from pathlib import Path
 
 import imageio_ffmpeg
 import pytest
+from lanetrack_cli.cli import main
 
 import lanetrack
-from lanetrack.live_source import SourceOptions, StreamError
-from lanetrack.rerun_sink import LATENCY
-from lanetrack.telemetry import read_records
-from lanetrack_cli.cli import main
+from lanetrack.outputs.rerun_sink import LATENCY
+from lanetrack.outputs.telemetry import read_records
+from lanetrack.sources.live import SourceOptions, StreamError
 from tests.conftest import PROJECT_ROOT
 from tests.streams import free_port, pattern_input, publisher
 from tests.test_rerun import read_entity
@@ -117,7 +117,7 @@ def test_stdin_every_frame_without_real_time(tmp_path):
     telemetry = tmp_path / "stdin.jsonl"
     stream = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", *pattern_input(SIZE, seconds=1),
                              "-f", "mpegts", "-"], capture_output=True, check=True).stdout
-    done = subprocess.run([sys.executable, "-m", "lanetrack", "process", "-", "--no-realtime", "--no-video",
+    done = subprocess.run([sys.executable, "-m", "lanetrack_cli", "process", "-", "--no-realtime", "--no-video",
                            "--telemetry", str(telemetry), "--quiet"], input=stream, capture_output=True,
                           cwd=PROJECT_ROOT, timeout=120, check=False)
     assert done.returncode == 0, done.stderr

@@ -16,8 +16,8 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
-from lanetrack import live_source
-from lanetrack.live_source import (
+from lanetrack.sources import live as live_source
+from lanetrack.sources.live import (
     FIRST_BACKOFF_S,
     LiveSource,
     SourceKind,

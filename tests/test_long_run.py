@@ -48,7 +48,7 @@ def test_memory_stays_flat_over_20000_frames(tmp_path):
     subprocess.run([ffmpeg, "-v", "error", "-stream_loop", str(loops - 1), "-i", str(small), "-c", "copy",
                     str(long)], check=True, timeout=120)
     assert imageio_ffmpeg.count_frames_and_secs(str(long))[0] == FRAMES
-    process = subprocess.Popen([sys.executable, "-m", "lanetrack", "process", str(long), "-o",
+    process = subprocess.Popen([sys.executable, "-m", "lanetrack_cli", "process", str(long), "-o",
                                 str(tmp_path / "out.mp4"), "--telemetry", str(tmp_path / "out.jsonl"), "--quiet"],
                                cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     samples: list[tuple[float, float]] = []

@@ -8,13 +8,14 @@ import signal
 import pytest
 
 from lanetrack.config import load_config
-from lanetrack.loop import run
-from lanetrack.pipeline import FrameResult, Pipeline
-from lanetrack.signals import Interrupted, stop_on_signals
-from lanetrack.sinks import Sink
-from lanetrack.sources import frames_in_memory
-from lanetrack.synth import renderer_for, scenario
-from lanetrack.video import VideoInfo
+from lanetrack.engine.loop import run
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import FrameResult
+from lanetrack.io.signals import Interrupted, stop_on_signals
+from lanetrack.io.video import VideoInfo
+from lanetrack.outputs.sinks import Sink
+from lanetrack.sources.files import frames_in_memory
+from lanetrack.synth.renderer import renderer_for, scenario
 
 SIZE = (320, 180)
 STOP_AT = 3  # the frame during which the first sink's write is interrupted

@@ -6,11 +6,11 @@ from __future__ import annotations
 import pytest
 
 from lanetrack.config import CONFIG_DIR, load_config
-from lanetrack.evaluate import CHANGE_WINDOW_FRAMES, evaluate
-from lanetrack.pipeline import Pipeline
-from lanetrack.sources import Frame
-from lanetrack.synth import renderer_for, scenario
-from lanetrack.video import VideoInfo
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import Frame
+from lanetrack.io.video import VideoInfo
+from lanetrack.synth.renderer import renderer_for, scenario
+from lanetrack.tools.evaluate import CHANGE_WINDOW_FRAMES, evaluate
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
 SIZE = (640, 360)

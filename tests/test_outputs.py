@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from lanetrack.outputs import OutputExistsError, WriteBehind, write_text_output
+from lanetrack.io.files import OutputExistsError, WriteBehind, write_text_output
 
 
 def test_text_output_is_checked_written_whole_and_never_half(tmp_path):

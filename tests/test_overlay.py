@@ -6,13 +6,15 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from lanetrack.birdseye import build_birdseye
-from lanetrack.camera import CameraModel, camera_for
 from lanetrack.config import SAMPLE_VIDEO, OverlayConfig, PerspectiveConfig, SearchConfig, load_config
-from lanetrack.line import LaneEstimate
-from lanetrack.loop import results, track
-from lanetrack.measure import measure_lane
-from lanetrack.overlay import (
+from lanetrack.engine.loop import results, track
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import LaneEstimate
+from lanetrack.geometry.birdseye import build_birdseye
+from lanetrack.geometry.camera import CameraModel, camera_for
+from lanetrack.geometry.measure import measure_lane
+from lanetrack.io.video import VideoInfo
+from lanetrack.outputs.annotator import (
     HUD_PANEL_DIM,
     Hud,
     LaneAnnotator,
@@ -24,10 +26,8 @@ from lanetrack.overlay import (
     minimap,
     place_minimap,
 )
-from lanetrack.pipeline import Pipeline
-from lanetrack.search import sliding_window_search
-from lanetrack.sources import frames_in_memory
-from lanetrack.video import VideoInfo
+from lanetrack.sources.files import frames_in_memory
+from lanetrack.stages.search import sliding_window_search
 from tests.conftest import draw_lane_mask
 
 LEFT, RIGHT = np.array([0.0, 0.0, 0.0, 320.0]), np.array([0.0, 0.0, 0.0, 960.0])  # the tracker's cubics

@@ -13,14 +13,14 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lanetrack.camera import CameraModel
 from lanetrack.config import CONFIG_DIR, DEFAULT_CONFIG, ConfigError, load_config
-from lanetrack.line import LaneTracker
-from lanetrack.measure import measure_lane
-from lanetrack.pipeline import Pipeline
-from lanetrack.search import look_ahead_search, sliding_window_search
-from lanetrack.sources import frames_in_memory
-from lanetrack.video import VideoInfo
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.geometry.camera import CameraModel
+from lanetrack.geometry.measure import measure_lane
+from lanetrack.io.video import VideoInfo
+from lanetrack.sources.files import frames_in_memory
+from lanetrack.stages.search import look_ahead_search, sliding_window_search
+from lanetrack.tracking.line import LaneTracker
 from tests.conftest import draw_lane_mask
 
 SMALL = VideoInfo(160, 90, 25.0)  # the presets' 16:9, at an eighth of their size

@@ -10,7 +10,7 @@ import pytest
 from conftest import require
 from make_reference import CASES, FIELDS, reference_path
 
-from lanetrack.telemetry import read_records
+from lanetrack.outputs.telemetry import read_records
 
 BOUNDARY_TOLERANCE_PX = 0.5
 SIDES = ("left_x", "right_x")

@@ -15,37 +15,38 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from rerun.chunk import RrdReader
-
 from lanetrack_cli.commands.common import add_input_argument
 from lanetrack_cli.commands.rerun_options import add_rerun_options, rerun_sink_factory
 from lanetrack_cli.errors import USER_ERRORS, UserError
+from rerun.chunk import RrdReader
+
 from lanetrack.config import DEFAULT_CONFIG, LanetrackConfig, load_config
-from lanetrack.loop import results, run
-from lanetrack.overlay import LaneAnnotator
-from lanetrack.pipeline import FrameResult, Pipeline
-from lanetrack.rerun_settings import RerunError, web_viewer_url
-from lanetrack.rerun_sink import (
+from lanetrack.engine.loop import results, run
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.runner import ParallelRunner
+from lanetrack.frame import Frame, FrameResult
+from lanetrack.io.video import VideoInfo, VideoSink
+from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.outputs.rerun_settings import RerunError, web_viewer_url
+from lanetrack.outputs.rerun_sink import (
     EVENTS,
     FPS,
     INPUT,
     INPUT_IMAGE_SCALE,
     LANE,
+    LANE_STATE,
     MASK,
     METRIC_PATHS,
     MINIMAP,
     OVERLAY,
     QUAD,
-    LANE_STATE,
     RADIUS,
     TIMINGS,
     WARM_UP_TIMINGS,
     RerunSink,
     bilevel_png,
 )
-from lanetrack.runner import ParallelRunner
-from lanetrack.sources import Frame, paced, video_frames
-from lanetrack.video import VideoInfo, VideoSink
+from lanetrack.sources.files import paced, video_frames
 from tests.conftest import PROJECT_ROOT, UDACITY_CLIP
 
 SIZE = (1280, 720)
@@ -298,7 +299,7 @@ def test_live_serve_answers_on_loopback_and_stops_cleanly(engine, tmp_path):
             sink.write(road(engine[0], i))
     grpc_port, web_port = free_port(), free_port()
     live = subprocess.Popen(
-        [sys.executable, "-m", "lanetrack", "live", str(clip), "--fast", "--serve",
+        [sys.executable, "-m", "lanetrack_cli", "live", str(clip), "--fast", "--serve",
          "--port", str(grpc_port), "--web-port", str(web_port)],
         cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )

@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from lanetrack import road_geometry as rg
-from lanetrack.birdseye import build_birdseye
-from lanetrack.camera_setup import describe, measure_setup
 from lanetrack.config import load_config
-from lanetrack.synth import CAMERAS, renderer_for, scenario
+from lanetrack.geometry.birdseye import build_birdseye
+from lanetrack.setup import road_geometry as rg
+from lanetrack.setup.camera_setup import describe, measure_setup
+from lanetrack.synth.renderer import CAMERAS, renderer_for, scenario
 
 CONFIG = load_config()
 SIZE = (640, 360)
@@ -71,7 +71,7 @@ def _lane_under_clutter(rng: np.random.Generator) -> np.ndarray:
 
 
 def test_setup_falls_back_on_the_hough_detectors_lines_and_says_so():
-    from lanetrack.camera import CameraModel
+    from lanetrack.geometry.camera import CameraModel
 
     rng = np.random.default_rng(0)
     frames = [_lane_under_clutter(rng) for _ in range(10)]
@@ -128,7 +128,7 @@ def test_setup_recovers_the_wide_cameras_geometry(wide_frames):
 
 
 def test_setup_without_calibration_estimates_ym_from_the_dashes(wide_frames):
-    from lanetrack.camera import CameraModel
+    from lanetrack.geometry.camera import CameraModel
 
     renderer, rendered = wide_frames
     result = measure_setup([r.image for r in rendered], CameraModel.ideal(SIZE))
@@ -148,7 +148,7 @@ def test_hood_row_is_the_image_height_without_a_hood():
 
 def test_too_few_frames_and_frames_without_lines_are_refused():
     rng = np.random.default_rng(2)
-    from lanetrack.camera import CameraModel
+    from lanetrack.geometry.camera import CameraModel
 
     camera = CameraModel.ideal(SIZE)
     blank = [np.repeat(rng.integers(60, 70, (SIZE[1], SIZE[0], 1), dtype=np.uint8), 3, axis=2) for _ in range(10)]

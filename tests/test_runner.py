@@ -13,17 +13,18 @@ import cv2
 import numpy as np
 import pytest
 
-from lanetrack import runner as runner_module
-from lanetrack import workers
 from lanetrack.config import CONFIG_DIR, load_config
-from lanetrack.loop import results
-from lanetrack.overlay import LaneAnnotator
-from lanetrack.pipeline import STAGES, Pipeline
-from lanetrack.runner import GIL_SWITCH_INTERVAL_S, ParallelRunner
-from lanetrack.sources import Frame, frames_in_memory
-from lanetrack.synth import renderer_for, scenario
-from lanetrack.video import VideoInfo
-from lanetrack.workers import PrepareWorkers, SharedFrames, WorkerError
+from lanetrack.engine import runner as runner_module
+from lanetrack.engine import workers
+from lanetrack.engine.loop import results
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.runner import GIL_SWITCH_INTERVAL_S, ParallelRunner
+from lanetrack.engine.workers import PrepareWorkers, SharedFrames, WorkerError
+from lanetrack.frame import STAGES, Frame
+from lanetrack.io.video import VideoInfo
+from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.sources.files import frames_in_memory
+from lanetrack.synth.renderer import renderer_for, scenario
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
 FRAMES = 24

@@ -19,13 +19,13 @@ import numpy as np
 import pytest
 
 from lanetrack.config import CONFIG_DIR, SAMPLE_TRUTH, SAMPLE_VIDEO, load_config
-from lanetrack.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
-from lanetrack.loop import track
-from lanetrack.pipeline import Pipeline
-from lanetrack.sources import Frame
-from lanetrack.synth import SCENARIOS, Scene, render_clip, renderer_for, scenario
-from lanetrack.telemetry import read_records
-from lanetrack.video import VideoInfo
+from lanetrack.engine.loop import track
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import Frame
+from lanetrack.io.video import VideoInfo
+from lanetrack.outputs.telemetry import read_records
+from lanetrack.synth.renderer import SCENARIOS, Scene, render_clip, renderer_for, scenario
+from lanetrack.tools.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
 
 pytestmark = pytest.mark.slow  # renders and tracks every scenario
 

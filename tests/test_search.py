@@ -8,14 +8,10 @@ import numpy as np
 import pytest
 
 from lanetrack.config import SearchConfig, ThresholdConfig, TrackingConfig
-from lanetrack.measure import measure_lane, radius_from_curvature, signed_curvature
-from lanetrack.search import (
-    LinePixels,
-    fit_line,
-    look_ahead_search,
-    sliding_window_search,
-)
-from lanetrack.threshold import lane_mask
+from lanetrack.frame import LinePixels
+from lanetrack.geometry.measure import measure_lane, radius_from_curvature, signed_curvature
+from lanetrack.stages.search import fit_line, look_ahead_search, sliding_window_search
+from lanetrack.stages.threshold import lane_mask
 from tests.conftest import draw_lane_mask
 
 SCALE = 0.5

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from lanetrack_cli.cli import main
 
-from lanetrack.birdseye import build_birdseye, road_pose
-from lanetrack.camera import CameraModel
 from lanetrack.config import config_to_toml, load_config
-from lanetrack.evaluate import evaluate
-from lanetrack.loop import track
-from lanetrack.synth import CAMERAS, render_clip, scenario
-from lanetrack.telemetry import read_records
-from lanetrack.video import VideoInfo, VideoSink
+from lanetrack.engine.loop import track
+from lanetrack.geometry.birdseye import build_birdseye, road_pose
+from lanetrack.geometry.camera import CameraModel
+from lanetrack.io.video import VideoInfo, VideoSink
+from lanetrack.outputs.telemetry import read_records
+from lanetrack.synth.renderer import CAMERAS, render_clip, scenario
+from lanetrack.tools.evaluate import evaluate
 
 SIZE = (640, 360)
 

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from lanetrack.birdseye import build_birdseye, quad_rows
-from lanetrack.camera import CameraModel, camera_for
 from lanetrack.config import load_config
-from lanetrack.synth import CAMERAS, SCENARIOS, Renderer, Scene, render_clip, renderer_for, scenario
-from lanetrack.telemetry import read_records
-from lanetrack.video import read_frames
+from lanetrack.geometry.birdseye import build_birdseye, quad_rows
+from lanetrack.geometry.camera import CameraModel, camera_for
+from lanetrack.io.video import read_frames
+from lanetrack.outputs.telemetry import read_records
+from lanetrack.synth.renderer import CAMERAS, SCENARIOS, Renderer, Scene, render_clip, renderer_for, scenario
 
 CONFIG = load_config()
 SMALL = (640, 360)

@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from lanetrack.config import ThresholdConfig
-from lanetrack.threshold import bright_mask, gradient_mask, lane_mask, narrow_runs, ridge_mask, yellow_mask
+from lanetrack.stages.threshold import (
+    bright_mask,
+    gradient_mask,
+    lane_mask,
+    narrow_runs,
+    ridge_mask,
+    yellow_mask,
+)
 
 YELLOW, WHITE, ASPHALT = (0, 190, 230), (235, 235, 235), (95, 95, 95)
 
@@ -99,7 +106,7 @@ def test_real_frames_give_a_sparse_mask_with_both_sides(udacity_images, udacity_
 @pytest.mark.slow
 def test_yellow_saturation_floor_is_exact():
     """The prefilter table must hold for every 8-bit color with this OpenCV."""
-    from lanetrack.threshold import YELLOW_SATURATION_FLOOR
+    from lanetrack.stages.threshold import YELLOW_SATURATION_FLOOR
 
     codes = np.arange(2**24, dtype=np.uint32)
     bgr = np.stack([(codes >> 16) & 255, (codes >> 8) & 255, codes & 255], -1).astype(np.uint8)

@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from lanetrack.birdseye import build_birdseye
-from lanetrack.camera import CameraModel
 from lanetrack.config import PerspectiveConfig, SearchConfig, TrackingConfig
-from lanetrack.line import LaneTracker, pivot_transform
-from lanetrack.measure import evaluate
+from lanetrack.geometry.birdseye import build_birdseye
+from lanetrack.geometry.camera import CameraModel
+from lanetrack.geometry.measure import evaluate
+from lanetrack.tracking.line import LaneTracker, pivot_transform
 
 SCALE = 0.5
 WORK_SHAPE = (360, 640)

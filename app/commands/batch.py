@@ -13,7 +13,9 @@ from typing import Any
 
 from tqdm import tqdm
 
-from lanetrack.batch import (
+from lanetrack.batch.pool import run_pool
+from lanetrack.batch.ray_runner import LOCAL, RaySetupError, check_address, import_ray, run_ray
+from lanetrack.batch.task import (
     BatchInputError,
     FramesDone,
     RunnerEvent,
@@ -25,11 +27,9 @@ from lanetrack.batch import (
     run_figures,
     write_batch_summary,
 )
-from lanetrack.batch_pool import run_pool
-from lanetrack.batch_ray import LOCAL, RaySetupError, check_address, import_ray, run_ray
-from lanetrack.runner import usable_cores
-from lanetrack.signals import describe, exit_status
-from lanetrack.video import VideoError, probe
+from lanetrack.engine.runner import usable_cores
+from lanetrack.io.signals import describe, exit_status
+from lanetrack.io.video import VideoError, probe
 
 from ..errors import UserError
 from .common import add_config_options, config_from_args, positive_int
@@ -112,7 +112,7 @@ def _run_jobs(args: argparse.Namespace, jobs: list[VideoJob], workers: int | Non
                 bar.total += (row.get("frames") or 0) - expected[index]  # the container's count is an estimate
                 bar.refresh()
                 say(_line(row))
-    except KeyboardInterrupt as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.signals)
+    except KeyboardInterrupt as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.io.signals)
         return results, stop
     finally:
         events.close()  # stops the workers (after an interrupt, the running videos keep .partial outputs)

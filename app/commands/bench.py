@@ -6,6 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
+from lanetrack.config import LanetrackConfig
+from lanetrack.io.files import check_target, write_text_output
+from lanetrack.tools.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
+
+from ..errors import UserError
 from . import process
 from .common import (
     add_config_options,
@@ -13,10 +18,6 @@ from .common import (
     add_threads_option,
     config_from_args,
 )
-from ..errors import UserError
-from lanetrack.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
-from lanetrack.config import LanetrackConfig
-from lanetrack.outputs import check_target, write_text_output
 
 
 def add_parser(subparsers) -> None:

@@ -6,9 +6,10 @@ import argparse
 import re
 from pathlib import Path
 
+from lanetrack.geometry.camera import calibrate, calibration_images
+from lanetrack.io.files import check_target, write_text_output
+
 from ..errors import UserError
-from lanetrack.camera import calibrate, calibration_images
-from lanetrack.outputs import check_target, write_text_output
 
 
 def board_size(text: str) -> tuple[int, int]:

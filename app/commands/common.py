@@ -23,8 +23,8 @@ def add_detector_option(parser: argparse.ArgumentParser) -> None:
 
 def fit_warnings_of(args: argparse.Namespace, config: LanetrackConfig, size: tuple[int, int], frames: int,
                     measured: int) -> list[str]:
-    """The preset-does-not-fit warnings of a run on a video file (lanetrack.camera_setup)."""
-    from lanetrack.camera_setup import fit_warnings
+    """The preset-does-not-fit warnings of a run on a video file (lanetrack.setup.camera_setup)."""
+    from lanetrack.setup.camera_setup import fit_warnings
 
     return fit_warnings(config, size, frames, measured, args.input)
 

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_config_options, config_from_args
 from lanetrack.config import config_to_toml
+
+from .common import add_config_options, config_from_args
 
 
 def add_parser(subparsers) -> None:

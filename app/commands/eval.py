@@ -7,12 +7,13 @@ import json
 import sys
 from pathlib import Path
 
-from .common import add_config_options, config_from_args
+from lanetrack.engine.loop import track
+from lanetrack.io.files import check_target, write_text_output
+from lanetrack.outputs.telemetry import read_records
+from lanetrack.tools.evaluate import common_frames, evaluate, format_report, frame_mismatch
+
 from ..errors import UserError
-from lanetrack.evaluate import common_frames, evaluate, format_report, frame_mismatch
-from lanetrack.loop import track
-from lanetrack.outputs import check_target, write_text_output
-from lanetrack.telemetry import read_records
+from .common import add_config_options, config_from_args
 
 
 def add_parser(subparsers) -> None:

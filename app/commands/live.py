@@ -7,19 +7,20 @@ import argparse
 import sys
 from contextlib import closing
 
+from lanetrack.engine.loop import open_input
+from lanetrack.engine.loop import run as run_loop
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.runner import ParallelRunner
+from lanetrack.io.files import check_distinct
+from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.sources.files import paced
+from lanetrack.sources.live import is_realtime
+
 from ..cli import EXIT_ERROR
 from ..errors import UserError
 from .common import add_config_options, add_detector_option, config_from_args, fit_warnings_of, positive_int
 from .rerun_options import add_rerun_options, rerun_sink_factory
 from .source_options import add_source_options, input_file, input_label, source_options
-from lanetrack.live_source import is_realtime
-from lanetrack.loop import open_input
-from lanetrack.loop import run as run_loop
-from lanetrack.outputs import check_distinct
-from lanetrack.overlay import LaneAnnotator
-from lanetrack.pipeline import Pipeline
-from lanetrack.runner import ParallelRunner
-from lanetrack.sources import paced
 
 
 def add_parser(subparsers) -> None:

@@ -8,23 +8,31 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lanetrack.config import X264_PRESETS as PRESETS
+from lanetrack.config import LanetrackConfig
+from lanetrack.engine.loop import RunSummary, open_input
+from lanetrack.engine.loop import run as run_loop
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.runner import ParallelRunner
+from lanetrack.frame import FrameResult
+from lanetrack.io.files import check_distinct
+from lanetrack.io.signals import describe, exit_status
+from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.outputs.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
+from lanetrack.sources.live import EventHandler, SourceOptions, is_realtime, source_name
+
 from ..cli import EXIT_ERROR
 from ..errors import UserError
 from .common import (
-    add_config_options, add_detector_option, add_threads_option, config_from_args, fit_warnings_of, positive_int,
+    add_config_options,
+    add_detector_option,
+    add_threads_option,
+    config_from_args,
+    fit_warnings_of,
+    positive_int,
 )
 from .rerun_options import add_rerun_options, rerun_sink_factory
 from .source_options import add_source_options, input_file, input_label, source_options
-from lanetrack.config import X264_PRESETS as PRESETS, LanetrackConfig
-from lanetrack.live_source import EventHandler, SourceOptions, is_realtime, source_name
-from lanetrack.loop import RunSummary, open_input
-from lanetrack.loop import run as run_loop
-from lanetrack.outputs import check_distinct
-from lanetrack.overlay import LaneAnnotator
-from lanetrack.pipeline import FrameResult, Pipeline
-from lanetrack.runner import ParallelRunner
-from lanetrack.signals import describe, exit_status
-from lanetrack.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
 
 # Writing H.264 keeps a 2-core machine busy; overlapping the stages on top of it only competes
 # (measured on the real clip: 0.81x the no-processing copy at 1 thread, 0.73x at 2).

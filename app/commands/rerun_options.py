@@ -11,11 +11,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import UserError
-from .source_options import input_label
 from lanetrack.config import LanetrackConfig
-from lanetrack.overlay import LaneAnnotator
-from lanetrack.rerun_settings import (
+from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.outputs.rerun_settings import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
     JPEG_QUALITY,
@@ -24,8 +22,11 @@ from lanetrack.rerun_settings import (
     grpc_url,
 )
 
+from ..errors import UserError
+from .source_options import input_label
+
 if TYPE_CHECKING:
-    from lanetrack.rerun_sink import RerunSink
+    from lanetrack.outputs.rerun_sink import RerunSink
 
 SERVE_POLL_S = 0.5
 
@@ -83,7 +84,7 @@ def rerun_sink_factory(args: argparse.Namespace, *,
         spawn = False  # headless with --save: record only
     if not (spawn or live_target or args.save):
         return None
-    from lanetrack.rerun_sink import RerunSink  # rerun-sdk takes seconds to import: only when asked
+    from lanetrack.outputs.rerun_sink import RerunSink  # rerun-sdk takes seconds to import: only when asked
 
     def open_sink(config: LanetrackConfig, annotator: LaneAnnotator) -> RerunSink:
         sink = RerunSink(

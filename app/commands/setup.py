@@ -1,4 +1,4 @@
-"""`lanetrack setup`: a preset for a new camera from its own video (see lanetrack.camera_setup)."""
+"""`lanetrack setup`: a preset for a new camera from its own video (see lanetrack.setup.camera_setup)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,12 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from lanetrack.birdseye import build_birdseye
-from lanetrack.camera import CameraModel
-from lanetrack.camera_setup import (
+from lanetrack.config import load_config
+from lanetrack.geometry.birdseye import build_birdseye
+from lanetrack.geometry.camera import CameraModel
+from lanetrack.io.files import OutputFile, check_distinct, write_error
+from lanetrack.io.video import read_frames
+from lanetrack.setup.camera_setup import (
     DEFAULT_DASH_PERIOD_M,
     SAMPLE_FRAMES,
     SetupResult,
@@ -24,11 +27,8 @@ from lanetrack.camera_setup import (
     preview_image,
     sample_indices,
 )
-from lanetrack.config import load_config
-from lanetrack.outputs import OutputFile, check_distinct, write_error
-from lanetrack.road_geometry import RoadGeometryError
-from lanetrack.live_source import LiveSource, SourceKind, SourceOptions, source_kind
-from lanetrack.video import read_frames
+from lanetrack.setup.road_geometry import RoadGeometryError
+from lanetrack.sources.live import LiveSource, SourceKind, SourceOptions, source_kind
 
 from ..errors import UserError
 from .source_options import INPUT_HELP, add_live_options, input_file, input_label, source_options

@@ -4,11 +4,10 @@ options that say how a live source is read."""
 from __future__ import annotations
 
 import argparse
-
 from pathlib import Path
 
 from lanetrack.config import SAMPLE_VIDEO
-from lanetrack.live_source import SourceKind, SourceOptions, display_name, source_kind
+from lanetrack.sources.live import SourceKind, SourceOptions, display_name, source_kind
 
 
 def _at_least(kind: type[int | float], name: str, minimum: float):

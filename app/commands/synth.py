@@ -8,8 +8,8 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from lanetrack.outputs import check_distinct, check_target, write_text_output
-from lanetrack.synth import CAMERAS, PRESET_CAMERA, SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
+from lanetrack.io.files import check_distinct, check_target, write_text_output
+from lanetrack.synth.renderer import CAMERAS, PRESET_CAMERA, SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
 
 from ..errors import UserError
 from .common import add_config_options, config_from_args

@@ -1,8 +1,0 @@
-"""`python -m lanetrack` runs the command-line application."""
-
-import sys
-
-from lanetrack_cli.cli import main
-
-if __name__ == "__main__":
-    sys.exit(main())

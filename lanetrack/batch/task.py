@@ -1,0 +1,442 @@
+"""Many videos, one command: the inputs of a batch, where each one's outputs go, the per-video
+task, and the batch summary.
+
+A batch's inputs are video files, folders (searched recursively), glob patterns and `@list.txt`
+files. Each video keeps its path relative to what named it (a folder, a glob's fixed prefix,
+the list file's folder; a lone file just its name), so two `front.mp4` from different folders
+land apart in OUTDIR, and a batch run again from the same arguments finds the same outputs.
+
+Per video, in OUTDIR/<relative folder>/: `<stem>_lanes.mp4` (unless the video is not wanted),
+`<stem>.jsonl` (telemetry) and `<stem>.summary.json`. Each output takes its name only when
+complete, and the summary JSON is written last: a video is finished when its summary says
+`done` for the same input file and settings and the outputs it lists exist. `run_task` is the
+one function a worker runs for a video, on the local pool and on Ray alike; it never raises
+for a bad video: the failure is a `failed` summary with a one-line reason.
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import hashlib
+import io
+import json
+import math
+import os
+import resource
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lanetrack.config import LanetrackConfig
+from lanetrack.engine.loop import RunSummary, run
+from lanetrack.engine.pipeline import Pipeline
+from lanetrack.frame import FrameRecord, FrameResult
+from lanetrack.io.files import OutputFile, partial_path, write_error, write_text_output
+from lanetrack.io.video import VideoInfo
+from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.outputs.sinks import AnnotatedVideoSink, Sink, TelemetrySink
+from lanetrack.setup.camera_setup import fit_warnings
+from lanetrack.sources.files import video_frames
+
+VIDEO_SUFFIXES = frozenset({
+    ".mp4", ".m4v", ".mov", ".mkv", ".avi", ".webm", ".mpg", ".mpeg", ".ts", ".mts", ".m2ts", ".wmv", ".flv",
+})
+PROGRESS_INTERVAL_S = 0.25  # how often a task reports the frames it has done
+# how long a stopped video may take to finish its partial outputs (x264 flushes its queue),
+# on the local pool and on Ray alike
+STOP_TIMEOUT_S = 30.0
+# a worker runs one video on one core: OpenCV's thread pool and the video's ffmpeg decoder each
+# get this many threads (by default each takes every core, and N workers would not mean N cores)
+WORKER_THREADS = 1
+SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
+CSV_COLUMNS = (
+    "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
+    "duration_s", "offset_abs_mean_m", "offset_abs_p95_m", "lane_width_median_m", "curvature_min_1pm",
+    "curvature_max_1pm", "events_total", "events", "fps", "preset",
+    "fit_warnings",
+)
+
+Progress = Callable[[int], None]  # called with the frames done since the last call
+
+
+class BatchInputError(ValueError):
+    """An input argument that names no video (the message says which and why)."""
+
+
+@dataclass(frozen=True)
+class VideoInput:
+    """One video of a batch: where it is, and its path relative to what named it."""
+
+    path: Path  # absolute, symlinks kept (two links to one file are two videos)
+    relative: Path
+
+
+def _is_video(path: Path) -> bool:
+    return path.suffix.lower() in VIDEO_SUFFIXES and not path.name.startswith(".")
+
+
+def _in_folder(folder: Path, excluded: Path | None) -> list[VideoInput]:
+    found = []
+    for root, dirs, files in os.walk(folder, followlinks=True):
+        here = Path(root)
+        # hidden folders and the batch's own output folder (when it sits inside an input) are not inputs
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and here / d != excluded)
+        found += [VideoInput(here / name, (here / name).relative_to(folder))
+                  for name in sorted(files) if _is_video(Path(name))]
+    return found
+
+
+def _glob_root(pattern: str) -> Path:
+    """The folders of `pattern` before its first wildcard (what matches are relative to)."""
+    prefix = []
+    for part in Path(pattern).parts:
+        if glob.has_magic(part):
+            break
+        prefix.append(part)
+    return Path(*prefix) if prefix else Path(".")
+
+
+def _expand_one(item: str, excluded: Path | None, base: Path) -> list[VideoInput]:
+    if item.startswith("@"):
+        listing = Path(item[1:])
+        if not (base / listing).is_file():
+            raise BatchInputError(f"list file not found: {listing}")
+        lines = (base / listing).read_text(encoding="utf-8").splitlines()
+        entries = [line.strip() for line in lines if line.strip() and not line.lstrip().startswith("#")]
+        # entries are relative to the list's own folder, so a list works from any working directory
+        return [video for entry in entries
+                for video in _expand_one(entry, excluded, (base / listing).parent)]
+    if glob.has_magic(item):
+        root = Path(os.path.abspath(base / _glob_root(item)))
+        matches = sorted(Path(os.path.abspath(base / match)) for match in glob.glob(item, root_dir=base, recursive=True))
+        found = []
+        for match in matches:
+            if match.is_dir():
+                found += [VideoInput(v.path, match.relative_to(root) / v.relative) for v in _in_folder(match, excluded)]
+            elif _is_video(match):
+                found.append(VideoInput(match, match.relative_to(root)))
+        if not found:
+            raise BatchInputError(f"no videos match {item}")
+        return found
+    path = Path(os.path.abspath(base / item))
+    if path.is_dir():
+        found = _in_folder(path, excluded)
+        if not found:
+            raise BatchInputError(f"no videos in folder {item} (looked for {', '.join(sorted(VIDEO_SUFFIXES))})")
+        return found
+    if not path.exists():
+        raise BatchInputError(f"input not found: {item}")
+    return [VideoInput(path, Path(path.name))]
+
+
+def expand_inputs(items: Sequence[str], outdir: Path | str | None = None) -> list[VideoInput]:
+    """The videos that `items` name, in order, each once. Two videos whose outputs would have the
+    same name (same relative folder and stem) are an error: give their common folder instead."""
+    excluded = Path(os.path.abspath(outdir)) if outdir is not None else None
+    videos: list[VideoInput] = []
+    seen: set[Path] = set()
+    owners: dict[Path, Path] = {}
+    for item in items:
+        for video in _expand_one(item, excluded, Path.cwd()):
+            if video.path in seen:
+                continue
+            seen.add(video.path)
+            key = video.relative.with_suffix("")
+            if key in owners:
+                raise BatchInputError(f"{owners[key]} and {video.path} would write the same outputs"
+                                      f" ({key}.*): name their common folder instead")
+            owners[key] = video.path
+            videos.append(video)
+    if not videos:
+        raise BatchInputError("no input videos")
+    return videos
+
+
+@dataclass(frozen=True)
+class VideoJob:
+    """What a worker needs to process one video and where it writes (all paths absolute)."""
+
+    input: Path
+    name: str  # the relative path, as shown and in the summary
+    video: Path | None  # the annotated MP4, None when only the numbers are wanted
+    telemetry: Path
+    summary: Path
+    config: LanetrackConfig
+    frames: int | None = None  # only the first N frames
+
+    @property
+    def fingerprint(self) -> str:
+        """Identifies the input file's version and the settings: outputs made with another
+        fingerprint are stale."""
+        stat = self.input.stat()
+        key = json.dumps([self.config.model_dump(mode="json"), self.frames, stat.st_size, stat.st_mtime_ns])
+        return hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+def plan_jobs(videos: Iterable[VideoInput], outdir: Path | str, config: LanetrackConfig, *,
+              video: bool = True, frames: int | None = None) -> list[VideoJob]:
+    outdir = Path(os.path.abspath(outdir))
+    jobs = []
+    for item in videos:
+        stem = outdir / item.relative.parent / item.relative.stem
+        jobs.append(VideoJob(
+            input=item.path, name=item.relative.as_posix(),
+            video=stem.with_name(f"{stem.name}_lanes.mp4") if video else None,
+            telemetry=stem.with_name(f"{stem.name}.jsonl"), summary=stem.with_name(f"{stem.name}.summary.json"),
+            config=config, frames=frames,
+        ))
+    return jobs
+
+
+def finished_summary(job: VideoJob) -> dict[str, Any] | None:
+    """The summary of an earlier complete run of `job` (same input and settings, every output
+    it needs present), or None when the video has to be (re)done."""
+    try:
+        summary = json.loads(job.summary.read_text(encoding="utf-8"))
+        fingerprint = job.fingerprint
+    except (OSError, ValueError):
+        return None
+    if not isinstance(summary, dict) or summary.get("status") != "done" or summary.get("fingerprint") != fingerprint:
+        return None
+    wanted = [job.telemetry] + ([job.video] if job.video is not None else [])
+    return summary if all(path.is_file() for path in wanted) else None
+
+
+def event_kind(event: str) -> str:
+    """An event's kind without its side and details: 'left measurement rejected: far from
+    prediction (d2=31)' -> 'measurement rejected'."""
+    head = event.split(":", 1)[0].strip()
+    for side in ("left ", "right "):
+        if head.startswith(side):
+            return head[len(side):]
+    return head
+
+
+def _rounded(value: float | None, decimals: int) -> float | None:
+    return None if value is None or not math.isfinite(value) else round(float(value), decimals)
+
+
+class VideoStats(Sink):
+    """A sink that folds one video's telemetry into its summary figures (the counts of frames
+    by the source of their estimate come with the run's `RunSummary`)."""
+
+    def __init__(self) -> None:
+        self.events: Counter[str] = Counter()
+        self._offsets: list[float] = []
+        self._widths: list[float] = []
+        self._curvatures: list[float] = []
+
+    def open(self) -> None:
+        pass
+
+    def write(self, result: FrameResult) -> None:
+        self.add(result.record)
+
+    def close(self, failure: type[BaseException] | None = None) -> None:
+        pass
+
+    def add(self, record: FrameRecord) -> None:
+        self.events.update(event_kind(event) for event in record.events)
+        for values, value in ((self._offsets, record.offset_m), (self._widths, record.lane_width_m),
+                              (self._curvatures, record.curvature_1pm)):
+            if value is not None:
+                values.append(value)
+
+    def figures(self) -> dict[str, Any]:
+        offsets = np.abs(self._offsets) if self._offsets else None
+        return {
+            "offset_abs_mean_m": _rounded(float(offsets.mean()), 4) if offsets is not None else None,
+            "offset_abs_p95_m": _rounded(float(np.percentile(offsets, 95)), 4) if offsets is not None else None,
+            "lane_width_median_m": _rounded(float(np.median(self._widths)), 4) if self._widths else None,
+            "curvature_min_1pm": _rounded(min(self._curvatures), 8) if self._curvatures else None,
+            "curvature_max_1pm": _rounded(max(self._curvatures), 8) if self._curvatures else None,
+            "events_total": sum(self.events.values()),
+            "events": dict(sorted(self.events.items())),
+        }
+
+
+class ProgressSink(Sink):
+    """A sink that hands `progress` the frames done, at most every PROGRESS_INTERVAL_S; `flush`
+    hands it the rest (after the run, so an interrupt it raises never lands in a sink's close)."""
+
+    def __init__(self, progress: Progress | None) -> None:
+        self.progress, self.pending, self.last = progress, 0, time.monotonic()
+
+    def open(self) -> None:
+        pass
+
+    def write(self, result: FrameResult) -> None:
+        self.pending += 1
+        if self.progress is not None and time.monotonic() - self.last >= PROGRESS_INTERVAL_S:
+            self.flush()
+
+    def close(self, failure: type[BaseException] | None = None) -> None:
+        pass
+
+    def flush(self) -> None:
+        if self.progress is not None and self.pending:
+            self.progress(self.pending)
+        self.pending, self.last = 0, time.monotonic()
+
+
+def _track(job: VideoJob, sinks: list[Sink]) -> tuple[RunSummary, VideoInfo, str | None]:
+    """The library's run loop over the video, one frame at a time, into its outputs and `sinks`:
+    the run's summary, the video's size and rate, and the decoder's report of lost frames or errors."""
+    info, source = video_frames(job.input, limit=job.frames, decoder_threads=WORKER_THREADS)
+    pipeline = Pipeline(job.config, info)
+    outputs: list[Sink] = [TelemetrySink(job.telemetry, overwrite=True)]
+    annotator = None
+    if job.video is not None:
+        cfg = job.config.output
+        outputs.append(AnnotatedVideoSink(job.video, info, codec=cfg.codec, preset=cfg.preset, crf=cfg.crf,
+                                          overwrite=True))
+        annotator = LaneAnnotator(job.config, pipeline.birdseye)
+    summary = run(source, pipeline, [*outputs, *sinks], annotator=annotator)
+    return summary, info, source.loss_report()
+
+
+def one_line(error: BaseException) -> str:
+    """The reason of a failure on one line; errors not written for users also get their type."""
+    text = " ".join(str(error).split())
+    if isinstance(error, OSError | ValueError | RuntimeError) and text:
+        return text
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process (all threads) and of its finished children (the ffmpeg
+    decoder and encoder of the videos done so far)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
+    """Process one video into its outputs and return its summary (also written as
+    `job.summary`, last). A bad video returns a `failed` summary with the reason; a
+    KeyboardInterrupt (the batch stopping) propagates, leaving partial outputs `.partial`."""
+    started, started_at, cpu_started = time.perf_counter(), time.time(), _cpu_s()
+    stats, reporter = VideoStats(), ProgressSink(progress)
+    summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None,
+                               "warning": None, "fit_warnings": None, "frames": None, "measured_frames": None,
+                               "predicted_frames": None, "none_frames": None}
+    fingerprint = None
+    try:
+        fingerprint = job.fingerprint  # of the file as it is read (it may change while the batch runs)
+        ran, info, summary["warning"] = _track(job, [stats, reporter])
+        # why the preset may not fit this video (what `process` warns of), each with the way out
+        summary["fit_warnings"] = fit_warnings(job.config, info.size, ran.frames, ran.measured, job.input) or None
+    except Exception as error:  # noqa: BLE001 - any failure of one video is that video's row, not the batch's
+        summary.update(status="failed", error=one_line(error))
+        ran = None
+    reporter.flush()
+    wall_s = time.perf_counter() - started
+    if ran is not None:
+        summary.update(frames=ran.frames, measured_frames=ran.measured, predicted_frames=ran.predicted,
+                       none_frames=ran.none)
+    summary.update(stats.figures())
+    summary.update(
+        duration_s=round(ran.frames / info.fps, 3) if ran is not None else None,
+        fps=round(ran.fps, 1) if ran is not None else None,
+        wall_s=round(wall_s, 3), cpu_s=round(_cpu_s() - cpu_started, 3),
+        started_at=round(started_at, 3), finished_at=round(time.time(), 3),
+        preset=job.config.name, fingerprint=fingerprint,
+        outputs={"video": str(job.video) if job.video is not None else None, "telemetry": str(job.telemetry)},
+    )
+    if summary["status"] == "done":
+        for path in (job.video, job.telemetry):  # an earlier interrupted run's leftovers
+            if path is not None:
+                partial_path(path).unlink(missing_ok=True)
+    else:
+        for path in (job.video, job.telemetry):  # a failed video keeps no outputs under final names
+            if path is not None:
+                path.unlink(missing_ok=True)
+    write_text_output(job.summary, json.dumps(summary, indent=1) + "\n", overwrite=True)
+    return summary
+
+
+def run_figures(rows: Sequence[dict[str, Any]], wall_s: float) -> dict[str, Any]:
+    """The batch figures of the videos one run processed: frames, FPS over the whole run
+    (`wall_s`) and from the first video's start to the last one's end (leaving out the start of
+    the workers or of Ray), and the CPU seconds (workers and their ffmpeg processes) per hour of
+    video, what a fleet costs."""
+    frames = sum(row.get("frames") or 0 for row in rows)
+    spans = [(row["started_at"], row["finished_at"]) for row in rows if "started_at" in row]
+    working_s = max(end for _, end in spans) - min(start for start, _ in spans) if spans else 0.0
+    done = [row for row in rows if row["status"] == "done"]
+    cpu_s, video_s = sum(row["cpu_s"] for row in done), sum(row["duration_s"] or 0 for row in done)
+    return {
+        "frames": frames, "fps": round(frames / wall_s, 1) if frames and wall_s else None,
+        "processing_fps": round(frames / working_s, 1) if frames and working_s else None,
+        "cpu_s": round(cpu_s, 1), "cpu_s_per_video_hour": round(3600 * cpu_s / video_s) if video_s else None,
+    }
+
+
+def _csv_cell(value: Any) -> Any:
+    if isinstance(value, dict):
+        return "; ".join(f"{key}={count}" for key, count in value.items())
+    if isinstance(value, list):  # messages with semicolons of their own
+        return " | ".join(map(str, value))
+    return "" if value is None else value
+
+
+def claim_batch(outdir: Path | str) -> OutputFile:
+    """Claim OUTDIR's `summary.json` for this batch, before any work: a second batch on the same
+    folder is refused (naming the first one's pid) instead of redoing the same videos beside it."""
+    return OutputFile(Path(outdir) / SUMMARY_JSON, overwrite=True)
+
+
+def write_batch_summary(claim: OutputFile, rows: Sequence[dict[str, Any]], batch: dict[str, Any]) -> tuple[Path, Path]:
+    """`summary.json` (the batch figures and every row; into the file `claim_batch` claimed) and
+    `summary.csv` (one row per video) beside it."""
+    json_path, csv_path = claim.path, claim.path.with_name(SUMMARY_CSV)
+    try:
+        claim.tmp.write_text(json.dumps({"batch": batch, "videos": list(rows)}, indent=1) + "\n", encoding="utf-8")
+    except OSError as exc:
+        claim.finish(OSError, 0)
+        raise write_error(json_path, exc) from None
+    claim.finish(None, 1)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, CSV_COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({column: _csv_cell(row.get(column)) for column in CSV_COLUMNS})
+    write_text_output(csv_path, text.getvalue(), overwrite=True)
+    return json_path, csv_path
+
+
+@dataclass(frozen=True)
+class FramesDone:
+    """Progress of a runner: this many more frames of the batch are done."""
+
+    count: int
+
+
+@dataclass(frozen=True)
+class VideoDone:
+    """A runner finished job `index` (done or failed) with this summary."""
+
+    index: int
+    summary: dict[str, Any]
+
+
+RunnerEvent = FramesDone | VideoDone
+
+
+def failed_summary(job: VideoJob, reason: str) -> dict[str, Any]:
+    """The row of a video whose task did not return (its worker died)."""
+    return {"input": str(job.input), "output": job.name, "status": "failed", "error": reason,
+            "preset": job.config.name}
+
+
+def one_core() -> None:
+    """Keep this worker process on one core: OpenCV's own thread pool otherwise spreads each call
+    over every core (the decoder's threads are set where it starts, in `run_task`)."""
+    import cv2
+
+    cv2.setNumThreads(WORKER_THREADS)

@@ -1,0 +1,110 @@
+"""Sinks: where frame results go. A sink is opened, written one `FrameResult` at a time, in frame
+order, and closed, as a context manager (`lanetrack.engine.loop.run` does all three).
+
+Every file sink checks its target when built (so a refused output fails before any work),
+writes to a hidden temporary file and takes the final name only when closed after a clean run;
+after Ctrl+C it keeps what it wrote under a `.partial` name (`lanetrack.io.files`).
+The Rerun sink (`lanetrack.outputs.rerun_sink.RerunSink`) is one too; it lives apart, as the only module
+that imports rerun.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol, Self
+
+from lanetrack.frame import FrameResult
+from lanetrack.io.video import VideoInfo, VideoSink
+from lanetrack.outputs.telemetry import TelemetryWriter
+from lanetrack.tools.evaluate import tusimple_record
+
+
+class Sink(Protocol):
+    """`open()`, `write(result)` per frame, `close(failure)`; `with sink:` opens and closes it,
+    telling `close` the exception type that ended the block (None after a clean run)."""
+
+    def open(self) -> None: ...
+
+    def write(self, result: FrameResult) -> None: ...
+
+    def close(self, failure: type[BaseException] | None = None) -> None: ...
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: object, tb: object) -> None:
+        self.close(exc_type)
+
+
+class JsonLinesSink(Sink):
+    """One JSON object per frame, `line(result)`, in a JSON Lines file."""
+
+    def __init__(self, path: Path | str, *, overwrite: bool = False) -> None:
+        self._writer = TelemetryWriter(path, overwrite=overwrite)
+
+    @property
+    def final_path(self) -> Path | None:
+        """Where the file is once closed (None before, or when nothing was kept)."""
+        return self._writer.final_path
+
+    def line(self, result: FrameResult) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def open(self) -> None:
+        self._writer.__enter__()
+
+    def write(self, result: FrameResult) -> None:
+        self._writer.write(self.line(result))
+
+    def close(self, failure: type[BaseException] | None = None) -> None:
+        self._writer.__exit__(failure, None, None)
+
+
+class TelemetrySink(JsonLinesSink):
+    """The telemetry (`FrameRecord`, README "Telemetry format"), one object per frame."""
+
+    def line(self, result: FrameResult) -> dict[str, Any]:
+        return result.record.to_dict()
+
+
+class TuSimpleSink(JsonLinesSink):
+    """Predictions in the TuSimple lane benchmark format, one line per frame, named
+    `<name>#<frame index>`."""
+
+    def __init__(self, path: Path | str, name: str, *, overwrite: bool = False) -> None:
+        super().__init__(path, overwrite=overwrite)
+        self.name = name
+
+    def line(self, result: FrameResult) -> dict[str, Any]:
+        record = result.record.to_dict()
+        return tusimple_record(record, f"{self.name}#{result.index}", sum(result.timings_ms.values()),
+                               record["rows"])
+
+
+class AnnotatedVideoSink(Sink):
+    """The annotated frames (the run loop's `annotator` draws them) as an H.264 MP4 of the
+    input's size and rate (`lanetrack.io.video.VideoSink` encodes them on its own thread)."""
+
+    def __init__(self, path: Path | str, info: VideoInfo, *, codec: str = "libx264", preset: str = "veryfast",
+                 crf: int = 23, overwrite: bool = False) -> None:
+        self.video = VideoSink(path, info, codec=codec, preset=preset, crf=crf, overwrite=overwrite)
+
+    @property
+    def final_path(self) -> Path | None:
+        return self.video.final_path
+
+    @property
+    def frames_written(self) -> int:
+        return self.video.frames_written
+
+    def open(self) -> None:
+        self.video.__enter__()
+
+    def write(self, result: FrameResult) -> None:
+        if result.annotated is None:
+            raise ValueError("an annotated video needs drawn frames: run the loop with an annotator")
+        self.video.write(result.annotated)
+
+    def close(self, failure: type[BaseException] | None = None) -> None:
+        self.video.__exit__(failure, None, None)

@@ -1,0 +1,266 @@
+"""Find lane-line pixels in the bird's-eye mask and fit x = D y^3 + A y^2 + B y + C per line.
+
+Two searches: sliding windows started at the histogram peaks of the mask's lower part (from
+scratch), and a look-ahead band around given fits (when the tracker predicts where the lines
+are). Both return canvas-pixel fits, whatever the mask's work resolution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from lanetrack.config import SearchConfig
+from lanetrack.frame import LineFit, LinePixels, SearchResult, Window
+from lanetrack.geometry.measure import evaluate
+
+
+def mask_pixels(mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nonzero pixels of a work-resolution mask as canvas coordinates, sorted by row."""
+    points = cv2.findNonZero(mask)
+    if points is None:
+        empty = np.empty(0, np.float32)
+        return empty, empty
+    points = points.reshape(-1, 2).astype(np.float32)
+    points += 0.5  # pixel centers, so canvas coordinates do not depend on the work scale
+    points /= scale
+    points -= 0.5
+    return points[:, 0].copy(), points[:, 1].copy()
+
+
+def fit_line(pixels: LinePixels, scale: float, cfg: SearchConfig) -> LineFit | None:
+    """Least-squares x = D y^3 + A y^2 + B y + C (near rows weighted more, see `_Moments`), or
+    None with less support than `cfg.min_fit_pixels` (canvas pixels) or no vertical extent."""
+    trimmed = _trimmed(pixels, scale, cfg)
+    return None if trimmed is None else trimmed.fit(cfg.curvature_rate_prior)
+
+
+@dataclass(frozen=True)
+class _Trimmed:
+    """A line's solution (d, a, b, c in t) on the pixels it kept, and their moments."""
+
+    moments: _Moments
+    scaled: np.ndarray
+    rms: float
+    support_px: float
+    y_span: float
+
+    def fit(self, prior: float) -> LineFit:
+        covariance = _covariance(self.moments.normal, prior, self.rms, self.moments.weight)
+        return LineFit(self.scaled / _FIT_POWERS, self.support_px, self.rms, self.y_span, covariance)
+
+
+def _trimmed(pixels: LinePixels, scale: float, cfg: SearchConfig) -> _Trimmed | None:
+    """`fit_line`'s fit with the pixels behind it. When the pixels scatter (rms above
+    `cfg.outlier_trigger_px`, e.g. a shadow fragment inside a window), those farther than
+    `cfg.outlier_sigmas` rms from the curve are dropped and the curve is fitted again once: a
+    trimmed least squares that keeps one blob from bending the line."""
+    t, x = pixels.y / np.float64(_FIT_Y_UNIT), pixels.x.astype(np.float64)
+    for attempt in range(2):
+        support = len(t) / scale**2
+        # pixels on fewer than three rows (a tiny frame's few mask rows) fix no curve: singular
+        if len(t) < 4 or support < cfg.min_fit_pixels or np.count_nonzero(np.diff(t)) < 2:
+            return None
+        y_span = float((t[-1] - t[0]) * _FIT_Y_UNIT)
+        if y_span < 1.0:
+            return None
+        moments = _Moments.of(t, x)
+        scaled = moments.solve(cfg.curvature_rate_prior)
+        rms = moments.rms(scaled)
+        if rms <= cfg.outlier_trigger_px or attempt == 1:
+            return _Trimmed(moments, scaled, rms, support, y_span)
+        inliers = np.abs(x - evaluate(scaled, t)) <= cfg.outlier_sigmas * rms
+        t, x = t[inliers], x[inliers]
+    raise AssertionError("unreachable")
+
+
+def fit_pair(left: LinePixels, right: LinePixels, scale: float,
+             cfg: SearchConfig) -> tuple[LineFit | None, LineFit | None]:
+    """Fit both lines. Lane lines are parallel, so when both span `min_fit_span` rows they share
+    one shape (D, A, B) fitted to both lines' pixels at once, each keeping its own position C:
+    the solid line steadies the dashed one, whose few dashes alone would bend a cubic (unless the
+    shared shape scatters a line's pixels `parallel_tolerance_px` more than its own fit). A line
+    spanning fewer rows (one dash, say) cannot fix its own shape either: it takes the other
+    line's and fits only its position."""
+    trimmed = [_trimmed(left, scale, cfg), _trimmed(right, scale, cfg)]
+    spans = [part is not None and part.y_span >= cfg.min_fit_span for part in trimmed]
+    if trimmed[0] is not None and trimmed[1] is not None and all(spans):
+        joint = _joint_fit(trimmed[0], trimmed[1], cfg.curvature_rate_prior)
+        # lines that do not look parallel (a preset that does not fit the camera: they converge)
+        # are not one shape: it would leave a line's pixels far from it, so each fits its own
+        if all(fit.residual_px <= part.rms + cfg.parallel_tolerance_px for fit, part in zip(joint, trimmed)):
+            return joint
+    fits = [None if part is None else part.fit(cfg.curvature_rate_prior) for part in trimmed]
+    for index, pixels in enumerate((left, right)):
+        fit, partner = fits[index], fits[1 - index]
+        if fit is not None and not spans[index]:
+            fits[index] = None
+            if partner is not None and spans[1 - index]:
+                fits[index] = fit_offset(pixels, partner.coeffs, fit.support_px)
+    return fits[0], fits[1]
+
+
+def _joint_fit(left: _Trimmed, right: _Trimmed, prior: float) -> tuple[LineFit, LineFit]:
+    """Both lines' fits with one shape (d, a, b) and their own positions (c): weighted least
+    squares over both pixel sets, the 5x5 normal equations assembled from each line's moments
+    (the cubic term pulled toward 0 with weight `prior`, as in `_Moments.solve`)."""
+    moments = (left.moments, right.moments)
+    normal = np.zeros((5, 5))
+    rhs = np.zeros(5)
+    for index, m in enumerate(moments):
+        own = 3 + index  # the position c of this line
+        normal[:3, :3] += m.normal[:3, :3]
+        normal[:3, own] = normal[own, :3] = m.normal[:3, 3]
+        normal[own, own] = m.normal[3, 3]
+        rhs[:3] += m.rhs[:3]
+        rhs[own] = m.rhs[3]
+    normal[0, 0] += prior
+    solution = np.linalg.solve(normal, rhs)
+    fits = []
+    for index, (part, m) in enumerate(zip((left, right), moments)):
+        own = [0, 1, 2, 3 + index]
+        scaled = solution[own]
+        rms = m.rms(scaled)
+        covariance = _covariance(normal[np.ix_(own, own)], 0.0, rms, m.weight)
+        fits.append(LineFit(scaled / _FIT_POWERS, part.support_px, rms, part.y_span, covariance,
+                            part.scaled / _FIT_POWERS))
+    return fits[0], fits[1]
+
+
+# A line's pixels are not independent measurements (a dash, a row, a blob err together): its fit
+# is taken to be as sure as this many independent points spread like its pixels would make it.
+_INDEPENDENT_POINTS = 30.0
+
+
+def _covariance(normal: np.ndarray, prior: float, rms: float, weight: float) -> np.ndarray:
+    """Covariance of (D, A, B, C) of a weighted fit with these normal equations (in t): the
+    pixels' scatter over the information of _INDEPENDENT_POINTS points spread as they are."""
+    regularized = normal.copy()
+    regularized[0, 0] += prior
+    scaled = np.linalg.inv(regularized) * (rms * rms * weight / _INDEPENDENT_POINTS)
+    return scaled / np.outer(_FIT_POWERS, _FIT_POWERS)
+
+
+def fit_offset(pixels: LinePixels, shape: np.ndarray, support_px: float) -> LineFit:
+    """The curve `shape` shifted sideways to fit `pixels` best (least squares in C only)."""
+    y, x = pixels.y.astype(np.float64), pixels.x.astype(np.float64)
+    bend = evaluate(np.r_[shape[:-1], 0.0], y)
+    coeffs = np.r_[shape[:-1], float(np.mean(x - bend))]
+    rms = float(np.sqrt(np.mean(np.square(x - evaluate(coeffs, y)))))
+    return LineFit(coeffs, support_px, rms, float(y[-1] - y[0]))
+
+
+# Rows are divided by this before forming the normal equations (conditioning: t about 0..1 on a
+# 720-row canvas); a numerical detail that changes no result.
+_FIT_Y_UNIT = 720.0
+_FIT_POWERS = np.array([_FIT_Y_UNIT**3, _FIT_Y_UNIT**2, _FIT_Y_UNIT, 1.0])  # (d, a, b, c) in t -> (D, A, B, C) in y
+
+
+@dataclass(frozen=True)
+class _Moments:
+    """The weighted normal equations of a cubic x = d t^3 + a t^2 + b t + c in t = y / _FIT_Y_UNIT
+    (rows scaled to about 0..1): a few dot products instead of an SVD (np.polyfit). The weights
+    grow as t^2 toward the vehicle: the near rows are the sharpest, and the curvature the
+    tracker reports is the one at the vehicle, which far rows on a changing curve only blur.
+    The residual's sum of squares follows from the equations too (x.wx - coeffs.rhs), without
+    evaluating the curve at every pixel."""
+
+    normal: np.ndarray  # 4x4, rows and columns (d, a, b, c)
+    rhs: np.ndarray
+    weighted_xx: float
+    weight: float
+
+    @classmethod
+    def of(cls, t: np.ndarray, x: np.ndarray) -> _Moments:
+        w = t * t  # the weight, see the class docstring
+        wt = w * t
+        wt2 = w * w
+        wt3 = wt2 * t
+        s = [float(w.sum()), float(wt.sum()), float(wt2.sum()), float(wt3.sum()), float(wt2 @ w), float(wt3 @ w),
+             float(wt3 @ wt)]  # sum of weight * t^k, k = 0..6
+        normal = np.array([[s[6], s[5], s[4], s[3]], [s[5], s[4], s[3], s[2]],
+                           [s[4], s[3], s[2], s[1]], [s[3], s[2], s[1], s[0]]])
+        rhs = np.array([wt3 @ x, wt2 @ x, wt @ x, w @ x])
+        return cls(normal, rhs, float((x * x) @ w), s[0])
+
+    def solve(self, prior: float) -> np.ndarray:
+        """The coefficients, the cubic term pulled toward 0 with weight `prior` (a ridge)."""
+        normal = self.normal.copy()
+        normal[0, 0] += prior
+        return np.linalg.solve(normal, self.rhs)
+
+    def rms(self, coeffs: np.ndarray) -> float:
+        """Weighted rms residual of the pixels about `coeffs` (d, a, b, c in t)."""
+        sse = self.weighted_xx - 2 * coeffs @ self.rhs + coeffs @ self.normal @ coeffs
+        return math.sqrt(max(float(sse), 0.0) / self.weight)
+
+
+def line_bases(mask: np.ndarray, scale: float, cfg: SearchConfig, lane_center_x: float) -> tuple[float, float]:
+    """Histogram peaks of the lower mask: starting x (canvas px) of the left and right line."""
+    height, width = mask.shape
+    top = round(height * (1 - cfg.histogram_fraction))
+    histogram = cv2.reduce(mask[top:], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+    center = int(np.clip(round((lane_center_x + 0.5) * scale - 0.5), 1, width - 1))
+    edge = round(cfg.base_margin * scale)
+    left_part = histogram[edge:center]
+    right_part = histogram[center : max(center + 1, width - edge)]
+    left = edge + int(np.argmax(left_part)) if left_part.size else center // 2
+    right = center + int(np.argmax(right_part)) if right_part.size else (center + width) // 2
+    return (left + 0.5) / scale - 0.5, (right + 0.5) / scale - 0.5
+
+
+def sliding_window_search(mask: np.ndarray, scale: float, cfg: SearchConfig, canvas_height: int,
+                          lane_center_x: float) -> SearchResult:
+    """Search from scratch: windows stacked from the bottom, each recentered on its pixels."""
+    xs, ys = mask_pixels(mask, scale)
+    bases = line_bases(mask, scale, cfg, lane_center_x)
+    window_height = canvas_height / cfg.n_windows
+    minpix = max(1, round(cfg.minpix * scale * scale))
+    windows: list[Window] = []
+    chosen: dict[str, list[np.ndarray]] = {"left": [], "right": []}
+    centers = {"left": bases[0], "right": bases[1]}
+    for index in range(cfg.n_windows):
+        y_high = canvas_height - index * window_height
+        y_low = y_high - window_height
+        start, stop = np.searchsorted(ys, [y_low, y_high])
+        row_x = xs[start:stop]
+        for side in ("left", "right"):
+            x_low, x_high = centers[side] - cfg.margin, centers[side] + cfg.margin
+            inside = np.flatnonzero((row_x >= x_low) & (row_x < x_high)) + start
+            windows.append(Window(side, x_low, x_high, y_low, y_high, len(inside)))
+            chosen[side].append(inside)
+            if len(inside) >= minpix:
+                centers[side] = float(np.median(xs[inside]))  # robust to scattered noise
+    pixels = {side: _gather(xs, ys, chosen[side]) for side in chosen}
+    return SearchResult(
+        "sliding_window",
+        *fit_pair(pixels["left"], pixels["right"], scale, cfg),
+        pixels["left"], pixels["right"], tuple(windows),
+    )
+
+
+def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
+                      left: np.ndarray | None, right: np.ndarray | None) -> SearchResult:
+    """Search only within `look_ahead_margin` of the given fits (None: that line is not searched)."""
+    xs, ys = mask_pixels(mask, scale)
+    pixels = {}
+    for side, coeffs in (("left", left), ("right", right)):
+        if coeffs is None:
+            pixels[side] = LinePixels(xs[:0], ys[:0])
+            continue
+        near = np.abs(xs - evaluate(coeffs, ys).astype(np.float32)) < cfg.look_ahead_margin
+        pixels[side] = LinePixels(xs[near], ys[near])
+    return SearchResult(
+        "look_ahead",
+        *fit_pair(pixels["left"], pixels["right"], scale, cfg),
+        pixels["left"], pixels["right"],
+        band_fits=(left, right), band_margin=float(cfg.look_ahead_margin),
+    )
+
+
+def _gather(xs: np.ndarray, ys: np.ndarray, parts: list[np.ndarray]) -> LinePixels:
+    index = np.sort(np.concatenate(parts)) if parts else np.empty(0, np.intp)
+    return LinePixels(xs[index], ys[index])
