@@ -11,7 +11,8 @@ import pytest
 from lanetrack.config import CONFIG_DIR, load_config
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import CameraModel
-from lanetrack.synth.renderer import SAMPLE_SCENARIO, renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.scenarios import SAMPLE_SCENARIO, scenario
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DATA_DIR = PROJECT_ROOT.parent / "shared" / "data"

@@ -20,7 +20,9 @@ from lanetrack.config import CONFIG_DIR, load_config
 from lanetrack.engine.pipeline import Pipeline
 from lanetrack.frame import Frame
 from lanetrack.io.video import VideoInfo
-from lanetrack.synth.renderer import PRESET_CAMERA, SCENARIOS, renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.rig import PRESET_CAMERA
+from lanetrack.synth.scenarios import SCENARIOS, scenario
 from lanetrack.tools.evaluate import evaluate
 from lanetrack.tracking.line import _CONFIDENCE_WEIGHTS
 

@@ -24,7 +24,8 @@ from lanetrack.frame import FrameResult
 from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.telemetry import write_records
 from lanetrack.sources.files import frames_in_memory
-from lanetrack.synth.renderer import SAMPLE_SCENARIO, renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.scenarios import SAMPLE_SCENARIO, scenario
 
 REFERENCE_DIR = Path(__file__).resolve().parent / "data"
 FIELDS = ("frame", "rows", "left_x", "right_x")

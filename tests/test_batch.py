@@ -23,7 +23,8 @@ from lanetrack.config import load_config
 from lanetrack.frame import RECORD_FIELDS, FrameRecord
 from lanetrack.io.video import FrameReader, VideoInfo, VideoSink, probe
 from lanetrack.outputs.telemetry import read_records
-from lanetrack.synth.renderer import render_clip, scenario
+from lanetrack.synth.renderer import render_clip
+from lanetrack.synth.scenarios import scenario
 from tests.conftest import PROJECT_ROOT
 
 SIZE = (160, 90)  # the Udacity preset scaled down: the batch machinery, not the tracker, is under test

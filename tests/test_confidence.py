@@ -14,7 +14,9 @@ from lanetrack.frame import Frame
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import CameraModel
 from lanetrack.io.video import VideoInfo
-from lanetrack.synth.renderer import PRESET_CAMERA, renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.rig import PRESET_CAMERA
+from lanetrack.synth.scenarios import scenario
 from lanetrack.tools.evaluate import evaluate
 from lanetrack.tracking.line import LaneTracker
 

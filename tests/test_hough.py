@@ -17,7 +17,8 @@ from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import camera_for
 from lanetrack.geometry.measure import MAX_RADIUS_M
 from lanetrack.io.video import VideoInfo, VideoSink
-from lanetrack.synth.renderer import render_clip, renderer_for, scenario
+from lanetrack.synth.renderer import render_clip, renderer_for
+from lanetrack.synth.scenarios import scenario
 from lanetrack.tools.evaluate import evaluate
 from lanetrack.tracking.hough import canvas_line, side_lines
 

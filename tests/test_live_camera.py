@@ -23,7 +23,8 @@ from lanetrack_cli.commands.source_options import input_label
 from lanetrack.config import CONFIG_DIR, load_config
 from lanetrack.outputs.rerun_sink import LATENCY
 from lanetrack.outputs.telemetry import read_records
-from lanetrack.synth.renderer import renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.scenarios import scenario
 from tests.test_live_cli import REALTIME_LINE, frame_count, gaps
 from tests.test_rerun import read_entity
 

@@ -15,7 +15,8 @@ from lanetrack.io.signals import Interrupted, stop_on_signals
 from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.sinks import Sink
 from lanetrack.sources.files import frames_in_memory
-from lanetrack.synth.renderer import renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.scenarios import scenario
 
 SIZE = (320, 180)
 STOP_AT = 3  # the frame during which the first sink's write is interrupted

@@ -9,7 +9,8 @@ from lanetrack.config import CONFIG_DIR, load_config
 from lanetrack.engine.pipeline import Pipeline
 from lanetrack.frame import Frame
 from lanetrack.io.video import VideoInfo
-from lanetrack.synth.renderer import renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.scenarios import scenario
 from lanetrack.tools.evaluate import CHANGE_WINDOW_FRAMES, evaluate
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")

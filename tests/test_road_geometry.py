@@ -13,7 +13,9 @@ from lanetrack.config import load_config
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.setup import road_geometry as rg
 from lanetrack.setup.camera_setup import describe, measure_setup
-from lanetrack.synth.renderer import CAMERAS, renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.rig import CAMERAS
+from lanetrack.synth.scenarios import scenario
 
 CONFIG = load_config()
 SIZE = (640, 360)

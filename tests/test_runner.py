@@ -24,7 +24,8 @@ from lanetrack.frame import STAGES, Frame
 from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.annotator import LaneAnnotator
 from lanetrack.sources.files import frames_in_memory
-from lanetrack.synth.renderer import renderer_for, scenario
+from lanetrack.synth.renderer import renderer_for
+from lanetrack.synth.scenarios import scenario
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
 FRAMES = 24

@@ -24,7 +24,8 @@ from lanetrack.engine.pipeline import Pipeline
 from lanetrack.frame import Frame
 from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.telemetry import read_records
-from lanetrack.synth.renderer import SCENARIOS, Scene, render_clip, renderer_for, scenario
+from lanetrack.synth.renderer import render_clip, renderer_for
+from lanetrack.synth.scenarios import SCENARIOS, Scene, scenario
 from lanetrack.tools.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
 
 pytestmark = pytest.mark.slow  # renders and tracks every scenario

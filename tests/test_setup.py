@@ -16,7 +16,9 @@ from lanetrack.geometry.birdseye import build_birdseye, road_pose
 from lanetrack.geometry.camera import CameraModel
 from lanetrack.io.video import VideoInfo, VideoSink
 from lanetrack.outputs.telemetry import read_records
-from lanetrack.synth.renderer import CAMERAS, render_clip, scenario
+from lanetrack.synth.renderer import render_clip
+from lanetrack.synth.rig import CAMERAS
+from lanetrack.synth.scenarios import scenario
 from lanetrack.tools.evaluate import evaluate
 
 SIZE = (640, 360)

@@ -12,7 +12,9 @@ from lanetrack.geometry.birdseye import build_birdseye, quad_rows
 from lanetrack.geometry.camera import CameraModel, camera_for
 from lanetrack.io.video import read_frames
 from lanetrack.outputs.telemetry import read_records
-from lanetrack.synth.renderer import CAMERAS, SCENARIOS, Renderer, Scene, render_clip, renderer_for, scenario
+from lanetrack.synth.renderer import Renderer, render_clip, renderer_for
+from lanetrack.synth.rig import CAMERAS
+from lanetrack.synth.scenarios import SCENARIOS, Scene, scenario
 
 CONFIG = load_config()
 SMALL = (640, 360)

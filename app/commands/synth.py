@@ -9,7 +9,9 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from lanetrack.io.files import check_distinct, check_target, write_text_output
-from lanetrack.synth.renderer import CAMERAS, PRESET_CAMERA, SAMPLE_SCENARIO, SCENARIOS, render_clip, scenario
+from lanetrack.synth.renderer import render_clip
+from lanetrack.synth.rig import CAMERAS, PRESET_CAMERA
+from lanetrack.synth.scenarios import SAMPLE_SCENARIO, SCENARIOS, scenario
 
 from ..errors import UserError
 from .common import add_config_options, config_from_args

@@ -7,7 +7,7 @@ Conventions:
 - a line is a homogeneous 3-vector l with l·(x, y, 1) = 0, scaled so (l0, l1) is a unit normal:
   |l·p| is then the distance of p from the line in pixels;
 - pitch is positive when the camera looks down at the road, yaw positive when it looks right of
-  the lane direction (as in lanetrack.synth.renderer);
+  the lane direction (as in lanetrack.synth.rig);
 - the vanishing point is the lane direction's: straight lane lines meet there, and so does every
   straight road-parallel line, so a flat road's horizon is the row through it (roll is taken as 0:
   one vanishing point does not determine it).

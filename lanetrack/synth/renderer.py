@@ -21,370 +21,37 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
-from functools import cached_property
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from lanetrack.config import LanetrackConfig, PerspectiveConfig
-from lanetrack.geometry.birdseye import TELEMETRY_ROW_STEP, build_birdseye, quad_rows, road_pose, x_at_rows
-from lanetrack.geometry.camera import CameraModel, camera_for
+from lanetrack.config import LanetrackConfig
+from lanetrack.geometry.birdseye import x_at_rows
 from lanetrack.geometry.measure import radius_from_curvature
 from lanetrack.io.video import VideoInfo, VideoSink
 from lanetrack.outputs.telemetry import TelemetryWriter
-
-# Road layout (meters). Line centers of the ego lane are at d = -+lane_width/2.
-LINE_WIDTH_M = 0.15
-DASH_M, GAP_M = 3.0, 9.0
-SHOULDER_M = 0.8
-JOINT_SPACING_M = 4.5  # transverse joints of concrete slabs
-JOINT_WIDTH_M = 0.02
+from lanetrack.synth.paint import (
+    ASPHALT_GRAY, COARSE_RES_M, COARSE_TILE_PX, CONCRETE_GRAY, DASH_M, EDGE_SUBDIVISIONS, GAP_M, GLASS,
+    GRASS, GRAVEL, GRAVEL_M, HAZE, HOOD, HOOD_SHEEN, HOOD_SHEEN_PX, JOINT_DARKENING, JOINT_SPACING_M,
+    JOINT_WIDTH_M, LINE_WIDTH_M, NEAR_PLANE_M, NOISE_BANK_HEIGHTS, NOISE_OFFSETS, OPTICS_BLUR_SIGMA_PX,
+    OVERPASS_DEPTH, OVERPASS_SHADOW_M, OVERPASS_SLANT, REFERENCE_WIDTH_PX, SEAM_DARKENING,
+    SEAM_STEP_GRAY, SEAM_STRIP_GRAY, SEAM_WANDER_PERIOD_M, SEAM_WIDTH_M, SHADOW_DEPTH, SHADOW_RES_M,
+    SHADOW_TILE_PX, SHOULDER_M, TEXTURE_RES_M, TEXTURE_TILE_PX, TREES, TREE_ELEVATION_RAD,
+    VEHICLE_SHADOW_DEPTH, VIGNETTE, WHITE, YELLOW, ZENITH, coverage, footprints, value_noise, wrap,
+)
+from lanetrack.synth.rig import CAMERAS, PRESET_CAMERA, Rig, preset_rig
+from lanetrack.synth.road import BEHIND_M, TABLE_STEP_M, Vehicle, build_road, curvature_knots
+from lanetrack.synth.scenarios import Scene
 
 # Sampling of the world.
-TABLE_STEP_M = 0.05  # centerline table resolution
-BEHIND_M = 8.0  # centerline kept behind the vehicle (the bottom row sees ~4.5 m ahead)
 MAX_RANGE_M = 250.0  # road drawn up to here, fading into haze
 NEWTON_STEPS = 3
 TRUTH_RANGE_M = (0.5, 150.0)  # centerline span projected for the ground truth
 TRUTH_STEP_M = 0.05
-TRUTH_TOP_M = 20.0  # a synthetic camera's truth rows start where the road is this far ahead
 MIN_DEPTH_M = 0.3  # vehicle corners closer than this to the image plane are not drawn
-
-# Curvature profile segments (meters).
-LEAD_STRAIGHT_M = (30.0, 70.0)
-TRANSITION_M = (30.0, 80.0)
-SEGMENT_M = (60.0, 180.0)
-
-# Appearance, linear 0..1 BGR.
-ASPHALT_GRAY, CONCRETE_GRAY = 0.39, 0.66
-JOINT_DARKENING = 0.35
-SEAM_WIDTH_M, SEAM_DARKENING = 0.12, 0.45  # a tar-filled pavement seam
-SEAM_STEP_GRAY = 0.08  # the pavement right of the seam is lighter (another surfacing)
-SEAM_STRIP_GRAY = 0.14  # a strip of older, paler surfacing right of the seam (an edge on each side)
-SEAM_WANDER_PERIOD_M = 160.0  # a seam laid by hand is not parallel to lines painted by machine
-OVERPASS_SHADOW_M, OVERPASS_DEPTH = 14.0, 0.7
-OVERPASS_SLANT = 0.6  # m along the road per m across: the shadow's edges cross the lines obliquely
-GRAVEL_M = 1.0  # gravel strip beyond the paved shoulder
-GRASS = np.float32([0.20, 0.36, 0.27])
-GRAVEL = np.float32([0.45, 0.47, 0.48])
-YELLOW = np.float32([0.18, 0.72, 0.90])
-WHITE = np.float32([0.90, 0.90, 0.88])
-HAZE = np.float32([0.80, 0.76, 0.72])
-HOOD = np.float32([0.10, 0.10, 0.12])
-HOOD_SHEEN = np.float32([0.22, 0.20, 0.18])  # the sky reflected near the hood's edge
-HOOD_SHEEN_PX = 12.0  # at 720 rows
-ZENITH = np.float32([0.78, 0.55, 0.35])
-TREES = np.float32([0.16, 0.26, 0.18])
-TEXTURE_TILE_PX, TEXTURE_RES_M = 512, 0.02
-COARSE_TILE_PX, COARSE_RES_M = 256, 0.25
-SHADOW_TILE_PX, SHADOW_RES_M = 1024, 0.08
-SHADOW_DEPTH = 0.55  # fraction of light a shadow removes
-VEHICLE_SHADOW_DEPTH = 0.6
-TREE_ELEVATION_RAD = (0.01, 0.06)
-VIGNETTE = 0.25  # brightness lost in the image corners
-OPTICS_BLUR_SIGMA_PX = 0.6  # at 1280x720, scaled with the width
-GLASS = np.array([0.55, 0.9])  # window band, fractions of the body height
-NEAR_PLANE_M = 1.0  # vehicle faces closer than this to the camera plane are not drawn
-EDGE_SUBDIVISIONS = 6  # straight box edges bend through the lens
-REFERENCE_WIDTH_PX = 1280
-NOISE_BANK_HEIGHTS = 3  # noise buffer height in frames
-NOISE_OFFSETS = 997  # distinct per-frame windows (prime: no short repeats)
-
-
-class Scene(BaseModel):
-    """Everything that defines one clip; a scene and its seed render the same video every time."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    duration_s: float = Field(10.0, gt=0, le=3600)
-    fps: float = Field(25.0, gt=0, le=120)
-    size: tuple[int, int] = (1280, 720)
-    seed: int = Field(0, ge=0)
-    speed_mps: float = Field(25.0, gt=0, le=60)
-    radius_range_m: tuple[float, float] = Field((250.0, 3000.0), description="arcs' radius range")
-    straight_probability: float = Field(0.3, ge=0, le=1, description="chance a segment is straight")
-    curvature_scale: float = Field(1.0, ge=0, le=4, description="multiplies every curvature")
-    lane_width_m: float = Field(3.7, ge=2.5, le=5.0)
-    drift_m: float = Field(0.35, ge=0, le=0.5, description="amplitude of the lateral drift")
-    asphalt_texture: float = Field(1.0, ge=0, le=2)
-    concrete: float = Field(0.0, ge=0, le=1, description="fraction of the road on concrete patches")
-    shadows: float = Field(0.0, ge=0, le=0.8, description="fraction of the road under tree shadows")
-    paint_contrast: float = Field(1.0, ge=0.05, le=1, description="1 fresh paint, lower is faded")
-    paint_wear: float = Field(0.0, ge=0, le=0.9, description="fraction of paint worn off in blotches")
-    vehicles: int = Field(2, ge=0, le=20)
-    brightness_variation: float = Field(0.1, ge=0, le=0.5, description="amplitude of exposure drift")
-    noise_sigma: float = Field(2.0, ge=0, le=20, description="sensor noise std in 8-bit levels")
-    crf: int = Field(20, ge=0, le=51)
-    camera_yaw_deg: float | None = Field(
-        None, description="camera yaw right of the lane direction; unset: derived from the preset"
-    )
-    transition_m: tuple[float, float] = Field(TRANSITION_M, description="clothoid transitions' length range")
-    segment_m: tuple[float, float] = Field(SEGMENT_M, description="arcs' and straights' length range")
-    lateral_moves: tuple[tuple[float, float, float], ...] = Field(
-        (), description="(start s, duration s, shift m): smooth sideways moves of the vehicle, right"
-        " positive, on top of the drift; a shift of one lane width is a lane change")
-    seam_m: float | None = Field(
-        None, description="lateral position d of a tar seam along the road, the pavement right of it lighter")
-    seam_strip_m: float = Field(
-        0.0, ge=0, le=1.5, description="width of a pale strip of surfacing right of the seam (0: none)")
-    seam_wander_m: float = Field(
-        0.0, ge=0, le=1.0, description="amplitude of the seam's sideways wander along the road")
-    overpass_spacing_m: float | None = Field(
-        None, gt=0, description="distance between the oblique shadow bands of overpasses (none if unset)")
-
-    @model_validator(mode="after")
-    def _check(self) -> Scene:
-        low, high = self.radius_range_m
-        if not 0 < low <= high:
-            raise ValueError(f"radius_range_m: expected 0 < low <= high, got {list(self.radius_range_m)}")
-        for name in ("transition_m", "segment_m"):
-            low, high = getattr(self, name)
-            if not 0 < low <= high:
-                raise ValueError(f"{name}: expected 0 < low <= high, got {[low, high]}")
-        if any(duration <= 0 for _, duration, _ in self.lateral_moves):
-            raise ValueError("lateral_moves: every duration must be positive")
-        if min(self.size) < 64:
-            raise ValueError(f"size: at least 64x64, got {list(self.size)}")
-        return self
-
-    @property
-    def frame_count(self) -> int:
-        return max(1, round(self.duration_s * self.fps))
-
-
-SCENARIOS: dict[str, Scene] = {
-    "easy_straight": Scene(seed=1, straight_probability=1.0, vehicles=1, noise_sigma=1.5,
-                           brightness_variation=0.05),
-    "gentle_curves": Scene(seed=2, radius_range_m=(800, 3000), straight_probability=0.2, vehicles=3),
-    "shadows_concrete": Scene(seed=3, radius_range_m=(600, 3000), concrete=0.6, shadows=0.35,
-                              brightness_variation=0.2, vehicles=3),
-    "worn_paint": Scene(seed=4, radius_range_m=(600, 3000), paint_contrast=0.35, paint_wear=0.4,
-                        noise_sigma=3.0, vehicles=2),
-    "tight_curves": Scene(seed=5, radius_range_m=(250, 600), straight_probability=0.1, speed_mps=17.0,
-                          vehicles=2),
-    "mixed": Scene(seed=6, radius_range_m=(400, 3000), straight_probability=0.2, concrete=0.3,
-                   shadows=0.2, paint_wear=0.15, brightness_variation=0.15, vehicles=4),
-    # Curvature changing fast: short clothoids between tight arcs, so a lagging filter shows.
-    "sharp_transitions": Scene(seed=7, radius_range_m=(200, 500), straight_probability=0.15,
-                               transition_m=(12.0, 25.0), segment_m=(25.0, 60.0), speed_mps=20.0,
-                               vehicles=1),
-    # Right into the next lane, then back: the ego lane (and lane_index) changes at each crossing.
-    "lane_change": Scene(seed=8, duration_s=11.0, radius_range_m=(800, 3000), straight_probability=0.4,
-                         drift_m=0.1, vehicles=0, lateral_moves=((1.0, 4.0, 3.7), (6.0, 4.0, -3.7))),
-    # Drifting until a wheel is over a line, right then left, and back each time.
-    "drift": Scene(seed=9, duration_s=12.0, radius_range_m=(1000, 3000), straight_probability=0.5,
-                   drift_m=0.05, vehicles=1, lateral_moves=((1.0, 2.5, 1.2), (4.0, 2.5, -1.2),
-                                                            (6.5, 2.5, -1.2), (9.5, 2.5, 1.2))),
-    # A straight road with a tar seam in the lane beside lighter pavement, under overpass shadows;
-    # a pale strip of surfacing right of the seam, wandering toward the dashed line and away,
-    # looks like paint to the brightness and edge tests and is solid where the line is dashed.
-    "seam_overpass": Scene(seed=10, straight_probability=1.0, seam_m=1.0, seam_strip_m=0.45,
-                           seam_wander_m=0.2, overpass_spacing_m=90.0, vehicles=2),
-}
-SAMPLE_SCENARIO = "mixed"
-
-
-def scenario(name: str, **overrides: Any) -> Scene:
-    """A named scene (fixed seed) with some fields replaced, validated like the scene itself
-    (pydantic's ValidationError names the bad field); KeyError lists the names."""
-    if name not in SCENARIOS:
-        raise KeyError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
-    base = SCENARIOS[name]
-    return Scene.model_validate({**base.model_dump(), **overrides}) if overrides else base
-
-
-@dataclass(frozen=True)
-class CameraMount:
-    """Road axes (columns X right, Y forward, Z up) in camera coordinates and the camera height."""
-
-    rotation: np.ndarray
-    height_m: float
-    pitch_deg: float
-    yaw_deg: float
-
-
-def _yawed(right0: np.ndarray, forward0: np.ndarray, up: np.ndarray, yaw_deg: float) -> np.ndarray:
-    """Road axes of a camera turned `yaw_deg` to the right about the road's up axis."""
-    yaw = math.radians(yaw_deg)
-    forward = math.cos(yaw) * forward0 - math.sin(yaw) * right0
-    right = math.cos(yaw) * right0 + math.sin(yaw) * forward0
-    return np.column_stack([right, forward, up])
-
-
-def camera_mount(camera: CameraModel, perspective: PerspectiveConfig, *,
-                 yaw_deg: float | None = None) -> CameraMount:
-    """The mount that makes the perspective preset valid for this camera.
-
-    Height, pitch and the road plane come from `birdseye.road_pose`. The yaw is where the preset's
-    canvas columns (the lane direction) point on the road: for the Udacity preset the lane's
-    vanishing point is ~35 px left of the principal point, i.e. the camera looks 1.7 deg right of
-    the lane. With zero yaw a straight lane would slant ~180 canvas px across the bird's-eye view.
-    """
-    birdseye = build_birdseye(camera, perspective)
-    pose = road_pose(camera, birdseye.canvas_from_undistorted, birdseye.xm_per_px, birdseye.ym_per_px)
-    right0, forward0, up = pose.rotation.T
-    if yaw_deg is None:
-        lane = camera.inverse_matrix @ birdseye.undistorted_from_canvas[:, 1]
-        lane = -lane if lane @ forward0 < 0 else lane
-        yaw_deg = math.degrees(math.atan2(-(lane @ right0), lane @ forward0))
-    return CameraMount(_yawed(right0, forward0, up, yaw_deg), pose.height_m, pose.pitch_deg, yaw_deg)
-
-
-@dataclass(frozen=True)
-class Rig:
-    """What a clip is filmed with: the lens at the clip's size, its mount, the input rows the
-    ground truth lists, and the first row of the car's hood in each column (None: no hood)."""
-
-    camera: CameraModel
-    mount: CameraMount
-    rows: np.ndarray
-    hood_top: np.ndarray | None = None
-
-
-def preset_rig(scene: Scene, config: LanetrackConfig) -> Rig:
-    """The config's camera at the mount its perspective preset implies; truth rows from the quad top."""
-    camera = camera_for(config, scene.size)
-    mount = camera_mount(camera, config.perspective, yaw_deg=scene.camera_yaw_deg)
-    return Rig(camera, mount, quad_rows(config.perspective, scene.size[1]))
-
-
-@dataclass(frozen=True)
-class SyntheticCamera:
-    """A camera of the project's own design, lens and mount given outright (not derived from a
-    preset), so a clip tests the whole new-camera path (`lanetrack setup`, then `process`) against
-    exact ground truth. Pitch is positive looking down, yaw positive looking right of the lane,
-    roll positive turned clockwise about the optical axis (the horizon falls to the right)."""
-
-    description: str
-    size: tuple[int, int]
-    focal_px: float
-    principal_point: tuple[float, float]
-    dist: tuple[float, float, float, float, float]
-    height_m: float
-    pitch_deg: float
-    yaw_deg: float
-    hood_fraction: float  # of the image height the hood covers in the middle column (0: none)
-    hood_sag: float  # how much lower (fraction of the height) the hood's edge is at the sides
-    roll_deg: float = 0.0
-
-    def model(self, size: tuple[int, int] | None = None) -> CameraModel:
-        """The lens at its own size, or scaled to `size` (same aspect ratio)."""
-        (cx, cy), f = self.principal_point, self.focal_px
-        matrix = np.array([[f, 0, cx], [0, f, cy], [0, 0, 1]], np.float64)
-        camera = CameraModel(matrix, np.array(self.dist, np.float64), self.size, 0.0)
-        return camera if size is None else camera.scaled_to(size)
-
-    def mount(self) -> CameraMount:
-        pitch = math.radians(self.pitch_deg)
-        forward0 = np.array([0.0, -math.sin(pitch), math.cos(pitch)])  # camera y points down
-        up = np.array([0.0, -math.cos(pitch), -math.sin(pitch)])
-        roll = math.radians(self.roll_deg)
-        turned = np.array([[math.cos(roll), -math.sin(roll), 0.0], [math.sin(roll), math.cos(roll), 0.0], [0, 0, 1]])
-        return CameraMount(turned @ _yawed(np.array([1.0, 0.0, 0.0]), forward0, up, self.yaw_deg),
-                           self.height_m, self.pitch_deg, self.yaw_deg)
-
-    def rig(self, size: tuple[int, int]) -> Rig:
-        """Truth rows from the first row of the TELEMETRY_ROW_STEP grid below the road point
-        TRUTH_TOP_M ahead (the grid the TuSimple accuracy samples) down to the bottom."""
-        camera, mount = self.model(size), self.mount()
-        w, h = size
-        ahead = mount.rotation @ np.array([0.0, TRUTH_TOP_M, -self.height_m])
-        pinhole = ahead[:2] / ahead[2] * np.diag(camera.matrix)[:2] + camera.matrix[:2, 2]
-        top = float(camera.distort_points(pinhole)[0, 1])
-        rows = np.arange(math.ceil(top / TELEMETRY_ROW_STEP) * TELEMETRY_ROW_STEP, h)
-        side = (np.arange(w) - w / 2) / (w / 2)
-        # the hood turns with the camera: its edge tilts as the horizon does
-        tilt = math.tan(math.radians(self.roll_deg)) * (np.arange(w) - w / 2)
-        hood_top = np.round(h * (1 - self.hood_fraction + self.hood_sag * side ** 2) + tilt).astype(int)
-        return Rig(camera, mount, rows, hood_top if self.hood_fraction else None)
-
-
-CAMERAS: dict[str, SyntheticCamera] = {
-    # Unlike the Udacity camera (58 deg across, 1.19 m up, 1.8 deg up, 1.7 deg right, no hood).
-    "wide": SyntheticCamera(
-        description="wide-angle dashcam, 80 deg across, 1.45 m up, looking 3.5 deg down and 2 deg"
-                    " left, the hood in its bottom rows",
-        size=(1280, 720), focal_px=760.0, principal_point=(652.0, 366.0),
-        dist=(-0.16, 0.035, 0.0005, -0.0004, -0.003),
-        height_m=1.45, pitch_deg=3.5, yaw_deg=-2.0, hood_fraction=0.07, hood_sag=0.03,
-    ),
-}
-# The wide camera mounted askew: a known roll to measure setup's estimate against.
-CAMERAS["wide_rolled"] = replace(
-    CAMERAS["wide"], roll_deg=2.5,
-    description="the wide camera turned 2.5 deg clockwise about its axis (the horizon falls to the right)")
-PRESET_CAMERA = "preset"  # the config's camera, mounted as its perspective preset implies
-
-
-@dataclass(frozen=True)
-class Road:
-    """Centerline sampled every TABLE_STEP_M from s[0]: world x (east), y (north), heading, curvature.
-
-    Heading is measured from +y toward +x, so a positive curvature (dheading/ds) bends right.
-    """
-
-    s0: float
-    x: np.ndarray
-    y: np.ndarray
-    heading: np.ndarray
-    curvature: np.ndarray
-
-    @cached_property
-    def grid(self) -> np.ndarray:
-        """Arc length of each sample, built once (`at` runs several times a frame)."""
-        return self.s0 + TABLE_STEP_M * np.arange(len(self.x))
-
-    def at(self, s: float) -> tuple[float, float, float, float]:
-        """(x, y, heading, curvature) at arc length s."""
-        return tuple(float(np.interp(s, self.grid, a)) for a in (self.x, self.y, self.heading, self.curvature))
-
-
-def curvature_knots(scene: Scene, length_m: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Piecewise-linear curvature: a lead straight, then arcs/straights joined by clothoids."""
-    s = rng.uniform(*LEAD_STRAIGHT_M)
-    knots_s, knots_k = [-BEHIND_M, s], [0.0, 0.0]
-    log_r = np.log(scene.radius_range_m)
-    while s < length_m:
-        if rng.random() < scene.straight_probability:
-            target = 0.0
-        else:
-            target = float(rng.choice((-1.0, 1.0)) / np.exp(rng.uniform(*log_r))) * scene.curvature_scale
-        s += rng.uniform(*scene.transition_m)
-        knots_s.append(s)
-        knots_k.append(target)
-        s += rng.uniform(*scene.segment_m)
-        knots_s.append(s)
-        knots_k.append(target)
-    return np.array(knots_s), np.array(knots_k)
-
-
-def build_road(knots_s: np.ndarray, knots_k: np.ndarray) -> Road:
-    """Integrate the curvature profile into a centerline table (trapezoid rule)."""
-    s = np.arange(knots_s[0], knots_s[-1], TABLE_STEP_M)
-    curvature = np.interp(s, knots_s, knots_k)
-    heading = np.concatenate([[0.0], np.cumsum((curvature[1:] + curvature[:-1]) / 2 * TABLE_STEP_M)])
-
-    def integrate(v: np.ndarray) -> np.ndarray:
-        return np.concatenate([[0.0], np.cumsum((v[1:] + v[:-1]) / 2 * TABLE_STEP_M)])
-
-    return Road(float(s[0]), integrate(np.sin(heading)), integrate(np.cos(heading)), heading, curvature)
-
-
-@dataclass(frozen=True)
-class Vehicle:
-    """A box in another lane: world arc position s0 at t=0, speed along s, lateral center d."""
-
-    s0: float
-    speed_mps: float
-    d: float
-    length_m: float
-    width_m: float
-    height_m: float
-    color: tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -393,39 +60,6 @@ class RenderedFrame:
 
     image: np.ndarray
     truth: dict[str, Any]
-
-
-def _value_noise(rng: np.random.Generator, shape: tuple[int, int], cells: list[int]) -> np.ndarray:
-    """Tileable smooth noise in about -1..1: octaves of upsampled random grids (wrapped)."""
-    out = np.zeros(shape, np.float32)
-    for i, n in enumerate(cells):
-        grid = rng.standard_normal((n, n)).astype(np.float32)
-        wrapped = np.pad(grid, ((0, 1), (0, 1)), mode="wrap")
-        up = cv2.resize(wrapped, (shape[1] + shape[1] // n, shape[0] + shape[0] // n),
-                        interpolation=cv2.INTER_CUBIC)[: shape[0], : shape[1]]
-        out += up / (2 ** i)
-    return out / max(1e-6, float(np.abs(out).max()))
-
-
-def _coverage(distance_inside: np.ndarray, footprint: np.ndarray) -> np.ndarray:
-    """Box-filtered coverage of a region from the signed distance into it (m) and the footprint."""
-    return np.clip(distance_inside / footprint + 0.5, 0.0, 1.0)
-
-
-def _wrap(values: np.ndarray, period: float) -> np.ndarray:
-    """values mod period (np.mod is ~5x slower on float32)."""
-    return values - np.floor(values * np.float32(1 / period)) * np.float32(period)
-
-
-def _footprints(values: np.ndarray) -> np.ndarray:
-    """|d/dcol| + |d/drow| of a per-pixel quantity (m per pixel), edges replicated."""
-    out = np.empty_like(values)
-    out[:, :-1] = np.abs(values[:, 1:] - values[:, :-1])
-    out[:, -1] = out[:, -2]
-    rows = np.abs(values[1:] - values[:-1])
-    out[:-1] += rows
-    out[-1] += rows[-1]
-    return out
 
 
 class Renderer:
@@ -450,20 +84,20 @@ class Renderer:
 
     def _textures(self, rng: np.random.Generator) -> None:
         tile = (TEXTURE_TILE_PX, TEXTURE_TILE_PX)
-        fine = _value_noise(rng, tile, [128, 256]) * 0.7 + rng.standard_normal(tile).astype(np.float32) * 0.3
+        fine = value_noise(rng, tile, [128, 256]) * 0.7 + rng.standard_normal(tile).astype(np.float32) * 0.3
         self._fine = cv2.GaussianBlur(fine, (0, 0), 0.8) * 0.09 * self.scene.asphalt_texture
         coarse_shape = (COARSE_TILE_PX, COARSE_TILE_PX)
-        self._coarse = _value_noise(rng, coarse_shape, [8, 16, 32]) * 0.08 * self.scene.asphalt_texture
-        self._wear = (_value_noise(rng, tile, [64, 128]) + 1) / 2
+        self._coarse = value_noise(rng, coarse_shape, [8, 16, 32]) * 0.08 * self.scene.asphalt_texture
+        self._wear = (value_noise(rng, tile, [64, 128]) + 1) / 2
         wear_level = np.quantile(self._wear, self.scene.paint_wear) if self.scene.paint_wear else -1.0
         self._wear = np.clip((self._wear - wear_level) / 0.05, 0, 1).astype(np.float32)
-        shadow = _value_noise(rng, (SHADOW_TILE_PX, SHADOW_TILE_PX), [16, 32, 128])
+        shadow = value_noise(rng, (SHADOW_TILE_PX, SHADOW_TILE_PX), [16, 32, 128])
         if self.scene.shadows:
             level = np.quantile(shadow, 1 - self.scene.shadows)
             self._shadow = np.clip((shadow - level) / 0.03, 0, 1).astype(np.float32) * SHADOW_DEPTH
         else:
             self._shadow = None
-        self._treeline = rng.uniform(*TREE_ELEVATION_RAD) * (1 + 0.5 * _value_noise(rng, (1, 720), [12, 48])[0])
+        self._treeline = rng.uniform(*TREE_ELEVATION_RAD) * (1 + 0.5 * value_noise(rng, (1, 720), [12, 48])[0])
         self._exposure_phase = rng.uniform(0, 2 * np.pi, 2)
 
     def _surface(self, rng: np.random.Generator, length: float) -> None:
@@ -670,8 +304,8 @@ class Renderer:
         """Road colors of the band from (s, d); gray quantities stay single-channel for speed."""
         scene, w = self.scene, self.scene.lane_width_m
         s_abs = s_rel + np.float32(s_v)
-        fp_d = np.maximum(_footprints(d), 1e-3)
-        fp_s = np.maximum(_footprints(s_abs), 1e-3)
+        fp_d = np.maximum(footprints(d), 1e-3)
+        fp_s = np.maximum(footprints(s_abs), 1e-3)
         # Texture fades out where a pixel covers many texels (it would only alias).
         detail = np.clip(1 - fp_s / 0.6, 0, 1)
         u, v = self._texel(self._fine, TEXTURE_RES_M, s_rel, d, s_v)
@@ -679,30 +313,30 @@ class Renderer:
         coarse = cv2.remap(self._coarse, *self._texel(self._coarse, COARSE_RES_M, s_rel, d, s_v),
                            cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         index = np.clip((s_abs / TABLE_STEP_M).astype(np.int32), 0, len(self._concrete_edge) - 1)
-        concrete = _coverage(d - self._concrete_edge[index], fp_d)
-        joints = concrete * _coverage(
-            JOINT_WIDTH_M / 2 - np.abs(_wrap(s_abs, JOINT_SPACING_M) - JOINT_SPACING_M / 2), fp_s)
+        concrete = coverage(d - self._concrete_edge[index], fp_d)
+        joints = concrete * coverage(
+            JOINT_WIDTH_M / 2 - np.abs(wrap(s_abs, JOINT_SPACING_M) - JOINT_SPACING_M / 2), fp_s)
         pavement = (ASPHALT_GRAY + concrete * (CONCRETE_GRAY - ASPHALT_GRAY)) * (1 - JOINT_DARKENING * joints)
         if scene.seam_m is not None:
             across = d - np.float32(scene.seam_m)  # from the seam
             if scene.seam_wander_m:
                 across -= np.float32(scene.seam_wander_m) * np.sin(s_abs * np.float32(2 * np.pi / SEAM_WANDER_PERIOD_M))
             strip = scene.seam_strip_m / 2 + SEAM_WIDTH_M / 4  # from the seam's middle to the strip's
-            pavement = (pavement + SEAM_STEP_GRAY * _coverage(across, fp_d)
-                        + SEAM_STRIP_GRAY * _coverage(scene.seam_strip_m / 2 - np.abs(across - np.float32(strip)), fp_d)) \
-                * (1 - SEAM_DARKENING * _coverage(SEAM_WIDTH_M / 2 - np.abs(across), fp_d))
+            pavement = (pavement + SEAM_STEP_GRAY * coverage(across, fp_d)
+                        + SEAM_STRIP_GRAY * coverage(scene.seam_strip_m / 2 - np.abs(across - np.float32(strip)), fp_d)) \
+                * (1 - SEAM_DARKENING * coverage(SEAM_WIDTH_M / 2 - np.abs(across), fp_d))
         edge = 1.5 * w + SHOULDER_M
-        paved = _coverage(edge - np.abs(d), fp_d)
-        gravel = _coverage(edge + GRAVEL_M - np.abs(d), fp_d)[..., None]
+        paved = coverage(edge - np.abs(d), fp_d)
+        gravel = coverage(edge + GRAVEL_M - np.abs(d), fp_d)[..., None]
         color = GRASS + gravel * (GRAVEL - GRASS)
         color += paved[..., None] * (pavement[..., None] - color)
         wear = cv2.remap(self._wear, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         strength = np.float32(scene.paint_contrast) * wear
         half = LINE_WIDTH_M / 2
-        dash = _coverage(DASH_M / 2 - np.abs(_wrap(s_abs, DASH_M + GAP_M) - DASH_M / 2), fp_s)
-        yellow = _coverage(half - np.abs(d + np.float32(w / 2)), fp_d) * strength
-        white = (_coverage(half - np.abs(d - np.float32(w / 2)), fp_d) * dash
-                 + _coverage(half - np.abs(np.abs(d) - np.float32(1.5 * w)), fp_d)) * strength
+        dash = coverage(DASH_M / 2 - np.abs(wrap(s_abs, DASH_M + GAP_M) - DASH_M / 2), fp_s)
+        yellow = coverage(half - np.abs(d + np.float32(w / 2)), fp_d) * strength
+        white = (coverage(half - np.abs(d - np.float32(w / 2)), fp_d) * dash
+                 + coverage(half - np.abs(np.abs(d) - np.float32(1.5 * w)), fp_d)) * strength
         color += yellow[..., None] * (YELLOW - color)
         color += white[..., None] * (WHITE - color)
         light = 1 + fine * detail + coarse
@@ -711,10 +345,10 @@ class Renderer:
                                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         if scene.overpass_spacing_m is not None:
             spacing = scene.overpass_spacing_m
-            along = _wrap(s_abs - d * np.float32(OVERPASS_SLANT), spacing) - np.float32(spacing / 2)
-            light *= 1 - OVERPASS_DEPTH * _coverage(OVERPASS_SHADOW_M / 2 - np.abs(along), fp_s)
+            along = wrap(s_abs - d * np.float32(OVERPASS_SLANT), spacing) - np.float32(spacing / 2)
+            light *= 1 - OVERPASS_DEPTH * coverage(OVERPASS_SHADOW_M / 2 - np.abs(along), fp_s)
         for _, _, vehicle, s_c in boxes:
-            under = _coverage(np.minimum(vehicle.length_m / 2 + 0.3 - np.abs(s_rel - np.float32(s_c - s_v)),
+            under = coverage(np.minimum(vehicle.length_m / 2 + 0.3 - np.abs(s_rel - np.float32(s_c - s_v)),
                                          vehicle.width_m / 2 + 0.1 - np.abs(d - np.float32(vehicle.d))),
                               np.maximum(fp_d, fp_s))
             light *= 1 - VEHICLE_SHADOW_DEPTH * under
@@ -730,8 +364,8 @@ class Renderer:
         far outside its source; BORDER_WRAP then only blends the seam)."""
         origin = np.float32(s_v % (tile.shape[0] * resolution_m))
         rows, cols = tile.shape
-        return (_wrap(d * np.float32(1 / resolution_m), cols),
-                _wrap((s_rel + origin) * np.float32(1 / resolution_m), rows))
+        return (wrap(d * np.float32(1 / resolution_m), cols),
+                wrap((s_rel + origin) * np.float32(1 / resolution_m), rows))
 
     def _paint_sky(self, heading: float) -> np.ndarray:
         """Sky with a treeline that pans with the heading (only its rows are recomputed)."""

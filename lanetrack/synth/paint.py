@@ -1,0 +1,86 @@
+"""The synthetic road's look: its layout and palette, and the per-pixel painting helpers
+(box-filtered coverage, tileable noise) the renderer paints with.
+
+Distances are meters in the road's curvilinear frame (s along the centerline, d to the right of
+the lane center); colors are linear 0..1 BGR.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+# Road layout (meters). Line centers of the ego lane are at d = -+lane_width/2.
+LINE_WIDTH_M = 0.15
+DASH_M, GAP_M = 3.0, 9.0
+SHOULDER_M = 0.8
+JOINT_SPACING_M = 4.5  # transverse joints of concrete slabs
+JOINT_WIDTH_M = 0.02
+
+# Appearance, linear 0..1 BGR.
+ASPHALT_GRAY, CONCRETE_GRAY = 0.39, 0.66
+JOINT_DARKENING = 0.35
+SEAM_WIDTH_M, SEAM_DARKENING = 0.12, 0.45  # a tar-filled pavement seam
+SEAM_STEP_GRAY = 0.08  # the pavement right of the seam is lighter (another surfacing)
+SEAM_STRIP_GRAY = 0.14  # a strip of older, paler surfacing right of the seam (an edge on each side)
+SEAM_WANDER_PERIOD_M = 160.0  # a seam laid by hand is not parallel to lines painted by machine
+OVERPASS_SHADOW_M, OVERPASS_DEPTH = 14.0, 0.7
+OVERPASS_SLANT = 0.6  # m along the road per m across: the shadow's edges cross the lines obliquely
+GRAVEL_M = 1.0  # gravel strip beyond the paved shoulder
+GRASS = np.float32([0.20, 0.36, 0.27])
+GRAVEL = np.float32([0.45, 0.47, 0.48])
+YELLOW = np.float32([0.18, 0.72, 0.90])
+WHITE = np.float32([0.90, 0.90, 0.88])
+HAZE = np.float32([0.80, 0.76, 0.72])
+HOOD = np.float32([0.10, 0.10, 0.12])
+HOOD_SHEEN = np.float32([0.22, 0.20, 0.18])  # the sky reflected near the hood's edge
+HOOD_SHEEN_PX = 12.0  # at 720 rows
+ZENITH = np.float32([0.78, 0.55, 0.35])
+TREES = np.float32([0.16, 0.26, 0.18])
+TEXTURE_TILE_PX, TEXTURE_RES_M = 512, 0.02
+COARSE_TILE_PX, COARSE_RES_M = 256, 0.25
+SHADOW_TILE_PX, SHADOW_RES_M = 1024, 0.08
+SHADOW_DEPTH = 0.55  # fraction of light a shadow removes
+VEHICLE_SHADOW_DEPTH = 0.6
+TREE_ELEVATION_RAD = (0.01, 0.06)
+VIGNETTE = 0.25  # brightness lost in the image corners
+OPTICS_BLUR_SIGMA_PX = 0.6  # at 1280x720, scaled with the width
+GLASS = np.array([0.55, 0.9])  # window band, fractions of the body height
+NEAR_PLANE_M = 1.0  # vehicle faces closer than this to the camera plane are not drawn
+EDGE_SUBDIVISIONS = 6  # straight box edges bend through the lens
+REFERENCE_WIDTH_PX = 1280
+NOISE_BANK_HEIGHTS = 3  # noise buffer height in frames
+NOISE_OFFSETS = 997  # distinct per-frame windows (prime: no short repeats)
+
+
+def value_noise(rng: np.random.Generator, shape: tuple[int, int], cells: list[int]) -> np.ndarray:
+    """Tileable smooth noise in about -1..1: octaves of upsampled random grids (wrapped)."""
+    out = np.zeros(shape, np.float32)
+    for i, n in enumerate(cells):
+        grid = rng.standard_normal((n, n)).astype(np.float32)
+        wrapped = np.pad(grid, ((0, 1), (0, 1)), mode="wrap")
+        up = cv2.resize(wrapped, (shape[1] + shape[1] // n, shape[0] + shape[0] // n),
+                        interpolation=cv2.INTER_CUBIC)[: shape[0], : shape[1]]
+        out += up / (2 ** i)
+    return out / max(1e-6, float(np.abs(out).max()))
+
+
+def coverage(distance_inside: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+    """Box-filtered coverage of a region from the signed distance into it (m) and the footprint."""
+    return np.clip(distance_inside / footprint + 0.5, 0.0, 1.0)
+
+
+def wrap(values: np.ndarray, period: float) -> np.ndarray:
+    """values mod period (np.mod is ~5x slower on float32)."""
+    return values - np.floor(values * np.float32(1 / period)) * np.float32(period)
+
+
+def footprints(values: np.ndarray) -> np.ndarray:
+    """|d/dcol| + |d/drow| of a per-pixel quantity (m per pixel), edges replicated."""
+    out = np.empty_like(values)
+    out[:, :-1] = np.abs(values[:, 1:] - values[:, :-1])
+    out[:, -1] = out[:, -2]
+    rows = np.abs(values[1:] - values[:-1])
+    out[:-1] += rows
+    out[-1] += rows[-1]
+    return out

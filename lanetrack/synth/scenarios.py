@@ -1,0 +1,117 @@
+"""Synthetic scenes: the `Scene` that defines one clip and the named SCENARIOS.
+
+A scene and its seed render the same video every time (`lanetrack.synth.renderer`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+# Curvature profile segments (meters).
+LEAD_STRAIGHT_M = (30.0, 70.0)
+TRANSITION_M = (30.0, 80.0)
+SEGMENT_M = (60.0, 180.0)
+
+
+class Scene(BaseModel):
+    """Everything that defines one clip; a scene and its seed render the same video every time."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    duration_s: float = Field(10.0, gt=0, le=3600)
+    fps: float = Field(25.0, gt=0, le=120)
+    size: tuple[int, int] = (1280, 720)
+    seed: int = Field(0, ge=0)
+    speed_mps: float = Field(25.0, gt=0, le=60)
+    radius_range_m: tuple[float, float] = Field((250.0, 3000.0), description="arcs' radius range")
+    straight_probability: float = Field(0.3, ge=0, le=1, description="chance a segment is straight")
+    curvature_scale: float = Field(1.0, ge=0, le=4, description="multiplies every curvature")
+    lane_width_m: float = Field(3.7, ge=2.5, le=5.0)
+    drift_m: float = Field(0.35, ge=0, le=0.5, description="amplitude of the lateral drift")
+    asphalt_texture: float = Field(1.0, ge=0, le=2)
+    concrete: float = Field(0.0, ge=0, le=1, description="fraction of the road on concrete patches")
+    shadows: float = Field(0.0, ge=0, le=0.8, description="fraction of the road under tree shadows")
+    paint_contrast: float = Field(1.0, ge=0.05, le=1, description="1 fresh paint, lower is faded")
+    paint_wear: float = Field(0.0, ge=0, le=0.9, description="fraction of paint worn off in blotches")
+    vehicles: int = Field(2, ge=0, le=20)
+    brightness_variation: float = Field(0.1, ge=0, le=0.5, description="amplitude of exposure drift")
+    noise_sigma: float = Field(2.0, ge=0, le=20, description="sensor noise std in 8-bit levels")
+    crf: int = Field(20, ge=0, le=51)
+    camera_yaw_deg: float | None = Field(
+        None, description="camera yaw right of the lane direction; unset: derived from the preset"
+    )
+    transition_m: tuple[float, float] = Field(TRANSITION_M, description="clothoid transitions' length range")
+    segment_m: tuple[float, float] = Field(SEGMENT_M, description="arcs' and straights' length range")
+    lateral_moves: tuple[tuple[float, float, float], ...] = Field(
+        (), description="(start s, duration s, shift m): smooth sideways moves of the vehicle, right"
+        " positive, on top of the drift; a shift of one lane width is a lane change")
+    seam_m: float | None = Field(
+        None, description="lateral position d of a tar seam along the road, the pavement right of it lighter")
+    seam_strip_m: float = Field(
+        0.0, ge=0, le=1.5, description="width of a pale strip of surfacing right of the seam (0: none)")
+    seam_wander_m: float = Field(
+        0.0, ge=0, le=1.0, description="amplitude of the seam's sideways wander along the road")
+    overpass_spacing_m: float | None = Field(
+        None, gt=0, description="distance between the oblique shadow bands of overpasses (none if unset)")
+
+    @model_validator(mode="after")
+    def _check(self) -> Scene:
+        low, high = self.radius_range_m
+        if not 0 < low <= high:
+            raise ValueError(f"radius_range_m: expected 0 < low <= high, got {list(self.radius_range_m)}")
+        for name in ("transition_m", "segment_m"):
+            low, high = getattr(self, name)
+            if not 0 < low <= high:
+                raise ValueError(f"{name}: expected 0 < low <= high, got {[low, high]}")
+        if any(duration <= 0 for _, duration, _ in self.lateral_moves):
+            raise ValueError("lateral_moves: every duration must be positive")
+        if min(self.size) < 64:
+            raise ValueError(f"size: at least 64x64, got {list(self.size)}")
+        return self
+
+    @property
+    def frame_count(self) -> int:
+        return max(1, round(self.duration_s * self.fps))
+
+
+SCENARIOS: dict[str, Scene] = {
+    "easy_straight": Scene(seed=1, straight_probability=1.0, vehicles=1, noise_sigma=1.5,
+                           brightness_variation=0.05),
+    "gentle_curves": Scene(seed=2, radius_range_m=(800, 3000), straight_probability=0.2, vehicles=3),
+    "shadows_concrete": Scene(seed=3, radius_range_m=(600, 3000), concrete=0.6, shadows=0.35,
+                              brightness_variation=0.2, vehicles=3),
+    "worn_paint": Scene(seed=4, radius_range_m=(600, 3000), paint_contrast=0.35, paint_wear=0.4,
+                        noise_sigma=3.0, vehicles=2),
+    "tight_curves": Scene(seed=5, radius_range_m=(250, 600), straight_probability=0.1, speed_mps=17.0,
+                          vehicles=2),
+    "mixed": Scene(seed=6, radius_range_m=(400, 3000), straight_probability=0.2, concrete=0.3,
+                   shadows=0.2, paint_wear=0.15, brightness_variation=0.15, vehicles=4),
+    # Curvature changing fast: short clothoids between tight arcs, so a lagging filter shows.
+    "sharp_transitions": Scene(seed=7, radius_range_m=(200, 500), straight_probability=0.15,
+                               transition_m=(12.0, 25.0), segment_m=(25.0, 60.0), speed_mps=20.0,
+                               vehicles=1),
+    # Right into the next lane, then back: the ego lane (and lane_index) changes at each crossing.
+    "lane_change": Scene(seed=8, duration_s=11.0, radius_range_m=(800, 3000), straight_probability=0.4,
+                         drift_m=0.1, vehicles=0, lateral_moves=((1.0, 4.0, 3.7), (6.0, 4.0, -3.7))),
+    # Drifting until a wheel is over a line, right then left, and back each time.
+    "drift": Scene(seed=9, duration_s=12.0, radius_range_m=(1000, 3000), straight_probability=0.5,
+                   drift_m=0.05, vehicles=1, lateral_moves=((1.0, 2.5, 1.2), (4.0, 2.5, -1.2),
+                                                            (6.5, 2.5, -1.2), (9.5, 2.5, 1.2))),
+    # A straight road with a tar seam in the lane beside lighter pavement, under overpass shadows;
+    # a pale strip of surfacing right of the seam, wandering toward the dashed line and away,
+    # looks like paint to the brightness and edge tests and is solid where the line is dashed.
+    "seam_overpass": Scene(seed=10, straight_probability=1.0, seam_m=1.0, seam_strip_m=0.45,
+                           seam_wander_m=0.2, overpass_spacing_m=90.0, vehicles=2),
+}
+SAMPLE_SCENARIO = "mixed"
+
+
+def scenario(name: str, **overrides: Any) -> Scene:
+    """A named scene (fixed seed) with some fields replaced, validated like the scene itself
+    (pydantic's ValidationError names the bad field); KeyError lists the names."""
+    if name not in SCENARIOS:
+        raise KeyError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
+    base = SCENARIOS[name]
+    return Scene.model_validate({**base.model_dump(), **overrides}) if overrides else base
