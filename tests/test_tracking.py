@@ -11,7 +11,7 @@ import pytest
 from lanetrack.config import PerspectiveConfig, SearchConfig, TrackingConfig
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import CameraModel
-from lanetrack.geometry.measure import evaluate
+from lanetrack.geometry.measure import polyval
 from lanetrack.tracking.line import LaneTracker, pivot_transform
 
 SCALE = 0.5
@@ -42,7 +42,7 @@ def render(fits, frame: int, rng: np.random.Generator, *, jitter_px: float = 0.0
     for index, coeffs in enumerate(fits):
         segment = ((y + 12 * frame) // DASH_PERIOD).astype(int)
         shift = rng.normal(0, jitter_px, segment.max() + 2)[segment - segment.min()] if jitter_px else 0
-        on = np.abs(x[None, :] - (evaluate(coeffs, y) + shift)[:, None]) <= 7
+        on = np.abs(x[None, :] - (polyval(coeffs, y) + shift)[:, None]) <= 7
         if index == 1:
             on &= (((y + 12 * frame) % DASH_PERIOD) < DASH_ON)[:, None]
         mask[on] = 255
@@ -50,7 +50,7 @@ def render(fits, frame: int, rng: np.random.Generator, *, jitter_px: float = 0.0
 
 
 def max_error(coeffs: np.ndarray, truth: np.ndarray) -> float:
-    return float(np.max(np.abs(evaluate(coeffs, ROWS) - evaluate(truth, ROWS))))
+    return float(np.max(np.abs(polyval(coeffs, ROWS) - polyval(truth, ROWS))))
 
 
 def run(tracker: LaneTracker, mask: np.ndarray):
@@ -85,7 +85,7 @@ def test_blank_noise_and_false_line_frames_are_bridged(birdseye):
             mask = np.where(rng.random(WORK_SHAPE) < 0.08, 255, 0).astype(np.uint8)
         elif frame == 60:  # paint washed out, a tar seam crossing the lane instead
             mask = np.zeros(WORK_SHAPE, np.uint8)
-            cv2.line(mask, (int(evaluate(truth[0], 720) * SCALE), 359), (int(evaluate(truth[1], 0) * SCALE), 0), 255, 7)
+            cv2.line(mask, (int(polyval(truth[0], 720) * SCALE), 359), (int(polyval(truth[1], 0) * SCALE), 0), 255, 7)
         else:
             mask = render(truth, frame, rng, jitter_px=2.0)
         lane = run(tracker, mask)
@@ -146,4 +146,4 @@ def test_pivot_transform_rewrites_the_same_curve():
     d, a, b, c = pivot_transform(pivot) @ coeffs
     y = np.linspace(0, 900, 7)
     u = y - pivot
-    assert np.allclose(d * u**3 + a * u**2 + b * u + c, evaluate(coeffs, y))
+    assert np.allclose(d * u**3 + a * u**2 + b * u + c, polyval(coeffs, y))

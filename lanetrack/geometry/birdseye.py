@@ -23,7 +23,7 @@ import numpy as np
 
 from lanetrack.config import ConfigError, PerspectiveConfig
 from lanetrack.geometry.camera import CameraModel
-from lanetrack.geometry.measure import evaluate
+from lanetrack.geometry.measure import polyval
 
 CURVE_SAMPLES = 48
 TELEMETRY_ROW_STEP = 10  # telemetry gives the boundaries every this many input rows (TuSimple samples them)
@@ -210,7 +210,7 @@ def curves_in_canvas(birdseye: Birdseye, coeffs: np.ndarray, samples: int = CURV
     y = _curve_y(birdseye.curve_rows, samples)
     fits = np.atleast_2d(np.asarray(coeffs, np.float64))
     points = np.empty((len(fits), samples, 2))
-    points[..., 0] = evaluate(fits.T[..., None], y)
+    points[..., 0] = polyval(fits.T[..., None], y)
     points[..., 1] = y
     return points
 

@@ -39,7 +39,7 @@ def radius_from_curvature(curvature_1pm: float) -> float:
     return float(min(MAX_RADIUS_M, 1.0 / max(abs(curvature_1pm), 1.0 / MAX_RADIUS_M)))
 
 
-def evaluate(coeffs: np.ndarray, y: np.ndarray | float) -> np.ndarray:
+def polyval(coeffs: np.ndarray, y: np.ndarray | float) -> np.ndarray:
     """x of the fit at canvas rows y (Horner's scheme, any degree)."""
     y = np.asarray(y, dtype=np.float64)
     x = coeffs[0]
@@ -53,7 +53,7 @@ WIDTH_SAMPLE_ROWS = 9  # canvas rows, top to bottom, at which the lane width is 
 
 def lane_widths_m(left: np.ndarray, right: np.ndarray, canvas_height: int, xm_per_px: float) -> np.ndarray:
     """Lane width (m) at WIDTH_SAMPLE_ROWS rows from the canvas top to its bottom row."""
-    return evaluate(np.subtract(right, left), _width_rows(canvas_height)) * xm_per_px
+    return polyval(np.subtract(right, left), _width_rows(canvas_height)) * xm_per_px
 
 
 @lru_cache(maxsize=8)
@@ -74,15 +74,15 @@ def measure_lane(left: np.ndarray, right: np.ndarray, vehicle: tuple[float, floa
     center = (np.asarray(left) + np.asarray(right)) / 2
     curvature = signed_curvature(center, vy, xm_per_px, ym_per_px)
     widths = lane_widths_m(left, right, canvas_height, xm_per_px)
-    width_at_vehicle = float((evaluate(right, vy) - evaluate(left, vy)) * xm_per_px)
+    width_at_vehicle = float((polyval(right, vy) - polyval(left, vy)) * xm_per_px)
     return LaneMeasurement(
         curvature_1pm=curvature,
         radius_m=radius_from_curvature(curvature),
         left_radius_m=radius_from_curvature(signed_curvature(left, vy, xm_per_px, ym_per_px)),
         right_radius_m=radius_from_curvature(signed_curvature(right, vy, xm_per_px, ym_per_px)),
-        offset_m=float((vx - evaluate(center, vy)) * xm_per_px),
+        offset_m=float((vx - polyval(center, vy)) * xm_per_px),
         lane_width_m=width_at_vehicle,
         width_spread_m=float(widths.max() - widths.min()),
-        left_base_m=float((evaluate(left, vy) - vx) * xm_per_px),
-        right_base_m=float((evaluate(right, vy) - vx) * xm_per_px),
+        left_base_m=float((polyval(left, vy) - vx) * xm_per_px),
+        right_base_m=float((polyval(right, vy) - vx) * xm_per_px),
     )

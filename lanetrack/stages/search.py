@@ -15,7 +15,7 @@ import numpy as np
 
 from lanetrack.config import SearchConfig
 from lanetrack.frame import LineFit, LinePixels, SearchResult, Window
-from lanetrack.geometry.measure import evaluate
+from lanetrack.geometry.measure import polyval
 
 
 def mask_pixels(mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +72,7 @@ def _trimmed(pixels: LinePixels, scale: float, cfg: SearchConfig) -> _Trimmed | 
         rms = moments.rms(scaled)
         if rms <= cfg.outlier_trigger_px or attempt == 1:
             return _Trimmed(moments, scaled, rms, support, y_span)
-        inliers = np.abs(x - evaluate(scaled, t)) <= cfg.outlier_sigmas * rms
+        inliers = np.abs(x - polyval(scaled, t)) <= cfg.outlier_sigmas * rms
         t, x = t[inliers], x[inliers]
     raise AssertionError("unreachable")
 
@@ -147,9 +147,9 @@ def _covariance(normal: np.ndarray, prior: float, rms: float, weight: float) -> 
 def fit_offset(pixels: LinePixels, shape: np.ndarray, support_px: float) -> LineFit:
     """The curve `shape` shifted sideways to fit `pixels` best (least squares in C only)."""
     y, x = pixels.y.astype(np.float64), pixels.x.astype(np.float64)
-    bend = evaluate(np.r_[shape[:-1], 0.0], y)
+    bend = polyval(np.r_[shape[:-1], 0.0], y)
     coeffs = np.r_[shape[:-1], float(np.mean(x - bend))]
-    rms = float(np.sqrt(np.mean(np.square(x - evaluate(coeffs, y)))))
+    rms = float(np.sqrt(np.mean(np.square(x - polyval(coeffs, y)))))
     return LineFit(coeffs, support_px, rms, float(y[-1] - y[0]))
 
 
@@ -251,7 +251,7 @@ def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
         if coeffs is None:
             pixels[side] = LinePixels(xs[:0], ys[:0])
             continue
-        near = np.abs(xs - evaluate(coeffs, ys).astype(np.float32)) < cfg.look_ahead_margin
+        near = np.abs(xs - polyval(coeffs, ys).astype(np.float32)) < cfg.look_ahead_margin
         pixels[side] = LinePixels(xs[near], ys[near])
     return SearchResult(
         "look_ahead",

@@ -24,7 +24,7 @@ from filterpy.kalman import KalmanFilter
 from lanetrack.config import SearchConfig, TrackingConfig
 from lanetrack.frame import LaneEstimate, LaneMeasurement, LineFit, SearchResult, Side, Source
 from lanetrack.geometry.birdseye import Birdseye
-from lanetrack.geometry.measure import evaluate, lane_widths_m, measure_lane, signed_curvature
+from lanetrack.geometry.measure import lane_widths_m, measure_lane, polyval, signed_curvature
 from lanetrack.stages.search import look_ahead_search, sliding_window_search
 
 COEFFS = 4
@@ -116,7 +116,7 @@ class Line:
     def base_m(self) -> float | None:
         """Lateral position of the filtered line relative to the vehicle (left negative)."""
         coeffs = self.coeffs
-        return None if coeffs is None else float((evaluate(coeffs, self.vehicle[1]) - self.vehicle[0]) * self.scale_m[0])
+        return None if coeffs is None else float((polyval(coeffs, self.vehicle[1]) - self.vehicle[0]) * self.scale_m[0])
 
     @property
     def initialized(self) -> bool:
@@ -207,7 +207,7 @@ class Line:
     def position_rate_px(self) -> float:
         """How fast the line moves sideways at the vehicle row, canvas px per frame (the filter's
         rates carried to that row): the vehicle's lateral motion relative to the lane, negated."""
-        return float(evaluate(self._from_pivot @ self.kf.x[COEFFS:, 0], self.vehicle[1]))
+        return float(polyval(self._from_pivot @ self.kf.x[COEFFS:, 0], self.vehicle[1]))
 
     def remember(self) -> None:
         if self.kf is not None:
@@ -267,7 +267,7 @@ class LaneTracker:
             return look_ahead_search(mask, b.work_scale, self.search_cfg, left.coeffs, right.coeffs)
         center_x = b.vehicle_point[0]
         if left.coeffs is not None and right.coeffs is not None:
-            center_x = float(evaluate((left.coeffs + right.coeffs) / 2, b.canvas_size[1]))
+            center_x = float(polyval((left.coeffs + right.coeffs) / 2, b.canvas_size[1]))
         return sliding_window_search(mask, b.work_scale, self.search_cfg, b.canvas_size[1], center_x)
 
     def search(self, mask: np.ndarray) -> SearchResult:
@@ -389,7 +389,7 @@ class LaneTracker:
     def _hold_or_miss(self, accepted: dict[str, bool], events: list[str]) -> None:
         if accepted["left"] and accepted["right"]:  # the width at the vehicle, where it is measured
             row = self.birdseye.vehicle_point[1]
-            self.lane_width_px = float(evaluate(self.lines["right"].coeffs, row) - evaluate(self.lines["left"].coeffs, row))
+            self.lane_width_px = float(polyval(self.lines["right"].coeffs, row) - polyval(self.lines["left"].coeffs, row))
             recent = self.lane_width_px if self.recent_width_px is None else self.recent_width_px
             self.recent_width_px = recent + _WIDTH_MEMORY_GAIN * (self.lane_width_px - recent)
         for side, other in (("left", "right"), ("right", "left")):
@@ -441,7 +441,7 @@ class LaneTracker:
         jump = 0.0
         if self.recent_width_px is not None:
             row = self.birdseye.vehicle_point[1]
-            width_px = float(evaluate(right.coeffs, row) - evaluate(left.coeffs, row))
+            width_px = float(polyval(right.coeffs, row) - polyval(left.coeffs, row))
             low, high = _WIDTH_JUMP_M
             jump = float(np.clip((abs(width_px - self.recent_width_px) * self.birdseye.xm_per_px - low) / (high - low),
                                  0.0, 1.0))
