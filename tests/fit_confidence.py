@@ -24,7 +24,7 @@ from lanetrack.synth.renderer import renderer_for
 from lanetrack.synth.rig import PRESET_CAMERA
 from lanetrack.synth.scenarios import SCENARIOS, scenario
 from lanetrack.tools.evaluate import evaluate
-from lanetrack.tracking.line import _CONFIDENCE_WEIGHTS
+from lanetrack.tracking.lane_tracker import _CONFIDENCE_WEIGHTS
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
 SIZE = (640, 360)

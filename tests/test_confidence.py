@@ -18,7 +18,7 @@ from lanetrack.synth.renderer import renderer_for
 from lanetrack.synth.rig import PRESET_CAMERA
 from lanetrack.synth.scenarios import scenario
 from lanetrack.tools.evaluate import evaluate
-from lanetrack.tracking.line import LaneTracker
+from lanetrack.tracking.lane_tracker import LaneTracker
 
 CONFIG = load_config(CONFIG_DIR / "udacity.toml")
 SIZE = (640, 360)

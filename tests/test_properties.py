@@ -20,7 +20,7 @@ from lanetrack.geometry.measure import measure_lane
 from lanetrack.io.video import VideoInfo
 from lanetrack.sources.files import frames_in_memory
 from lanetrack.stages.search import look_ahead_search, sliding_window_search
-from lanetrack.tracking.line import LaneTracker
+from lanetrack.tracking.lane_tracker import LaneTracker
 from tests.conftest import draw_lane_mask
 
 SMALL = VideoInfo(160, 90, 25.0)  # the presets' 16:9, at an eighth of their size

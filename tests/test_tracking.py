@@ -12,7 +12,8 @@ from lanetrack.config import PerspectiveConfig, SearchConfig, TrackingConfig
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import CameraModel
 from lanetrack.geometry.measure import polyval
-from lanetrack.tracking.line import LaneTracker, pivot_transform
+from lanetrack.tracking.line import pivot_transform
+from lanetrack.tracking.lane_tracker import LaneTracker
 
 SCALE = 0.5
 WORK_SHAPE = (360, 640)

@@ -29,7 +29,7 @@ from lanetrack.geometry.camera import camera_for
 from lanetrack.io.video import VideoInfo
 from lanetrack.stages.threshold import build_lab_tables, prepare_mask
 from lanetrack.tracking.hough import HoughDetector, edge_mask, reach
-from lanetrack.tracking.line import LaneTracker
+from lanetrack.tracking.lane_tracker import LaneTracker
 
 
 class Detector(Protocol):
