@@ -16,7 +16,7 @@ from typing import Any, Protocol, Self
 from lanetrack.frame import FrameResult
 from lanetrack.io.video import VideoInfo, VideoSink
 from lanetrack.outputs.telemetry import TelemetryWriter
-from lanetrack.tools.evaluate import tusimple_record
+from lanetrack.outputs.tusimple import tusimple_record
 
 
 class Sink(Protocol):

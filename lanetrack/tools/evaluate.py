@@ -18,14 +18,13 @@ import numpy as np
 
 from lanetrack.geometry.birdseye import TELEMETRY_ROW_STEP
 from lanetrack.geometry.measure import MAX_RADIUS_M
+from lanetrack.outputs.tusimple import LANES, lane_points
 
 NEAR_FIELD_ROWS = 120
 TUSIMPLE_PIXEL_THRESHOLD = 20.0
 TUSIMPLE_MATCH_FRACTION = 0.85
-TUSIMPLE_MISSING = -2
 RADIUS_EVAL_MAX_M = 3000.0
 SIGN_EVAL_MAX_M = 1500.0
-LANES = ("left", "right")
 CHANGE_WINDOW_FRAMES = 5
 SETTLE_PX = 4.0
 SETTLE_RUN_FRAMES = 5  # frames in a row within SETTLE_PX that count as settled
@@ -167,11 +166,6 @@ def _by_frame(records: Iterable[dict[str, Any]]) -> dict[int, dict[str, Any]]:
     return {int(r["frame"]): r for r in records}
 
 
-def _points(record: dict[str, Any], lane: str) -> dict[int, float]:
-    values = record.get(f"{lane}_x") or []
-    return {int(row): float(x) for row, x in zip(record.get("rows") or [], values) if x is not None}
-
-
 def _value(record: dict[str, Any] | None, key: str) -> float | None:
     if record is None or not record.get("detected"):
         return None
@@ -210,7 +204,7 @@ def _boundary_error_px(truth: dict[str, Any], estimate: dict[str, Any] | None) -
         return math.inf
     worst = 0.0
     for lane in LANES:
-        true_pts, est_pts = _points(truth, lane), _points(estimate, lane)
+        true_pts, est_pts = lane_points(truth, lane), lane_points(estimate, lane)
         common = true_pts.keys() & est_pts.keys()
         if true_pts and not common:
             return math.inf
@@ -328,8 +322,8 @@ def evaluate(truth_records: Iterable[dict[str, Any]], telemetry_records: Iterabl
         frame_hits = frame_total = 0
         right = bool(e is not None and e.get("detected"))  # every lane of the truth matched
         for lane in LANES:
-            true_pts = _points(t, lane)
-            est_pts = _points(e, lane) if e is not None and e.get("detected") else {}
+            true_pts = lane_points(t, lane)
+            est_pts = lane_points(e, lane) if e is not None and e.get("detected") else {}
             for row in true_pts.keys() & est_pts.keys():
                 field = "near" if row >= height - NEAR_FIELD_ROWS else "far"
                 errors[lane][field].append(est_pts[row] - true_pts[row])
@@ -428,18 +422,3 @@ def format_report(report: EvalReport) -> str:
     failures = report.failures()
     lines.append("targets                     " + ("all met" if not failures else "MISSED: " + "; ".join(failures)))
     return "\n".join(lines)
-
-
-def tusimple_record(record: dict[str, Any], raw_file: str, run_time_ms: float,
-                    h_samples: list[int]) -> dict[str, Any]:
-    """One TuSimple benchmark line: lanes' x at h_samples (-2 where missing); empty lanes dropped
-    (the official script counts every listed lane as a prediction)."""
-    lanes = []
-    if record.get("detected"):
-        for lane in LANES:
-            points = _points(record, lane)
-            xs = [round(points[row], 1) if row in points else TUSIMPLE_MISSING for row in h_samples]
-            if any(x != TUSIMPLE_MISSING for x in xs):
-                lanes.append(xs)
-    return {"lanes": lanes, "h_samples": [int(h) for h in h_samples], "raw_file": raw_file,
-            "run_time": round(float(run_time_ms), 3)}
