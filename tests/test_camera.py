@@ -6,13 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from lanetrack.geometry.camera import (
-    CalibrationError,
-    CameraModel,
-    calibrate,
-    calibration_images,
-    find_board_corners,
-)
+from lanetrack.geometry.camera import CalibrationError, CameraModel
+from lanetrack.setup.calibration import calibrate, calibration_images, find_board_corners
 from tests.conftest import UDACITY, require
 
 BOARD = (9, 6)

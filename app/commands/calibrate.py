@@ -6,7 +6,7 @@ import argparse
 import re
 from pathlib import Path
 
-from lanetrack.geometry.camera import calibrate, calibration_images
+from lanetrack.setup.calibration import calibrate, calibration_images
 from lanetrack.io.files import check_target, write_text_output
 
 from ..errors import UserError
