@@ -22,12 +22,13 @@ if TYPE_CHECKING:
     from lanetrack.outputs.annotator import LaneAnnotator
     from lanetrack.outputs.rerun_sink import RerunSink
     from lanetrack.outputs.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
+    from lanetrack.sources.ffmpeg_input import SourceOptions, StreamError
     from lanetrack.sources.files import frames_in_memory, video_frames
-    from lanetrack.sources.live import SourceOptions, StreamError, open_source
+    from lanetrack.sources.live import open_source
 
 _WHERE = {
     "LanetrackConfig": "config", "load_config": "config",
-    "SourceOptions": "sources.live", "StreamError": "sources.live", "open_source": "sources.live",
+    "SourceOptions": "sources.ffmpeg_input", "StreamError": "sources.ffmpeg_input", "open_source": "sources.live",
     "track": "engine.loop", "run": "engine.loop", "results": "engine.loop", "RunSummary": "engine.loop",
     "LaneAnnotator": "outputs.annotator",
     "Pipeline": "engine.pipeline", "FrameResult": "frame",

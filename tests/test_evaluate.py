@@ -11,8 +11,8 @@ from lanetrack_cli.commands import eval as eval_cmd
 from lanetrack_cli.errors import UserError
 
 from lanetrack.geometry.measure import radius_from_curvature
-from lanetrack.tools.evaluate import evaluate, format_report
 from lanetrack.outputs.tusimple import tusimple_record
+from lanetrack.tools.evaluate import evaluate, format_report
 
 ROWS = list(range(460, 720))
 FRAMES = 20

@@ -19,7 +19,7 @@ from lanetrack_cli.cli import main
 import lanetrack
 from lanetrack.outputs.rerun_sink import LATENCY
 from lanetrack.outputs.telemetry import read_records
-from lanetrack.sources.live import SourceOptions, StreamError
+from lanetrack.sources.ffmpeg_input import SourceOptions, StreamError
 from tests.conftest import PROJECT_ROOT
 from tests.streams import free_port, pattern_input, publisher
 from tests.test_rerun import read_entity

@@ -17,15 +17,14 @@ import numpy as np
 import pytest
 
 from lanetrack.sources import live as live_source
-from lanetrack.sources.live import (
-    FIRST_BACKOFF_S,
-    LiveSource,
+from lanetrack.sources.ffmpeg_input import (
     SourceKind,
     SourceOptions,
     StreamError,
     ffmpeg_input_args,
     source_kind,
 )
+from lanetrack.sources.live import FIRST_BACKOFF_S, LiveSource
 from tests.streams import free_port, pattern_input, publisher
 
 FAST = SourceOptions(connect_timeout_s=2.0, reconnect=1)

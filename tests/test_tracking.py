@@ -12,8 +12,8 @@ from lanetrack.config import PerspectiveConfig, SearchConfig, TrackingConfig
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import CameraModel
 from lanetrack.geometry.measure import polyval
-from lanetrack.tracking.line import pivot_transform
 from lanetrack.tracking.lane_tracker import LaneTracker
+from lanetrack.tracking.line import pivot_transform
 
 SCALE = 0.5
 WORK_SHAPE = (360, 640)

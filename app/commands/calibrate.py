@@ -6,8 +6,8 @@ import argparse
 import re
 from pathlib import Path
 
-from lanetrack.setup.calibration import calibrate, calibration_images
 from lanetrack.io.files import check_target, write_text_output
+from lanetrack.setup.calibration import calibrate, calibration_images
 
 from ..errors import UserError
 

@@ -13,8 +13,8 @@ from lanetrack.engine.pipeline import Pipeline
 from lanetrack.engine.runner import ParallelRunner
 from lanetrack.io.files import check_distinct
 from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.sources.ffmpeg_input import is_realtime
 from lanetrack.sources.files import paced
-from lanetrack.sources.live import is_realtime
 
 from ..cli import EXIT_ERROR
 from ..errors import UserError

@@ -19,7 +19,8 @@ from lanetrack.io.files import check_distinct
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.outputs.annotator import LaneAnnotator
 from lanetrack.outputs.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
-from lanetrack.sources.live import EventHandler, SourceOptions, is_realtime, source_name
+from lanetrack.sources.ffmpeg_input import SourceOptions, is_realtime, source_name
+from lanetrack.sources.live import EventHandler
 
 from ..cli import EXIT_ERROR
 from ..errors import UserError

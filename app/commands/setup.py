@@ -28,7 +28,8 @@ from lanetrack.setup.camera_setup import (
     sample_indices,
 )
 from lanetrack.setup.road_geometry import RoadGeometryError
-from lanetrack.sources.live import LiveSource, SourceKind, SourceOptions, source_kind
+from lanetrack.sources.ffmpeg_input import SourceKind, SourceOptions, source_kind
+from lanetrack.sources.live import LiveSource
 
 from ..errors import UserError
 from .source_options import INPUT_HELP, add_live_options, input_file, input_label, source_options

@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from lanetrack.config import SAMPLE_VIDEO
-from lanetrack.sources.live import SourceKind, SourceOptions, display_name, source_kind
+from lanetrack.sources.ffmpeg_input import SourceKind, SourceOptions, display_name, source_kind
 
 
 def _at_least(kind: type[int | float], name: str, minimum: float):

@@ -28,7 +28,8 @@ from lanetrack.io.signals import finalizing
 from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.annotator import LaneAnnotator
 from lanetrack.outputs.sinks import Sink
-from lanetrack.sources.live import EventHandler, Frames, SourceOptions, StreamError, is_realtime, open_source
+from lanetrack.sources.ffmpeg_input import SourceOptions, StreamError, is_realtime
+from lanetrack.sources.live import EventHandler, Frames, open_source
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the pace
 
