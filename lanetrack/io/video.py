@@ -395,26 +395,34 @@ class VideoSink:
         self._encoder = WriteBehind(self._ffmpeg.send, name="lanetrack-encode", finish=self._ffmpeg.finish)
         return self
 
+    def _started(self) -> tuple[WriteBehind, _Encoder]:
+        """The encoding thread and the ffmpeg process, which `__enter__` starts."""
+        assert self._encoder is not None and self._ffmpeg is not None, "a VideoSink writes inside `with`"
+        return self._encoder, self._ffmpeg
+
     def write(self, frame: np.ndarray) -> None:
         """Queue one BGR frame of the sink's size for encoding."""
-        if self._encoder.error is not None:
+        encoder, _ = self._started()
+        if encoder.error is not None:
             raise self._failure()
         if frame.shape != (self.info.height, self.info.width, 3):
             raise ValueError(f"frame shape {frame.shape} does not match {self.info.width}x{self.info.height}")
-        self._encoder.put(np.ascontiguousarray(frame))
+        encoder.put(np.ascontiguousarray(frame))
         self.frames_written += 1
 
     def _failure(self) -> VideoError:
         """The encoder's failure in ffmpeg's words (a broken pipe only says that ffmpeg stopped)."""
-        error = self._encoder.error
+        encoder, ffmpeg = self._started()
+        error = encoder.error
         if isinstance(error, VideoError):
             return error
-        return VideoError(f"encoding {self.path} failed: {self._ffmpeg.failure()}")
+        return VideoError(f"encoding {self.path} failed: {ffmpeg.failure()}")
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        encoder, _ = self._started()
         with finalizing():
-            self._encoder.close()
-            error = self._encoder.error
+            encoder.close()
+            error = encoder.error
             failed = exc_type or (VideoError if error is not None else None)
             self.final_path = self._output.finish(failed, self.frames_written)
         if exc_type is None and error is not None:

@@ -20,11 +20,11 @@ from lanetrack.geometry.measure import polyval
 
 def mask_pixels(mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Nonzero pixels of a work-resolution mask as canvas coordinates, sorted by row."""
-    points = cv2.findNonZero(mask)
-    if points is None:
+    found = cv2.findNonZero(mask)
+    if found is None:
         empty = np.empty(0, np.float32)
         return empty, empty
-    points = points.reshape(-1, 2).astype(np.float32)
+    points = found.reshape(-1, 2).astype(np.float32)
     points += 0.5  # pixel centers, so canvas coordinates do not depend on the work scale
     points /= scale
     points -= 0.5
@@ -87,11 +87,13 @@ def fit_pair(left: LinePixels, right: LinePixels, scale: float,
     line's and fits only its position."""
     trimmed = [_trimmed(left, scale, cfg), _trimmed(right, scale, cfg)]
     spans = [part is not None and part.y_span >= cfg.min_fit_span for part in trimmed]
-    if trimmed[0] is not None and trimmed[1] is not None and all(spans):
-        joint = _joint_fit(trimmed[0], trimmed[1], cfg.curvature_rate_prior)
+    first, second = trimmed
+    if first is not None and second is not None and all(spans):
+        joint = _joint_fit(first, second, cfg.curvature_rate_prior)
         # lines that do not look parallel (a preset that does not fit the camera: they converge)
         # are not one shape: it would leave a line's pixels far from it, so each fits its own
-        if all(fit.residual_px <= part.rms + cfg.parallel_tolerance_px for fit, part in zip(joint, trimmed)):
+        if all(fit.residual_px <= part.rms + cfg.parallel_tolerance_px
+               for fit, part in zip(joint, (first, second))):
             return joint
     fits = [None if part is None else part.fit(cfg.curvature_rate_prior) for part in trimmed]
     for index, pixels in enumerate((left, right)):
@@ -121,10 +123,10 @@ def _joint_fit(left: _Trimmed, right: _Trimmed, prior: float) -> tuple[LineFit, 
     solution = np.linalg.solve(normal, rhs)
     fits = []
     for index, (part, m) in enumerate(zip((left, right), moments)):
-        own = [0, 1, 2, 3 + index]
-        scaled = solution[own]
+        columns = [0, 1, 2, 3 + index]  # the shared shape and this line's position
+        scaled = solution[columns]
         rms = m.rms(scaled)
-        covariance = _covariance(normal[np.ix_(own, own)], 0.0, rms, m.weight)
+        covariance = _covariance(normal[np.ix_(columns, columns)], 0.0, rms, m.weight)
         fits.append(LineFit(scaled / _FIT_POWERS, part.support_px, rms, part.y_span, covariance,
                             part.scaled / _FIT_POWERS))
     return fits[0], fits[1]

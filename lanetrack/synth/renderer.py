@@ -53,6 +53,10 @@ TRUTH_RANGE_M = (0.5, 150.0)  # centerline span projected for the ground truth
 TRUTH_STEP_M = 0.05
 MIN_DEPTH_M = 0.3  # vehicle corners closer than this to the image plane are not drawn
 
+# A vehicle as drawn: its distance from the camera (m), its faces that face the camera (axis 0
+# ends, 1 sides, 2 roof; camera-frame quads), the vehicle and its s along the road.
+Box = tuple[float, list[tuple[int, np.ndarray]], Vehicle, float]
+
 
 @dataclass(frozen=True)
 class RenderedFrame:
@@ -125,11 +129,11 @@ class Renderer:
             when = rng.uniform(0, self.scene.duration_s)
             s_when = self._vehicle_s(when) + rng.uniform(15, 60)
             truck = rng.random() < 0.25
-            color = tuple(float(c) for c in rng.uniform(0.1, 0.85, 3))
+            blue, green, red = (float(c) for c in rng.uniform(0.1, 0.85, 3))
             out.append(Vehicle(s_when - speed * when, speed, -w if oncoming else w,
                                rng.uniform(9, 14) if truck else rng.uniform(4.2, 4.9),
                                2.4 if truck else rng.uniform(1.7, 1.9),
-                               3.2 if truck else rng.uniform(1.4, 1.6), color))
+                               3.2 if truck else rng.uniform(1.4, 1.6), (blue, green, red)))
         return out
 
     def _cast_rays(self) -> None:
@@ -181,7 +185,7 @@ class Renderer:
         w, h = self.scene.size
         bank = np.empty((h * NOISE_BANK_HEIGHTS, w, 3), np.int16)
         cv2.setRNGSeed(self.scene.seed)
-        cv2.randn(bank, 0, self.scene.noise_sigma)
+        cv2.randn(bank, 0, self.scene.noise_sigma)  # type: ignore[call-overload]  # the stubs lack scalar mean and std
         return bank, rng.integers(0, h * (NOISE_BANK_HEIGHTS - 1), NOISE_OFFSETS)
 
     # ----- per-frame state -------------------------------------------------------------------
@@ -230,8 +234,9 @@ class Renderer:
             if step == NEWTON_STEPS:
                 return index * TABLE_STEP_M + s_first, ex * c - ey * s
             index = index + (ex * s + ey * c) / TABLE_STEP_M
+        raise AssertionError("unreachable")
 
-    def _vehicle_boxes(self, time_s: float, s_v: float, offset: float) -> list[tuple[float, list[np.ndarray], Vehicle, float]]:
+    def _vehicle_boxes(self, time_s: float, s_v: float, offset: float) -> list[Box]:
         """Visible faces of each vehicle as camera-frame quads, farthest first."""
         road = self.road
         x0, y0, psi0, _ = road.at(s_v)
@@ -247,17 +252,17 @@ class Renderer:
             xc, yc = xc + vehicle.d * math.cos(psi), yc - vehicle.d * math.sin(psi)
             tangent = np.array([math.sin(psi), math.cos(psi)])
             normal = np.array([math.cos(psi), -math.sin(psi)])
-            corners = []
+            points = []
             for a, b, z in np.ndindex(2, 2, 2):
                 p = np.array([xc, yc]) + (a - 0.5) * vehicle.length_m * tangent + (b - 0.5) * vehicle.width_m * normal
                 dx, dy = p[0] - ox, p[1] - oy
                 local = np.array([dx * c0 - dy * s0, dx * s0 + dy * c0, z * vehicle.height_m - height])
-                corners.append(rot @ local)
-            corners = np.array(corners).reshape(2, 2, 2, 3)
+                points.append(rot @ local)
+            corners = np.array(points).reshape(2, 2, 2, 3)
             if np.any(corners[..., 2] < MIN_DEPTH_M):
                 continue
             center = corners.mean(axis=(0, 1, 2))
-            faces = []
+            faces: list[tuple[int, np.ndarray]] = []
             for axis in range(3):
                 for side in range(2):
                     quad = np.take(corners, side, axis=axis).reshape(4, 3)[[0, 1, 3, 2]]
@@ -275,15 +280,14 @@ class Renderer:
         """Camera-frame points (N, 3) -> input pixels through the lens."""
         return self.camera.distort_points(self._pinhole(points_cam))
 
-    def _draw_vehicles(self, image: np.ndarray, boxes: list) -> np.ndarray:
+    def _draw_vehicles(self, image: np.ndarray, boxes: list[Box]) -> np.ndarray:
         """Paint the boxes far to near; returns the mask of pixels they cover."""
         mask = np.zeros(image.shape[:2], np.uint8)
         shift = 4
         for _, faces, vehicle, _ in boxes:
             for axis, quad in faces:
-                edges = [quad[i] + (quad[(i + 1) % 4] - quad[i]) * f
-                         for i in range(4) for f in np.linspace(0, 1, EDGE_SUBDIVISIONS, endpoint=False)]
-                edges = np.array(edges)
+                edges = np.array([quad[i] + (quad[(i + 1) % 4] - quad[i]) * f
+                                  for i in range(4) for f in np.linspace(0, 1, EDGE_SUBDIVISIONS, endpoint=False)])
                 if edges[:, 2].min() < NEAR_PLANE_M:  # a face reaching beside/behind the camera
                     continue
                 poly = np.round(self._project(edges) * (1 << shift)).astype(np.int32)
@@ -300,7 +304,7 @@ class Renderer:
 
     # ----- painting ------------------------------------------------------------------------------
 
-    def _paint_road(self, s_rel: np.ndarray, d: np.ndarray, s_v: float, boxes: list) -> np.ndarray:
+    def _paint_road(self, s_rel: np.ndarray, d: np.ndarray, s_v: float, boxes: list[Box]) -> np.ndarray:
         """Road colors of the band from (s, d); gray quantities stay single-channel for speed."""
         scene, w = self.scene, self.scene.lane_width_m
         s_abs = s_rel + np.float32(s_v)

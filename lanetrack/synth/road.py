@@ -39,7 +39,9 @@ class Road:
 
     def at(self, s: float) -> tuple[float, float, float, float]:
         """(x, y, heading, curvature) at arc length s."""
-        return tuple(float(np.interp(s, self.grid, a)) for a in (self.x, self.y, self.heading, self.curvature))
+        x, y, heading, curvature = (float(np.interp(s, self.grid, a))
+                                    for a in (self.x, self.y, self.heading, self.curvature))
+        return x, y, heading, curvature
 
 
 def curvature_knots(scene: Scene, length_m: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -38,6 +38,8 @@ _STALE_FRAMES_COUNTED = 10  # frames since the staler line's measurement, counte
 # fit is not more likely the right line (a clean seam is still a seam), and the logistic
 # would extrapolate a weight fitted on the scenes' range.
 _QUALITY_COUNTED = 0.5
+SIDES: tuple[Side, Side] = ("left", "right")
+PARTNERS: tuple[tuple[Side, Side], ...] = (("left", "right"), ("right", "left"))  # each side and the other
 
 
 def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, cfg: TrackingConfig) -> str | None:
@@ -69,7 +71,7 @@ class LaneTracker:
         self.birdseye, self.search_cfg, self.cfg, self.fps = birdseye, search, tracking, fps
         scale_m = (birdseye.xm_per_px, birdseye.ym_per_px)
         pivot_y = float(birdseye.canvas_size[1])  # the nearest row the camera sees, see `Line`
-        self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m, pivot_y) for side in ("left", "right")}
+        self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m, pivot_y) for side in SIDES}
         self.lane_width_px: float | None = None
         self.recent_width_px: float | None = None  # see _WIDTH_MEMORY_GAIN
         self.lane_index = 0  # kept through a search restart: a lost lane is not a lane change
@@ -107,6 +109,7 @@ class LaneTracker:
             fit = result.fit(side)
             was_lost = line.initialized and not line.tracked
             if accepted[side]:
+                assert fit is not None  # only a measured fit is accepted
                 line.accept(fit)
                 if was_lost:
                     events.append(f"{side} line recovered")
@@ -122,7 +125,7 @@ class LaneTracker:
         measurement noise does not make the width jitter."""
         if not (accepted["left"] and accepted["right"]):
             return
-        filters = [self.lines[side].kf for side in ("left", "right")]
+        filters = [self.lines[side].filter for side in SIDES]
         weights = [1.0 / np.diagonal(kf.P)[SHARED] for kf in filters]
         value = sum(w * kf.x[SHARED, 0] for w, kf in zip(weights, filters)) / sum(weights)
         for kf in filters:
@@ -133,14 +136,15 @@ class LaneTracker:
         of the new lane and the new lane's far line is started a lane width beyond it, so
         tracking goes on without a lost period."""
         left, right = self.lines["left"], self.lines["right"]
-        if left.coeffs is None or right.coeffs is None or self.lane_width_px is None:
+        left_m, right_m = left.base_m, right.base_m  # None until the line has a filter
+        if left_m is None or right_m is None or self.lane_width_px is None:
             return
-        if right.tracked and right.base_m < 0:  # the vehicle is right of the right line
+        if right.tracked and right_m < 0:  # the vehicle is right of the right line
             left.adopt(right)
             right.adopt(left, self.lane_width_px)
             self.lane_index += 1
             events.append("lane change right")
-        elif left.tracked and left.base_m > 0:
+        elif left.tracked and left_m > 0:
             right.adopt(left)
             left.adopt(right, -self.lane_width_px)
             self.lane_index -= 1
@@ -152,7 +156,9 @@ class LaneTracker:
         Returns the time until a wheel reaches the line the vehicle moves toward (0 when over it;
         None when not moving toward either)."""
         half_width = self.cfg.vehicle_width_m / 2
-        gaps = {"left": -left.base_m - half_width, "right": right.base_m - half_width}  # m, < 0: over
+        left_m, right_m = left.base_m, right.base_m
+        assert left_m is not None and right_m is not None  # both lines have filters
+        gaps: dict[Side, float] = {"left": -left_m - half_width, "right": right_m - half_width}  # m, <0: over
         # lines moving left in the canvas (negative rate) mean the vehicle moves right
         speed_mps = -(left.position_rate_px + right.position_rate_px) / 2 * self.birdseye.xm_per_px * self.fps
         toward: Side = "right" if speed_mps > 0 else "left"
@@ -189,17 +195,20 @@ class LaneTracker:
                 gated[side] = True
         left_fit, right_fit = result.left, result.right
         if gated["left"] and gated["right"]:
+            assert left_fit is not None and right_fit is not None  # only a measured fit passes the gate
             problem = check_pair(left_fit.own_coeffs, right_fit.own_coeffs, self.birdseye, self.cfg)
             if problem is None:
                 return gated
             events.append(f"measurement rejected: {problem}")
             return {"left": False, "right": False}
-        for side, other in (("left", "right"), ("right", "left")):
+        for side, other in PARTNERS:
             partner = self.lines[other].coeffs
             if gated[side] and partner is not None and self.lines[other].frames_since_update <= self.cfg.hold_frames:
-                own = result.fit(side).own_coeffs
-                pair = (own, partner) if side == "left" else (partner, own)
-                problem = check_pair(*pair, self.birdseye, self.cfg)
+                fit = result.fit(side)
+                assert fit is not None  # only a measured fit passes the gate
+                own = fit.own_coeffs
+                pair_left, pair_right = (own, partner) if side == "left" else (partner, own)
+                problem = check_pair(pair_left, pair_right, self.birdseye, self.cfg)
                 if problem is not None:
                     events.append(f"{side} measurement rejected: {problem}")
                     gated[side] = False
@@ -210,10 +219,12 @@ class LaneTracker:
     def _hold_or_miss(self, accepted: dict[str, bool], events: list[str]) -> None:
         if accepted["left"] and accepted["right"]:  # the width at the vehicle, where it is measured
             row = self.birdseye.vehicle_point[1]
-            self.lane_width_px = float(polyval(self.lines["right"].coeffs, row) - polyval(self.lines["left"].coeffs, row))
+            left_coeffs, right_coeffs = self.lines["left"].coeffs, self.lines["right"].coeffs
+            assert left_coeffs is not None and right_coeffs is not None  # both just measured
+            self.lane_width_px = float(polyval(right_coeffs, row) - polyval(left_coeffs, row))
             recent = self.lane_width_px if self.recent_width_px is None else self.recent_width_px
             self.recent_width_px = recent + _WIDTH_MEMORY_GAIN * (self.lane_width_px - recent)
-        for side, other in (("left", "right"), ("right", "left")):
+        for side, other in PARTNERS:
             line = self.lines[side]
             if accepted[side]:
                 continue
@@ -221,8 +232,10 @@ class LaneTracker:
                     and line.frames_since_update < self.cfg.hold_frames):
                 shift = -self.lane_width_px if side == "left" else self.lane_width_px
                 partner = self.lines[other]
-                line.hold(partner.coeffs + np.r_[np.zeros(POSITION), shift],
-                          partner.measurement_noise(partner.last_fit))
+                partner_coeffs, partner_fit = partner.coeffs, partner.last_fit
+                assert partner_coeffs is not None and partner_fit is not None  # the partner was just measured
+                line.hold(partner_coeffs + np.r_[np.zeros(POSITION), shift],
+                          partner.measurement_noise(partner_fit))
             else:
                 line.miss()
             if line.frames_since_update == self.cfg.max_lost_frames:
@@ -262,7 +275,9 @@ class LaneTracker:
         jump = 0.0
         if self.recent_width_px is not None:
             row = self.birdseye.vehicle_point[1]
-            width_px = float(polyval(right.coeffs, row) - polyval(left.coeffs, row))
+            left_coeffs, right_coeffs = left.coeffs, right.coeffs
+            assert left_coeffs is not None and right_coeffs is not None  # see `_estimate`
+            width_px = float(polyval(right_coeffs, row) - polyval(left_coeffs, row))
             low, high = _WIDTH_JUMP_M
             jump = float(np.clip((abs(width_px - self.recent_width_px) * self.birdseye.xm_per_px - low) / (high - low),
                                  0.0, 1.0))

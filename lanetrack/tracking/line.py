@@ -107,6 +107,12 @@ class Line:
         return self.kf is not None and self.frames_since_update < self.cfg.max_lost_frames
 
     @property
+    def filter(self) -> KalmanFilter:
+        """The filter of an initialized line (its callers have checked that it is)."""
+        assert self.kf is not None, f"the {self.side} line has no filter yet"
+        return self.kf
+
+    @property
     def coeffs(self) -> np.ndarray | None:
         return None if self.kf is None else self._from_pivot @ self.kf.x[:COEFFS, 0]
 
@@ -149,8 +155,8 @@ class Line:
 
     def gate_distance(self, fit: LineFit) -> float:
         """Squared Mahalanobis distance of a fit from the prediction."""
-        innovation = self._to_pivot @ fit.coeffs - self.kf.x[:COEFFS, 0]
-        covariance = self.kf.P[:COEFFS, :COEFFS] + self.measurement_noise(fit)
+        innovation = self._to_pivot @ fit.coeffs - self.filter.x[:COEFFS, 0]
+        covariance = self.filter.P[:COEFFS, :COEFFS] + self.measurement_noise(fit)
         return float(innovation @ np.linalg.solve(covariance, innovation))
 
     def accept(self, fit: LineFit) -> None:
@@ -173,7 +179,7 @@ class Line:
         """Take over `other`'s filter shifted sideways by `shift_px`: on a lane change the crossed
         line becomes the other side of the new lane (no shift) and the new lane's far line starts
         one lane width beyond it (shifted, with its position less certain until it is measured)."""
-        kf = copy.deepcopy(other.kf)
+        kf = copy.deepcopy(other.filter)
         if shift_px:
             kf.x[POSITION, 0] += shift_px
             kf.P[POSITION, POSITION] += self.cfg.lane_change_position_std_px**2
@@ -185,7 +191,7 @@ class Line:
     def position_rate_px(self) -> float:
         """How fast the line moves sideways at the vehicle row, canvas px per frame (the filter's
         rates carried to that row): the vehicle's lateral motion relative to the lane, negated."""
-        return float(polyval(self._from_pivot @ self.kf.x[COEFFS:, 0], self.vehicle[1]))
+        return float(polyval(self._from_pivot @ self.filter.x[COEFFS:, 0], self.vehicle[1]))
 
     def remember(self) -> None:
         if self.kf is not None:
