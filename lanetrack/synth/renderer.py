@@ -1,4 +1,4 @@
-"""Synthetic dashcam road video with exact lane ground truth.
+"""The synthetic renderer: a scene filmed by a rig, as dashcam frames with exact lane ground truth.
 
 Real footage has no ground truth, so lanetrack renders its own: a calibrated pinhole camera with
 lens distortion, mounted at the height, pitch and yaw that the perspective preset encodes (derived
