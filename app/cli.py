@@ -15,9 +15,10 @@ import logging
 import sys
 from importlib.metadata import version
 
+from lanetrack.errors import LanetrackError
 from lanetrack.io.signals import describe, exit_status, stop_on_signals
 
-EXIT_ERROR = 1
+from .errors import EXIT_ERROR
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,8 +50,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace, name: str) -> int:
-    from .errors import USER_ERRORS
-
     # the library's warnings (e.g. a killed run's leftovers removed) are lines like the errors
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter(f"{name}: warning: %(message)s"))
@@ -58,7 +57,7 @@ def _run(args: argparse.Namespace, name: str) -> int:
     library.addHandler(handler)
     try:
         return int(args.run(args) or 0)
-    except USER_ERRORS as exc:
+    except LanetrackError as exc:
         _say(f"{name}: error: {exc}")
         return EXIT_ERROR
     finally:

@@ -1,20 +1,16 @@
-"""Errors the user can fix, shown as one line without a traceback."""
+"""The command line's errors and exit codes: what the user can fix is one line, never a traceback.
+
+`lanetrack.errors.LanetrackError` is the base of every error the library raises with a message
+written for the user; `UserError` is the command line's own (bad arguments, a request that cannot
+be met). `lanetrack_cli.cli` catches that one base, prints its message and exits with EXIT_ERROR.
+"""
 
 from __future__ import annotations
 
-from lanetrack.config import ConfigError
-from lanetrack.engine.workers import WorkerError
-from lanetrack.geometry.camera import CalibrationError
-from lanetrack.io.files import OutputError, OutputExistsError
-from lanetrack.io.video import VideoError
-from lanetrack.outputs.rerun_settings import RerunError
+from lanetrack.errors import LanetrackError
+
+EXIT_ERROR = 1  # an error the message explains (signals exit with 128 + the signal instead)
 
 
-class UserError(Exception):
+class UserError(LanetrackError):
     """Bad input or a request that cannot be met; the message says what and how to fix it."""
-
-
-# Library errors whose messages are already written for the user (a prepare worker that died, of
-# memory say, is not the user's doing, but one line says it better than a traceback).
-USER_ERRORS = (UserError, ConfigError, CalibrationError, VideoError, OutputError, OutputExistsError, RerunError,
-               WorkerError)

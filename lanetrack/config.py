@@ -28,6 +28,8 @@ from pydantic import (
     model_validator,
 )
 
+from lanetrack.errors import LanetrackError
+
 
 def _data_folder(package: str) -> Path:
     """A data package's folder. pip installs packages as plain files, so it is a real path: ffmpeg
@@ -50,7 +52,7 @@ X264Preset = Literal["ultrafast", "superfast", "veryfast", "faster", "fast", "me
 X264_PRESETS: tuple[str, ...] = get_args(X264Preset)  # fastest (largest file) first
 
 
-class ConfigError(ValueError):
+class ConfigError(LanetrackError, ValueError):
     """A config file or override that cannot be used; the message names the key."""
 
 

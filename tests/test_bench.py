@@ -11,10 +11,11 @@ from pathlib import Path
 
 import pytest
 from lanetrack_cli.commands import bench as bench_command
-from lanetrack_cli.errors import USER_ERRORS, UserError
+from lanetrack_cli.errors import UserError
 from make_reference import SYNTHETIC_CONFIG, synthetic_frames
 
 from lanetrack.engine.runner import ParallelRunner, usable_cores
+from lanetrack.errors import LanetrackError
 from lanetrack.frame import STAGES
 from lanetrack.io.video import VideoSink, probe
 from lanetrack.tools.bench import (
@@ -187,5 +188,5 @@ def test_counts_below_one_are_user_errors(clip, option) -> None:
 
 def test_missing_input_is_a_user_error(tmp_path) -> None:
     args = _args(str(tmp_path / "absent.mp4"), "--repeat", "1")
-    with pytest.raises(USER_ERRORS, match="not found"):
+    with pytest.raises(LanetrackError, match="not found"):
         args.run(args)

@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 from lanetrack_cli.commands.common import add_input_argument
 from lanetrack_cli.commands.rerun_options import add_rerun_options, rerun_sink_factory
-from lanetrack_cli.errors import USER_ERRORS, UserError
+from lanetrack_cli.errors import UserError
 from rerun.chunk import RrdReader
 
 from lanetrack.config import DEFAULT_CONFIG, LanetrackConfig, load_config
 from lanetrack.engine.loop import results, run
 from lanetrack.engine.pipeline import Pipeline
 from lanetrack.engine.runner import ParallelRunner
+from lanetrack.errors import LanetrackError
 from lanetrack.frame import Frame, FrameResult
 from lanetrack.io.video import VideoInfo, VideoSink
 from lanetrack.outputs.annotator import LaneAnnotator
@@ -213,7 +214,7 @@ def test_a_busy_port_is_refused_before_anything_starts_and_leaves_no_file(engine
         with pytest.raises(RerunError, match=rf"port {web_port} \(--web-port\) is already in use"):
             rerun_sink(engine, save=tmp_path / "clip.rrd", serve=True, port=free_port(), web_port=web_port)
     assert list(tmp_path.iterdir()) == []
-    assert RerunError in USER_ERRORS
+    assert issubclass(RerunError, LanetrackError)
 
 
 def test_minimap_is_logged_when_the_overlay_has_it_off(tmp_path):

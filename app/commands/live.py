@@ -16,8 +16,7 @@ from lanetrack.outputs.annotator import LaneAnnotator
 from lanetrack.sources.files import paced
 from lanetrack.sources.live import is_realtime
 
-from ..cli import EXIT_ERROR
-from ..errors import UserError
+from ..errors import EXIT_ERROR, UserError
 from .common import add_config_options, add_detector_option, config_from_args, fit_warnings_of, positive_int
 from .rerun_options import add_rerun_options, rerun_sink_factory
 from .source_options import add_source_options, input_file, input_label, source_options

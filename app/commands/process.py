@@ -21,8 +21,7 @@ from lanetrack.outputs.annotator import LaneAnnotator
 from lanetrack.outputs.sinks import AnnotatedVideoSink, Sink, TelemetrySink, TuSimpleSink
 from lanetrack.sources.live import EventHandler, SourceOptions, is_realtime, source_name
 
-from ..cli import EXIT_ERROR
-from ..errors import UserError
+from ..errors import EXIT_ERROR, UserError
 from .common import (
     add_config_options,
     add_detector_option,

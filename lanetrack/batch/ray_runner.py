@@ -28,6 +28,7 @@ from lanetrack.batch.task import (
     one_core,
     run_task,
 )
+from lanetrack.errors import LanetrackError
 from lanetrack.io.signals import STOP_SIGNALS
 
 LOCAL = "local"  # the address that starts a Ray instance on this machine
@@ -37,7 +38,7 @@ CLIENT_PORT = 10001  # Ray Client's port, when a ray:// address names none
 CONNECT_TIMEOUT_S = 10.0
 
 
-class RaySetupError(RuntimeError):
+class RaySetupError(LanetrackError, RuntimeError):
     """Ray cannot be used as asked: not installed, not an address, nothing answering there."""
 
 

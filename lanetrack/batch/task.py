@@ -36,6 +36,7 @@ import numpy as np
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine.loop import RunSummary, run
 from lanetrack.engine.pipeline import Pipeline
+from lanetrack.errors import LanetrackError
 from lanetrack.frame import FrameRecord, FrameResult
 from lanetrack.io.files import OutputFile, partial_path, write_error, write_text_output
 from lanetrack.io.video import VideoInfo
@@ -65,7 +66,7 @@ CSV_COLUMNS = (
 Progress = Callable[[int], None]  # called with the frames done since the last call
 
 
-class BatchInputError(ValueError):
+class BatchInputError(LanetrackError, ValueError):
     """An input argument that names no video (the message says which and why)."""
 
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine.pipeline import prepare_frame
+from lanetrack.errors import LanetrackError
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import camera_for
 
@@ -200,7 +201,7 @@ def proc_memory_mb(path: str, *fields: str) -> float | None:
     return total / KIB
 
 
-class WorkerError(RuntimeError):
+class WorkerError(LanetrackError, RuntimeError):
     """A prepare worker process failed to start or exited."""
 
 

@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from lanetrack.errors import LanetrackError
+
 if TYPE_CHECKING:
     from lanetrack.config import LanetrackConfig
 
@@ -30,7 +32,7 @@ ZERO_VECTOR = np.zeros(3)  # no rotation, no translation: projectPoints applies 
 ZERO_VECTOR.flags.writeable = False
 
 
-class CalibrationError(ValueError):
+class CalibrationError(LanetrackError, ValueError):
     """Calibration cannot be done or loaded."""
 
 

@@ -23,6 +23,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from lanetrack.errors import LanetrackError
+
 WRITE_BEHIND_POLL_S = 0.05  # how soon a write-behind thread notices that its owner closed it
 # items a write-behind thread may lag its producer: enough to ride out an encoder's or a viewer's
 # hiccup, few enough (frames) to bound memory
@@ -31,11 +33,11 @@ WRITE_BEHIND_FRAMES = 8
 logger = logging.getLogger(__name__)
 
 
-class OutputError(RuntimeError):
+class OutputError(LanetrackError, RuntimeError):
     """An output that cannot be written; the message names the file and the reason."""
 
 
-class OutputExistsError(FileExistsError):
+class OutputExistsError(LanetrackError, FileExistsError):
     """The target exists and overwriting was not asked for."""
 
 

@@ -29,6 +29,7 @@ from typing import IO, Self
 import imageio_ffmpeg
 import numpy as np
 
+from lanetrack.errors import LanetrackError
 from lanetrack.io.files import OutputFile, WriteBehind, check_target
 from lanetrack.io.signals import finalizing
 
@@ -45,7 +46,7 @@ _LOG_LINE = re.compile(r"((?:\[[^\]]*\] )*)\[(trace|debug|verbose|info|warning|e
 _ERROR_LEVELS = ("error", "fatal", "panic")
 
 
-class VideoError(RuntimeError):
+class VideoError(LanetrackError, RuntimeError):
     """A video that cannot be read or written; the message is meant for the user."""
 
 

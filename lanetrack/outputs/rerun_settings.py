@@ -7,6 +7,8 @@ import errno
 import socket
 import urllib.parse
 
+from lanetrack.errors import LanetrackError
+
 DEFAULT_GRPC_PORT = 9876  # Rerun's default, so `rerun` with no argument finds a spawned viewer
 DEFAULT_WEB_PORT = 9090
 LOOPBACK = "127.0.0.1"  # where --serve listens by default (`--bind` opens it up), and what URLs name
@@ -16,7 +18,7 @@ VIEWER_MEMORY_LIMIT = "25%"  # of system RAM; past it the viewer (or the serve b
 JPEG_QUALITY = 75
 
 
-class RerunError(RuntimeError):
+class RerunError(LanetrackError, RuntimeError):
     """A Rerun output could not be started or written (e.g. a port in use); the message says which."""
 
 

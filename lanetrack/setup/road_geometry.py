@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from lanetrack.config import HoughConfig
+from lanetrack.errors import LanetrackError
 from lanetrack.frame import Side
 from lanetrack.tracking import hough
 
@@ -67,7 +68,7 @@ DASH_MIN_LAG_PX, DASH_MIN_CORRELATION = 40, 0.3
 MIN_DASH_FRAMES = 5
 
 
-class RoadGeometryError(ValueError):
+class RoadGeometryError(LanetrackError, ValueError):
     """The frames do not show a road this module can measure; the message says why."""
 
 
