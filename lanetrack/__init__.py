@@ -5,7 +5,7 @@
         print(result.index, result.record.offset_m, result.record.radius_m)
 
 The names below load on first use, so that a prepare worker process (which imports
-`lanetrack.engine.workers`) does not import the tracker, the sinks and the rest with this package.
+`lanetrack.engine.workers`) does not import the sinks, the sources and the rest with this package.
 """
 
 from __future__ import annotations
@@ -15,9 +15,11 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from lanetrack.config import LanetrackConfig, load_config
-    from lanetrack.engine.loop import RunSummary, results, run, track
+    from lanetrack.engine.loop import RunSummary, results, run
     from lanetrack.engine.pipeline import Pipeline
     from lanetrack.engine.runner import ParallelRunner
+    from lanetrack.engine.session import Session, VideoJob, track
+    from lanetrack.errors import LanetrackError
     from lanetrack.frame import Frame, FrameRecord, FrameResult
     from lanetrack.outputs.annotator import LaneAnnotator
     from lanetrack.outputs.rerun_sink import RerunSink
@@ -28,7 +30,8 @@ if TYPE_CHECKING:
 _WHERE = {
     "LanetrackConfig": "config", "load_config": "config",
     "SourceOptions": "sources.live", "StreamError": "sources.live", "open_source": "sources.live",
-    "track": "engine.loop", "run": "engine.loop", "results": "engine.loop", "RunSummary": "engine.loop",
+    "track": "engine.session", "Session": "engine.session", "VideoJob": "engine.session",
+    "LanetrackError": "errors", "run": "engine.loop", "results": "engine.loop", "RunSummary": "engine.loop",
     "LaneAnnotator": "outputs.annotator",
     "Pipeline": "engine.pipeline", "FrameResult": "frame",
     "RerunSink": "outputs.rerun_sink",
@@ -39,9 +42,9 @@ _WHERE = {
 }
 __all__ = [
     "AnnotatedVideoSink", "Frame", "FrameRecord", "FrameResult", "LaneAnnotator", "LanetrackConfig",
-    "ParallelRunner", "Pipeline", "RerunSink", "RunSummary", "Sink", "SourceOptions", "StreamError",
-    "TelemetrySink", "TuSimpleSink", "frames_in_memory", "load_config", "open_source", "results", "run",
-    "track", "video_frames",
+    "LanetrackError", "ParallelRunner", "Pipeline", "RerunSink", "RunSummary", "Session", "Sink", "SourceOptions",
+    "StreamError", "TelemetrySink", "TuSimpleSink", "VideoJob", "frames_in_memory", "load_config", "open_source",
+    "results", "run", "track", "video_frames",
 ]
 
 

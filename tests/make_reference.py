@@ -18,7 +18,7 @@ import numpy as np
 from conftest import UDACITY_CLIP
 
 from lanetrack.config import CONFIG_DIR, LanetrackConfig, PerspectiveConfig, load_config
-from lanetrack.engine.loop import track
+from lanetrack.engine.session import track
 from lanetrack.engine.pipeline import Pipeline
 from lanetrack.frame import FrameResult
 from lanetrack.io.video import VideoInfo

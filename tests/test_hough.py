@@ -10,7 +10,7 @@ import pytest
 from lanetrack_cli.cli import main
 
 from lanetrack.config import HoughConfig, load_config
-from lanetrack.engine.loop import track
+from lanetrack.engine.session import track
 from lanetrack.engine.pipeline import Pipeline
 from lanetrack.frame import Frame
 from lanetrack.geometry.birdseye import build_birdseye

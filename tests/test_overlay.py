@@ -7,7 +7,8 @@ import cv2
 import numpy as np
 
 from lanetrack.config import SAMPLE_VIDEO, OverlayConfig, PerspectiveConfig, SearchConfig, load_config
-from lanetrack.engine.loop import results, track
+from lanetrack.engine.loop import results
+from lanetrack.engine.session import track
 from lanetrack.engine.pipeline import Pipeline
 from lanetrack.frame import LaneEstimate
 from lanetrack.geometry.birdseye import build_birdseye

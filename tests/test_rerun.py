@@ -92,11 +92,11 @@ def drawn(engine: tuple[Pipeline, LaneAnnotator], indices: range) -> list[FrameR
     pipeline.reset()
     annotator.reset()
     frames = [Frame(i, i / VIDEO_FPS, road(pipeline, i), 0.0) for i in indices]
-    return list(results(frames, pipeline, annotator))
+    return list(results(frames, pipeline, annotator, needs=frozenset({"annotated", "minimap"})))
 
 
 def rerun_sink(engine: tuple[Pipeline, LaneAnnotator], **options) -> RerunSink:
-    return RerunSink(engine[0].config, engine[1], **options)
+    return RerunSink(engine[0].config, engine[0].birdseye, **options)
 
 
 @pytest.fixture(scope="module")
@@ -219,8 +219,8 @@ def test_a_busy_port_is_refused_before_anything_starts_and_leaves_no_file(engine
 
 def test_minimap_is_logged_when_the_overlay_has_it_off(tmp_path):
     engine = pipeline_for(load_config(DEFAULT_CONFIG, ["overlay.minimap=false"]))
-    results = drawn(engine, range(3))
-    assert all(r.minimap is None for r in results)
+    results = drawn(engine, range(3))  # the Rerun sink's needs: the loop draws the mini-map for it
+    assert all(r.minimap is not None for r in results)
     with rerun_sink(engine, save=tmp_path / "off.rrd") as sink:
         for result in results:
             sink.write(result)
@@ -236,7 +236,7 @@ def test_real_clip_stays_under_the_size_budget(tmp_path):
     pipeline = Pipeline(config, info)
     annotator = LaneAnnotator(config, pipeline.birdseye)
     with ParallelRunner(pipeline) as runner:
-        summary = run(frames, runner, [RerunSink(config, annotator, save=path)], annotator=annotator)
+        summary = run(frames, runner, [RerunSink(config, pipeline.birdseye, save=path)], annotator=annotator)
     assert summary.frames == REAL_FRAMES
     assert path.stat().st_size / REAL_FRAMES / 1024 < MAX_KIB_PER_FRAME
 
@@ -263,7 +263,7 @@ def test_live_without_display_says_what_to_do(headless):
 
 def test_headless_save_records_only_and_process_needs_a_flag(engine, headless, tmp_path):
     open_sink = rerun_sink_factory(rerun_args("--save", str(tmp_path / "a.rrd")), spawn_by_default=True)
-    sink = open_sink(engine[0].config, engine[1])
+    sink = open_sink(engine[0].config, engine[0].birdseye)
     assert sink.save_path == tmp_path / "a.rrd" and not (sink.spawn or sink.serve or sink.connect)
     assert rerun_sink_factory(rerun_args()) is None
 

@@ -140,14 +140,14 @@ def test_a_worker_error_is_raised_for_its_frame_and_the_worker_goes_on(clip):
     info, frames = clip
     work_size = Pipeline(CONFIG, info).birdseye.work_size
     with SharedFrames(frames, frames[0].shape, 2) as shared:
-        pool = PrepareWorkers(CONFIG, info.size, work_size, 1, slots=3, queued_per_worker=3)
+        pool = PrepareWorkers(CONFIG, info, work_size, 1, slots=3, queued_per_worker=3)
         try:
             bad = pool.submit(shared[0], shared, 7)  # no frame 7: the worker's IndexError
             good = pool.submit(shared[1], shared, 1)
             with pytest.raises(IndexError):
-                pool.collect(bad, {})
-            timings = {}
-            assert pool.collect(good, timings).shape == work_size[::-1]
+                pool.collect(bad)
+            mask, timings = pool.collect(good)
+            assert mask.shape == work_size[::-1]
             assert set(timings) == {"warp", "threshold"}
         finally:
             pool.close()

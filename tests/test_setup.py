@@ -11,7 +11,7 @@ import pytest
 from lanetrack_cli.cli import main
 
 from lanetrack.config import config_to_toml, load_config
-from lanetrack.engine.loop import track
+from lanetrack.engine.session import track
 from lanetrack.geometry.birdseye import build_birdseye, road_pose
 from lanetrack.geometry.camera import CameraModel
 from lanetrack.io.video import VideoInfo, VideoSink

@@ -19,7 +19,7 @@ from lanetrack.batch.task import (
     BatchInputError,
     FramesDone,
     RunnerEvent,
-    VideoJob,
+    BatchJob,
     claim_batch,
     expand_inputs,
     finished_summary,
@@ -65,10 +65,10 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(run=run)
 
 
-def _expected_frames(jobs: list[VideoJob], limit: int | None) -> list[int]:
+def _expected_frames(jobs: list[BatchJob], limit: int | None) -> list[int]:
     """Each video's frame count from its container (0 when it cannot be read: its task says why)."""
 
-    def count(job: VideoJob) -> int:
+    def count(job: BatchJob) -> int:
         try:
             frames = probe(job.input).frame_count or 0
         except VideoError:
@@ -88,7 +88,7 @@ def _line(row: dict[str, Any]) -> str:
             f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS{warning}")
 
 
-def _run_jobs(args: argparse.Namespace, jobs: list[VideoJob], workers: int | None,
+def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | None,
               say: Callable[[str], None]) -> tuple[dict[int, dict[str, Any]], KeyboardInterrupt | None]:
     """Run `jobs` on the chosen runner under one progress bar: their summaries by index, and
     the stop signal that interrupted the batch, if one did."""

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from lanetrack.config import LanetrackConfig
+from lanetrack.engine.session import VideoJob
 from lanetrack.io.files import check_target, write_text_output
 from lanetrack.tools.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
 
@@ -38,12 +39,15 @@ def add_parser(subparsers) -> None:
 
 
 def process_runner(args: argparse.Namespace, config: LanetrackConfig) -> ProcessRunner:
-    """`lanetrack process`'s own work (its `VideoJob`) on the bench's input, frames and config, in
-    this process: the real code path, without interpreter start-up in the timing."""
+    """`lanetrack process`'s own work (its `VideoJob` and session, the MP4 alone) on the bench's
+    input, frames and config, in this process: the real code path, without interpreter start-up
+    in the timing."""
 
     def run_process(output: Path) -> None:
-        process.VideoJob(args.input, output, config, frames=args.frames, overwrite=True,
-                         threads=args.threads or process.PROCESS_THREADS).run()
+        job = VideoJob(args.input, config, video=output, frames=args.frames, overwrite=True)
+        session = job.open(threads=args.threads or process.PROCESS_THREADS, runner=True)
+        session.add(job.video_sink(session.info))
+        session.run()
 
     return run_process
 

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from lanetrack.engine.loop import track
+from lanetrack.engine.session import track
 from lanetrack.io.files import check_target, write_text_output
 from lanetrack.outputs.telemetry import read_records
 from lanetrack.tools.evaluate import common_frames, evaluate, format_report, frame_mismatch

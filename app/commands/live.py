@@ -5,14 +5,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from contextlib import closing
 
-from lanetrack.engine.loop import open_input
-from lanetrack.engine.loop import run as run_loop
-from lanetrack.engine.pipeline import Pipeline
-from lanetrack.engine.runner import ParallelRunner
+from lanetrack.engine.session import Session
 from lanetrack.io.files import check_distinct
-from lanetrack.outputs.annotator import LaneAnnotator
 from lanetrack.sources.files import paced
 from lanetrack.sources.live import is_realtime
 
@@ -49,17 +44,18 @@ def run(args: argparse.Namespace) -> int:
     label = input_label(args.input)
     open_sink = rerun_sink_factory(args, spawn_by_default=True)
     assert open_sink is not None  # spawn_by_default: a viewer when no other output is asked for
-    info, frames = open_input(args.input, config, options, limit=args.frames,
-                              on_event=lambda event: print(f"{label}: {event}", file=sys.stderr, flush=True))
-    with closing(frames):  # `paced` does not close what it paces
-        pipeline = Pipeline(config, info)
-        annotator = LaneAnnotator(config, pipeline.birdseye)
-        sink = open_sink(config, annotator)
-        # in real time one frame at a time: frames prepared ahead would wait in the runner
-        # instead of being dropped by the reader when the pipeline falls behind
-        with ParallelRunner(pipeline, 1 if realtime else None) as runner:
-            paced_frames = frames if args.fast or realtime else paced(frames, info.fps)
-            summary = run_loop(paced_frames, runner, [sink], annotator=annotator)
+    # in real time one frame at a time: frames prepared ahead would wait in the runner instead
+    # of being dropped by the reader when the pipeline falls behind
+    session = Session.open(args.input, config, options, limit=args.frames, threads=1 if realtime else None,
+                           runner=True, on_event=lambda event: print(f"{label}: {event}", file=sys.stderr, flush=True))
+    try:
+        sink = open_sink(config, session.pipeline.birdseye)
+        session.add(sink)
+    except BaseException:
+        session.close()
+        raise
+    info = session.info
+    summary = session.run(None if args.fast or realtime else paced(session.frames, info.fps))
     if realtime:
         print(summary.describe_realtime())
     print(f"{summary.frames} frames streamed in {summary.elapsed_s:.1f} s ({summary.fps:.1f} FPS)"

@@ -7,12 +7,11 @@ import os
 import socket
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.geometry.birdseye import Birdseye
 from lanetrack.outputs.rerun_settings import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
@@ -29,6 +28,13 @@ if TYPE_CHECKING:
     from lanetrack.outputs.rerun_sink import RerunSink
 
 SERVE_POLL_S = 0.5
+
+
+class SinkOpener(Protocol):
+    """Makes the Rerun sink of a run: its config, the pipeline's geometry, and whether it shows
+    the annotated frames."""
+
+    def __call__(self, config: LanetrackConfig, birdseye: Birdseye, *, overlay: bool = True) -> RerunSink: ...
 
 
 def add_rerun_options(parser: argparse.ArgumentParser) -> None:
@@ -64,9 +70,9 @@ def has_display() -> bool:
 
 
 def rerun_sink_factory(args: argparse.Namespace, *,
-                       spawn_by_default: bool = False) -> Callable[[LanetrackConfig, LaneAnnotator], RerunSink] | None:
+                       spawn_by_default: bool = False) -> SinkOpener | None:
     """What opens the sink the Rerun flags ask for (None without any flag), given the run's config
-    and annotator. Decided before the input opens, and rerun-sdk imported then too: its import
+    and the pipeline's geometry (with `overlay`, it shows the annotated frames too). Decided before the input opens, and rerun-sdk imported then too: its import
     takes a second or more, and a live source's frames start to arrive as it opens.
 
     With --serve the URL to open is printed as the sink opens, so every command shows it the same
@@ -86,9 +92,9 @@ def rerun_sink_factory(args: argparse.Namespace, *,
         return None
     from lanetrack.outputs.rerun_sink import RerunSink  # rerun-sdk takes seconds to import: only when asked
 
-    def open_sink(config: LanetrackConfig, annotator: LaneAnnotator) -> RerunSink:
+    def open_sink(config: LanetrackConfig, birdseye: Birdseye, *, overlay: bool = True) -> RerunSink:
         sink = RerunSink(
-            config, annotator, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
+            config, birdseye, overlay=overlay, save=args.save, spawn=spawn, serve=args.serve, connect=args.connect, port=args.port,
             web_port=args.web_port, memory_limit=args.memory_limit, jpeg_quality=args.jpeg_quality,
             raw_images=args.raw_images, recording_name=input_label(args.input), overwrite=args.overwrite,
             linger=keep_serving if args.serve else None,

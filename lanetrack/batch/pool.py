@@ -24,7 +24,7 @@ from lanetrack.batch.task import (
     FramesDone,
     RunnerEvent,
     VideoDone,
-    VideoJob,
+    BatchJob,
     failed_summary,
     one_core,
     one_line,
@@ -74,7 +74,7 @@ class _Worker:
         child.close()
         self.index: int | None = None  # the job it is on
 
-    def give(self, index: int, job: VideoJob) -> None:
+    def give(self, index: int, job: BatchJob) -> None:
         self.index = index
         self.conn.send(("job", index, job))
 
@@ -85,7 +85,7 @@ class _Worker:
             pass
 
 
-def run_pool(jobs: Sequence[VideoJob], workers: int) -> Generator[RunnerEvent, None, None]:
+def run_pool(jobs: Sequence[BatchJob], workers: int) -> Generator[RunnerEvent, None, None]:
     """Run `jobs` on `workers` processes; events in the order they happen. Closing the generator
     (or an interrupt in the caller while it waits here) stops the workers: running videos end
     with `.partial` outputs, finished ones are kept."""

@@ -23,7 +23,7 @@ from lanetrack.batch.task import (
     FramesDone,
     RunnerEvent,
     VideoDone,
-    VideoJob,
+    BatchJob,
     failed_summary,
     one_core,
     run_task,
@@ -56,7 +56,7 @@ class FrameCounter:
         return frames
 
 
-def video_task(job: VideoJob, counter: Any) -> dict[str, Any]:
+def video_task(job: BatchJob, counter: Any) -> dict[str, Any]:
     """`run_task` on a Ray worker, reporting its frames to the `counter` actor."""
     one_core()
     return run_task(job, lambda frames: counter.add.remote(frames))
@@ -96,7 +96,7 @@ def check_listening(address: str) -> None:
                             f" ({(error.strerror or str(error)).lower()})") from None
 
 
-def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Generator[RunnerEvent, None, None]:
+def run_ray(jobs: Sequence[BatchJob], address: str, workers: int | None) -> Generator[RunnerEvent, None, None]:
     """Run `jobs` as Ray tasks on a local instance (`address` LOCAL, `workers` CPUs) or on the
     cluster at `address` ('auto', 'ray://HOST:10001'); at most `workers` at a time when given.
     A Ray already initialized in this process is used as it is (and left running)."""
@@ -136,7 +136,7 @@ def init_keeping_stop_handlers(ray: Any, **options: Any) -> None:
                     signal.signal(signum, handler)
 
 
-def _run(ray: Any, jobs: Sequence[VideoJob], workers: int | None) -> Generator[RunnerEvent, None, None]:
+def _run(ray: Any, jobs: Sequence[BatchJob], workers: int | None) -> Generator[RunnerEvent, None, None]:
     counter = ray.remote(num_cpus=0)(FrameCounter).remote()
     task = ray.remote(num_cpus=1)(video_task)
     todo = list(range(len(jobs)))[::-1]

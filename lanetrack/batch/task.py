@@ -10,8 +10,9 @@ Per video, in OUTDIR/<relative folder>/: `<stem>_lanes.mp4` (unless the video is
 `<stem>.jsonl` (telemetry) and `<stem>.summary.json`. Each output takes its name only when
 complete, and the summary JSON is written last: a video is finished when its summary says
 `done` for the same input file and settings and the outputs it lists exist. `run_task` is the
-one function a worker runs for a video, on the local pool and on Ray alike; it never raises
-for a bad video: the failure is a `failed` summary with a one-line reason.
+one function a worker runs for a video (a `BatchJob`: the `VideoJob` of the video and where its
+summary goes), on the local pool and on Ray alike; it never raises for a bad video: the failure
+is a `failed` summary with a one-line reason.
 """
 
 from __future__ import annotations
@@ -34,14 +35,13 @@ from typing import Any
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine.loop import RunSummary, run
-from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.loop import RunSummary
+from lanetrack.engine.session import Session, VideoJob
 from lanetrack.errors import LanetrackError
 from lanetrack.frame import FrameRecord, FrameResult
 from lanetrack.io.files import OutputFile, partial_path, write_error, write_text_output
 from lanetrack.io.video import VideoInfo
-from lanetrack.outputs.annotator import LaneAnnotator
-from lanetrack.outputs.sinks import AnnotatedVideoSink, Sink, TelemetrySink
+from lanetrack.outputs.sinks import Progress, Sink
 from lanetrack.setup.camera_setup import fit_warnings
 from lanetrack.sources.files import video_frames
 
@@ -63,7 +63,7 @@ CSV_COLUMNS = (
     "fit_warnings",
 )
 
-Progress = Callable[[int], None]  # called with the frames done since the last call
+ProgressReport = Callable[[int], None]  # called with the frames done since the last call
 
 
 class BatchInputError(LanetrackError, ValueError):
@@ -159,34 +159,33 @@ def expand_inputs(items: Sequence[str], outdir: Path | str | None = None) -> lis
     return videos
 
 
-@dataclass(frozen=True)
-class VideoJob:
-    """What a worker needs to process one video and where it writes (all paths absolute)."""
+@dataclass(frozen=True, kw_only=True)
+class BatchJob(VideoJob):
+    """What a worker needs to process one video of a batch and where it writes (all paths
+    absolute): its `VideoJob` (the annotated MP4 `video` None when only the numbers are wanted;
+    the outputs are replaced), its name and its summary."""
 
-    input: Path
     name: str  # the relative path, as shown and in the summary
-    video: Path | None  # the annotated MP4, None when only the numbers are wanted
     telemetry: Path
     summary: Path
-    config: LanetrackConfig
-    frames: int | None = None  # only the first N frames
+    overwrite: bool = True
 
     @property
     def fingerprint(self) -> str:
         """Identifies the input file's version and the settings: outputs made with another
         fingerprint are stale."""
-        stat = self.input.stat()
+        stat = Path(self.input).stat()
         key = json.dumps([self.config.model_dump(mode="json"), self.frames, stat.st_size, stat.st_mtime_ns])
         return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
 def plan_jobs(videos: Iterable[VideoInput], outdir: Path | str, config: LanetrackConfig, *,
-              video: bool = True, frames: int | None = None) -> list[VideoJob]:
+              video: bool = True, frames: int | None = None) -> list[BatchJob]:
     outdir = Path(os.path.abspath(outdir))
     jobs = []
     for item in videos:
         stem = outdir / item.relative.parent / item.relative.stem
-        jobs.append(VideoJob(
+        jobs.append(BatchJob(
             input=item.path, name=item.relative.as_posix(),
             video=stem.with_name(f"{stem.name}_lanes.mp4") if video else None,
             telemetry=stem.with_name(f"{stem.name}.jsonl"), summary=stem.with_name(f"{stem.name}.summary.json"),
@@ -195,7 +194,7 @@ def plan_jobs(videos: Iterable[VideoInput], outdir: Path | str, config: Lanetrac
     return jobs
 
 
-def finished_summary(job: VideoJob) -> dict[str, Any] | None:
+def finished_summary(job: BatchJob) -> dict[str, Any] | None:
     """The summary of an earlier complete run of `job` (same input and settings, every output
     it needs present), or None when the video has to be (re)done."""
     try:
@@ -262,43 +261,13 @@ class VideoStats(Sink):
         }
 
 
-class ProgressSink(Sink):
-    """A sink that hands `progress` the frames done, at most every PROGRESS_INTERVAL_S; `flush`
-    hands it the rest (after the run, so an interrupt it raises never lands in a sink's close)."""
-
-    def __init__(self, progress: Progress | None) -> None:
-        self.progress, self.pending, self.last = progress, 0, time.monotonic()
-
-    def open(self) -> None:
-        pass
-
-    def write(self, result: FrameResult) -> None:
-        self.pending += 1
-        if self.progress is not None and time.monotonic() - self.last >= PROGRESS_INTERVAL_S:
-            self.flush()
-
-    def close(self, failure: type[BaseException] | None = None) -> None:
-        pass
-
-    def flush(self) -> None:
-        if self.progress is not None and self.pending:
-            self.progress(self.pending)
-        self.pending, self.last = 0, time.monotonic()
-
-
-def _track(job: VideoJob, sinks: list[Sink]) -> tuple[RunSummary, VideoInfo, str | None]:
+def _track(job: BatchJob, sinks: list[Sink]) -> tuple[RunSummary, VideoInfo, str | None]:
     """The library's run loop over the video, one frame at a time, into its outputs and `sinks`:
     the run's summary, the video's size and rate, and the decoder's report of lost frames or errors."""
     info, source = video_frames(job.input, limit=job.frames, decoder_threads=WORKER_THREADS)
-    pipeline = Pipeline(job.config, info)
-    outputs: list[Sink] = [TelemetrySink(job.telemetry, overwrite=True)]
-    annotator = None
-    if job.video is not None:
-        cfg = job.config.output
-        outputs.append(AnnotatedVideoSink(job.video, info, codec=cfg.codec, preset=cfg.preset, crf=cfg.crf,
-                                          overwrite=True))
-        annotator = LaneAnnotator(job.config, pipeline.birdseye)
-    summary = run(source, pipeline, [*outputs, *sinks], annotator=annotator)
+    session = Session(job.config, info, source=source)
+    session.add(job.telemetry_sink(), job.video_sink(info), *sinks)
+    summary = session.run()
     return summary, info, source.loss_report()
 
 
@@ -317,12 +286,12 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def run_task(job: VideoJob, progress: Progress | None = None) -> dict[str, Any]:
+def run_task(job: BatchJob, progress: ProgressReport | None = None) -> dict[str, Any]:
     """Process one video into its outputs and return its summary (also written as
     `job.summary`, last). A bad video returns a `failed` summary with the reason; a
     KeyboardInterrupt (the batch stopping) propagates, leaving partial outputs `.partial`."""
     started, started_at, cpu_started = time.perf_counter(), time.time(), _cpu_s()
-    stats, reporter = VideoStats(), ProgressSink(progress)
+    stats, reporter = VideoStats(), Progress(progress, interval_s=PROGRESS_INTERVAL_S)
     summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None,
                                "warning": None, "fit_warnings": None, "frames": None, "measured_frames": None,
                                "predicted_frames": None, "none_frames": None}
@@ -429,7 +398,7 @@ class VideoDone:
 RunnerEvent = FramesDone | VideoDone
 
 
-def failed_summary(job: VideoJob, reason: str) -> dict[str, Any]:
+def failed_summary(job: BatchJob, reason: str) -> dict[str, Any]:
     """The row of a video whose task did not return (its worker died)."""
     return {"input": str(job.input), "output": job.name, "status": "failed", "error": reason,
             "preset": job.config.name}

@@ -1,34 +1,29 @@
-"""The run loop every command uses: frames from a source, through a pipeline, into sinks.
+"""The run loop: frames from a source, through a pipeline, into sinks.
 
     source (Frames) -> Pipeline or ParallelRunner (FrameResults) -> [annotator] -> sinks
 
 Per frame, in order: the pipeline's result; the loop's pace (frames per second through it, what
 the HUD shows) and the frames the source dropped (the gaps in its indices: a live source skips
-the frames the pipeline had no time for); the drawing, when an annotator is given (timed as the
-"overlay" stage, once for every sink that shows it); the latency, from the frame's arrival at
-the source to here; then each sink's `write` (a stop signal waits until the last one has the frame).
+the frames the pipeline had no time for); the drawing the sinks need (`Sink.needs`), drawn once
+by the annotator and timed as the "overlay" stage; the latency, from the frame's arrival at the
+source to here; then the finished result, built once, goes to each sink's `write` (a stop signal
+waits until the last one has the frame). `lanetrack.engine.session` wires the pieces for a run.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterable, Iterator, Sequence
-from contextlib import ExitStack, closing
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from lanetrack.config import LanetrackConfig, load_config
-from lanetrack.engine.pipeline import Pipeline, warm_up
-from lanetrack.engine.runner import ParallelRunner
 from lanetrack.frame import Frame, FrameResult
 from lanetrack.io.signals import finalizing
-from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.annotator import LaneAnnotator
-from lanetrack.outputs.sinks import Sink
-from lanetrack.sources.live import EventHandler, Frames, SourceOptions, StreamError, is_realtime, open_source
+from lanetrack.outputs.sinks import ANNOTATED, Drawing, Sink, drawing_needed
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the pace
 
@@ -89,20 +84,15 @@ def latency_summary(latencies_ms: Sequence[float]) -> tuple[float, float, float]
     return float(p50), float(p95), float(max(latencies_ms))
 
 
-def open_input(spec: str, config: LanetrackConfig, options: SourceOptions | None = None, *,
-               limit: int | None = None, on_event: EventHandler | None = None) -> tuple[VideoInfo, Frames]:
-    """`open_source` for a run of `config`'s pipeline. A real-time source's frames start to arrive
-    as it opens, so the pipeline's one-time costs are paid before (`warm_up`), not by its first
-    frames while the others wait."""
-    if is_realtime(spec, options or SourceOptions()):
-        warm_up(config)
-    return open_source(spec, options, limit=limit, on_event=on_event)
-
-
-def results(source: Iterable[Frame], stages: Stages, annotator: LaneAnnotator | None = None) -> Iterator[FrameResult]:
+def results(source: Iterable[Frame], stages: Stages, annotator: LaneAnnotator | None = None, *,
+            needs: frozenset[Drawing] = ANNOTATED) -> Iterator[FrameResult]:
     """The results of `source`, in order, with the loop's pace, the frames dropped so far (an
-    event on the frame after each gap), given an annotator drawn (`annotated`, and `minimap`
-    when the overlay shows it), and the latency from the frame's arrival to its hand-over."""
+    event on the frame after each gap), the drawing `needs` asks for when an annotator is given
+    (`annotated`, with the mini-map inset when the overlay shows it; `minimap`, the bird's-eye
+    view, also drawn for "annotated" when the overlay shows it), and the latency from the frame's
+    arrival to its hand-over."""
+    annotate = annotator is not None and "annotated" in needs
+    draw_minimap = annotator is not None and ("minimap" in needs or annotate and annotator.config.minimap)
     fps = previous = None
     dropped = expected = 0
     for result in stages.results(source):
@@ -116,22 +106,25 @@ def results(source: Iterable[Frame], stages: Stages, annotator: LaneAnnotator | 
             dropped += gap
             events = (*events, f"{gap} frame{'s' * (gap > 1)} dropped")
         expected = result.index + 1
-        result = replace(result, fps=fps, dropped=dropped, events=events)  # what the HUD shows
-        annotated = view = None
-        if annotator is not None:
-            view = annotator.draw_minimap(result) if annotator.config.minimap else None
-            annotated = annotator.annotate(result.frame, result, inset=view)
+        view = annotator.draw_minimap(result) if draw_minimap and annotator is not None else None
+        annotated = None
+        if annotate and annotator is not None:
+            annotated = annotator.annotate(result.frame, result, inset=view, pace=(fps, dropped))
         handed_s = time.perf_counter()
-        result.timings_ms["overlay"] = (handed_s - now) * 1e3
-        yield replace(result, annotated=annotated, minimap=view, latency_ms=(handed_s - result.arrival_s) * 1e3)
+        yield replace(result, fps=fps, dropped=dropped, events=events, annotated=annotated, minimap=view,
+                      latency_ms=(handed_s - result.arrival_s) * 1e3,
+                      timings_ms={**result.timings_ms, "overlay": (handed_s - now) * 1e3})
 
 
 def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
         annotator: LaneAnnotator | None = None) -> RunSummary:
     """Open the sinks, write every result of `source` to each, close them (each told how the run
-    ended, so an interrupted run keeps what it wrote) and close the source when it can be. A live
-    source that is lost ends its frames normally, so every sink is finished; the summary says
-    why (`lost`)."""
+    ended, so an interrupted run keeps what it wrote) and close the source when it can be. The
+    annotator draws what the sinks need (none: no drawing). A live source that is lost ends its
+    frames normally, so every sink is finished; the summary says why (`lost`)."""
+    needs = drawing_needed(sinks)
+    if needs and annotator is None:
+        raise ValueError(f"the sinks show the drawing ({', '.join(sorted(needs))}): run the loop with an annotator")
     counts = {"sliding_window": 0, "look_ahead": 0, "hough": 0, "predicted": 0, "none": 0}
     frames = detected = dropped = warnings = lane_changes = 0
     work_ms = 0.0
@@ -142,7 +135,7 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
             stack.callback(close_source)
         for sink in sinks:
             stack.enter_context(sink)
-        for result in results(source, stages, annotator):
+        for result in results(source, stages, annotator, needs=needs):
             with finalizing():  # each frame reaches every sink or none: a stop waits for the last
                 for sink in sinks:
                     sink.write(result)
@@ -161,28 +154,3 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
                       predicted=counts["predicted"], none=counts["none"], elapsed_s=elapsed_s, work_ms=work_ms,
                       dropped=dropped, latency_ms=latency_summary(latencies_ms), lost=getattr(source, "lost", None),
                       departure_warnings=warnings, lane_changes=lane_changes)
-
-
-def track(video: Path | str, config: LanetrackConfig | Path | str | None = None, *, frames: int | None = None,
-          annotate: bool = False, threads: int | None = 1,
-          source_options: SourceOptions | None = None) -> Iterator[FrameResult]:
-    """The results of a video from its first frame (at most `frames`), with a fresh pipeline:
-    `video` is a file, a stream URL, a camera (`/dev/video0`) or `-` (stdin), read as
-    `source_options` say (`lanetrack.sources.live`; a live source in real time by default).
-    `config` is a config, a preset file, or None for the default preset. With `annotate`, each
-    result carries its drawn frame (`annotated`). `threads` other than 1 runs the pipeline on
-    that many cores (None: the usable cores; `lanetrack.engine.runner`). A live source lost for good
-    raises `StreamError` after its last result."""
-    if not isinstance(config, LanetrackConfig):
-        config = load_config(config)
-    info, source = open_input(str(video), config, source_options, limit=frames)
-    with closing(source):
-        pipeline = Pipeline(config, info)
-        annotator = LaneAnnotator(config, pipeline.birdseye) if annotate else None
-        if threads == 1:
-            yield from results(source, pipeline, annotator)
-        else:
-            with ParallelRunner(pipeline, threads) as runner:
-                yield from results(source, runner, annotator)
-    if lost := getattr(source, "lost", None):
-        raise StreamError(lost)

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from typing import Self
 
 import cv2
-import numpy as np
 
+from lanetrack.engine.detectors import Prepared
 from lanetrack.engine.pipeline import Pipeline
 from lanetrack.engine.workers import Job, PrepareWorkers, SharedFrames, WorkerUsage
 from lanetrack.frame import Frame, FrameResult
@@ -47,11 +47,11 @@ def usable_cores() -> int:
 @dataclass
 class _Queued:
     """A frame waiting for its turn: on a worker (`job`), or here, perhaps prepared early
-    (`ready`: its mask and timings) while this thread waited for a worker."""
+    (`ready`: its mask and stage times) while this thread waited for a worker."""
 
     frame: Frame
     job: Job | None
-    ready: Future[tuple[np.ndarray, dict[str, float]]] | None = None
+    ready: Future[Prepared] | None = None
 
 
 class ParallelRunner:
@@ -71,8 +71,7 @@ class ParallelRunner:
         try:
             if self.threads > 1:
                 cv2.setNumThreads(1)
-                info = self.pipeline.info
-                self._workers = PrepareWorkers(self.pipeline.config, info.size, self.pipeline.mask_size,
+                self._workers = PrepareWorkers(self.pipeline.config, self.pipeline.info, self.pipeline.mask_size,
                                                self.threads - 1, slots=LOOK_AHEAD + 1,
                                                queued_per_worker=QUEUED_PER_WORKER)
         except BaseException:
@@ -125,27 +124,22 @@ class ParallelRunner:
         """Detect the oldest queued frame. While its worker is not done with it, this thread
         prepares the later frames that are left to it, instead of waiting."""
         head = queued.popleft()
-        timings_ms: dict[str, float] = {}
         if head.job is None:
-            if head.ready is None:
-                mask = self.pipeline.prepare(head.frame, timings_ms)
-            else:
-                mask, timings_ms = head.ready.result()
+            prepared = self.pipeline.prepare(head.frame) if head.ready is None else head.ready.result()
         else:
             while not workers.done(head.job):
                 later = next((entry for entry in queued if entry.job is None and entry.ready is None), None)
                 if later is None:
                     break
                 later.ready = self._prepared_early(later.frame)
-            mask = workers.collect(head.job, timings_ms)
-        return self.pipeline.detect(head.frame, mask, timings_ms)
+            prepared = workers.collect(head.job)
+        return self.pipeline.detect(head.frame, *prepared)
 
-    def _prepared_early(self, frame: Frame) -> Future[tuple[np.ndarray, dict[str, float]]]:
+    def _prepared_early(self, frame: Frame) -> Future[Prepared]:
         """`Pipeline.prepare` before the frame's turn, as a done future: its error waits for that turn."""
-        future: Future[tuple[np.ndarray, dict[str, float]]] = Future()
-        timings_ms: dict[str, float] = {}
+        future: Future[Prepared] = Future()
         try:
-            future.set_result((self.pipeline.prepare(frame, timings_ms), timings_ms))
+            future.set_result(self.pipeline.prepare(frame))
         except Exception as error:  # noqa: BLE001 - re-raised in frame order by `result()`
             future.set_exception(error)
         return future

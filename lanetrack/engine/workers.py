@@ -6,7 +6,7 @@ OpenCV calls waited for the GIL while the tracker ran Python, and two threads ga
 thread; a worker process has its own interpreter (README, "Benchmark", has the measurements).
 Frames reach a worker through shared memory: a frame of a `SharedFrames` block by its index, any
 other frame copied into a slot of the workers' own ring. Masks come back through shared slots.
-The worker imports only the stages it runs (not the tracker), so it starts in under a second.
+A worker builds the video's detector (`lanetrack.engine.detectors`) and runs only its `prepare`.
 """
 
 from __future__ import annotations
@@ -28,10 +28,11 @@ import cv2
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine.pipeline import prepare_frame
+from lanetrack.engine.detectors import Prepared, detector_for
 from lanetrack.errors import LanetrackError
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import camera_for
+from lanetrack.io.video import VideoInfo
 
 START_TIMEOUT_S = 60.0  # importing numpy and OpenCV takes 0.5 s here; a loaded machine, longer
 STOP_TIMEOUT_S = 5.0
@@ -133,14 +134,14 @@ class Job:
     slot: int
 
 
-def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], ring: tuple[str, int, tuple],
+def _serve(conn: Connection, config: LanetrackConfig, info: VideoInfo, ring: tuple[str, int, tuple],
            masks: tuple[str, int, tuple]) -> None:
     """A worker's loop: prepare the frames it is sent, in order, until told to stop (None)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the caller stops us
     cv2.setNumThreads(1)
     attached: dict[str, shared_memory.SharedMemory] = {}
     try:
-        birdseye = build_birdseye(camera_for(config, size), config.perspective)
+        detector = detector_for(config, build_birdseye(camera_for(config, info.size), config.perspective), info)
         ring_frames, mask_slots = (_attach(attached, *block) for block in (ring, masks))
         shared = None
         conn.send(("ready", None))
@@ -150,11 +151,10 @@ def _serve(conn: Connection, config: LanetrackConfig, size: tuple[int, int], rin
                 shared = _attach(attached, *args)
             elif kind == "prepare":
                 slot, shared_index = args
-                timings: dict[str, float] = {}
                 try:
                     frame = ring_frames[slot] if shared_index is None else shared[shared_index]  # type: ignore[index]
-                    mask_slots[slot] = prepare_frame(birdseye, config, frame, timings)
-                    conn.send(("done", timings))
+                    mask_slots[slot], timings_ms = detector.prepare(frame)
+                    conn.send(("done", timings_ms))
                 except Exception as error:  # noqa: BLE001 - raised by the caller, in frame order
                     conn.send(("error", _portable(error)))
             elif kind == "usage":
@@ -211,15 +211,15 @@ class PrepareWorkers:
 
     `submit` queues a frame on the least busy worker, or returns None when each has
     `queued_per_worker` frames not yet done (or no slot is free), so that the caller prepares it
-    itself; `collect` returns a job's mask and timings, or raises the error its frame gave.
+    itself; `collect` returns a job's mask and stage times, or raises the error its frame gave.
     Close it to stop the processes and free the shared memory (a dropped one is closed when
     collected).
     """
 
-    def __init__(self, config: LanetrackConfig, size: tuple[int, int], mask_size: tuple[int, int],
+    def __init__(self, config: LanetrackConfig, info: VideoInfo, mask_size: tuple[int, int],
                  count: int, slots: int, queued_per_worker: int) -> None:
         self._queued_per_worker = queued_per_worker
-        self._ring = SharedBlock(slots, (size[1], size[0], 3))
+        self._ring = SharedBlock(slots, (info.height, info.width, 3))
         self._masks = SharedBlock(slots, (mask_size[1], mask_size[0]))
         self._free = deque(range(slots))
         self._pending: list[deque[int]] = [deque() for _ in range(count)]  # sent, not yet done
@@ -233,7 +233,7 @@ class PrepareWorkers:
         try:
             for _ in range(count):
                 conn, child = context.Pipe()
-                process = context.Process(target=_serve, args=(child, config, size, *blocks), daemon=True,
+                process = context.Process(target=_serve, args=(child, config, info, *blocks), daemon=True,
                                           name="lanetrack-prepare")
                 process.start()
                 child.close()
@@ -271,8 +271,8 @@ class PrepareWorkers:
         self._take_arrived(job.worker)
         return job.slot in self._replies
 
-    def collect(self, job: Job, timings_ms: dict[str, float]) -> np.ndarray:
-        """The mask of `job` (a copy: the slot is reused), its stage times put in `timings_ms`."""
+    def collect(self, job: Job) -> Prepared:
+        """The mask of `job` (a copy: the slot is reused) and its stage times."""
         while job.slot not in self._replies:
             self._take_reply(job.worker)
         kind, value = self._replies.pop(job.slot)
@@ -280,8 +280,7 @@ class PrepareWorkers:
         self._free.append(job.slot)
         if kind == "error":
             raise value
-        timings_ms.update(value)
-        return mask
+        return mask, value
 
     def drain(self) -> None:
         """Wait out the jobs nobody collected (a run stopped early), so the next run starts clean."""

@@ -8,7 +8,7 @@ blended (band by band), so the cost does not grow with the frame size.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -82,11 +82,11 @@ def fill_lane(image: np.ndarray, polygon: np.ndarray, color: tuple[int, int, int
             cv2.copyTo(cv2.transform(part, tint), band[y : y + h, x : x + w], part)
 
 
-def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, cfg: OverlayConfig) -> None:
+def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, config: OverlayConfig) -> None:
     """Lane area and boundaries (polylines in the image's own pixels) onto `image`, in place."""
-    fill_lane(image, np.vstack([left_pts, right_pts[::-1]]), cfg.lane_color, cfg.alpha)
+    fill_lane(image, np.vstack([left_pts, right_pts[::-1]]), config.lane_color, config.alpha)
     for points, color in ((left_pts, LEFT_COLOR), (right_pts, RIGHT_COLOR)):
-        outline = np.round(stroke_outline(points, cfg.line_thickness) * SUBPIXEL_SCALE).astype(np.int32)
+        outline = np.round(stroke_outline(points, config.line_thickness) * SUBPIXEL_SCALE).astype(np.int32)
         cv2.fillPoly(image, [outline], color, cv2.LINE_AA, SUBPIXEL_BITS)
 
 
@@ -250,15 +250,19 @@ def place_minimap(image: np.ndarray, view: np.ndarray) -> None:
 class LaneAnnotator:
     """Draws a frame's result onto its image, as `config.overlay` says: the lane area and
     boundaries, the HUD (a `Hud`, which keeps its text between refreshes) and the mini-map
-    inset. Use one annotator per video, on its frames in order (`reset()` to start again)."""
+    inset. Use one annotator per video, on its frames in order (`reset()` to start again).
+    `canvas_mask` turns a result's mask into the bird's-eye canvas at the work scale for the
+    mini-map: the pipeline detector's (`pipeline.detector.canvas_mask`); None when the mask is
+    in that canvas already (the tracker's)."""
 
-    def __init__(self, config: LanetrackConfig, birdseye: Birdseye) -> None:
+    def __init__(self, config: LanetrackConfig, birdseye: Birdseye, *,
+                 canvas_mask: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.config, self.birdseye = config.overlay, birdseye
         self.hud = Hud(self.config.hud_refresh_frames)
         # drawing on the undistorted frame costs a full-frame remap; on the input frame, nothing
         undistorted = self.config.canvas == "undistorted"
         self._undistort_maps = birdseye.camera.undistort_maps() if undistorted else None
-        self._mask_in_input = config.detector == "hough"  # its mask is the input frame's edges
+        self._canvas_mask = canvas_mask
 
     def reset(self) -> None:
         self.hud.reset()
@@ -266,14 +270,17 @@ class LaneAnnotator:
     def draw_minimap(self, result: FrameResult) -> np.ndarray:
         """The bird's-eye search view of `result`, `minimap_width` wide (the inset; the Rerun
         view shows it even when the overlay has it off)."""
-        mask = self.birdseye.warp(result.mask) if self._mask_in_input else result.mask
+        mask = result.mask if self._canvas_mask is None else self._canvas_mask(result.mask)
         return minimap(mask, self.birdseye, result.search, result.lane, self.config.minimap_width)
 
-    def annotate(self, frame: np.ndarray, result: FrameResult, *, inset: np.ndarray | None = None) -> np.ndarray:
+    def annotate(self, frame: np.ndarray, result: FrameResult, *, inset: np.ndarray | None = None,
+                 pace: tuple[float | None, int] | None = None) -> np.ndarray:
         """A copy of `frame` (the input image of `result`) with the overlay drawn on it. Give
         the mini-map as `inset` when it is drawn already (`draw_minimap`), so it is not drawn
-        twice."""
-        cfg, lane, curves = self.config, result.lane, result.boundaries
+        twice, and the HUD's frames per second and frames dropped as `pace` when the result
+        does not carry them yet (the run loop draws before it finishes the result)."""
+        config, lane, curves = self.config, result.lane, result.boundaries
+        fps, dropped = (result.fps, result.dropped) if pace is None else pace
         if self._undistort_maps is not None:
             image = cv2.remap(frame, *self._undistort_maps, cv2.INTER_LINEAR)
             if lane.left is not None and lane.right is not None:  # detected: `curves` are known
@@ -281,11 +288,11 @@ class LaneAnnotator:
         else:
             image = frame.copy()
         if curves is not None:
-            draw_lane(image, *curves, cfg)
-        if cfg.minimap and inset is None:
+            draw_lane(image, *curves, config)
+        if config.minimap and inset is None:
             inset = self.draw_minimap(result)
-        if cfg.hud:
-            self.hud.draw(image, lane, result.fps, result.dropped)
-        if inset is not None and cfg.minimap:
+        if config.hud:
+            self.hud.draw(image, lane, fps, dropped)
+        if inset is not None and config.minimap:
             place_minimap(image, inset)
         return image

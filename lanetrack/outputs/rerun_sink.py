@@ -35,7 +35,7 @@ from lanetrack.frame import STAGES, FrameRecord, FrameResult
 from lanetrack.geometry.birdseye import Birdseye
 from lanetrack.io.files import OutputFile, WriteBehind
 from lanetrack.io.signals import finalizing
-from lanetrack.outputs.annotator import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M, LaneAnnotator
+from lanetrack.outputs.annotator import LEFT_COLOR, RIGHT_COLOR, STRAIGHT_RADIUS_M
 from lanetrack.outputs.rerun_settings import (
     ALL_INTERFACES,
     DEFAULT_GRPC_PORT,
@@ -49,7 +49,7 @@ from lanetrack.outputs.rerun_settings import (
     grpc_url,
     web_viewer_url,
 )
-from lanetrack.outputs.sinks import Sink
+from lanetrack.outputs.sinks import Drawing, Sink
 
 APPLICATION_ID = "lanetrack"
 # Compressed images are sent smaller than the frame: JPEG encoding is most of the logging cost.
@@ -204,8 +204,9 @@ LANE_STYLES: dict[tuple[int, ...], rr.LineStrips2D] = {present: _lane_style(pres
 
 
 class RerunSink(Sink):
-    """Send a video's frame results to Rerun (the overlay image when the run loop draws it; the
-    mini-map drawn here by `annotator` when the overlay has it off).
+    """Send a video's frame results to Rerun, in the geometry of `birdseye` (the pipeline's). It
+    needs the mini-map drawn for every frame, even when the overlay has it off, and with
+    `overlay` the annotated frame too (`needs`: the run loop draws them).
 
     Outputs can be combined: `save` an .rrd (written like the other outputs: a temporary file
     renamed when complete, `.partial.rrd` after Ctrl+C) and at most one live target, `spawn` a desktop
@@ -218,7 +219,8 @@ class RerunSink(Sink):
     recording: rr.RecordingStream  # from `open` on
     _writer: WriteBehind
 
-    def __init__(self, config: LanetrackConfig, annotator: LaneAnnotator, *, save: Path | str | None = None,
+    def __init__(self, config: LanetrackConfig, birdseye: Birdseye, *, overlay: bool = True,
+                 save: Path | str | None = None,
                  spawn: bool = False, serve: bool = False, connect: str | None = None,
                  port: int = DEFAULT_GRPC_PORT, web_port: int = DEFAULT_WEB_PORT,
                  memory_limit: str = VIEWER_MEMORY_LIMIT, jpeg_quality: int = JPEG_QUALITY,
@@ -233,7 +235,8 @@ class RerunSink(Sink):
             check_port_free(ALL_INTERFACES, web_port, "--web-port")  # rerun-sdk's web server binds them all
         if connect is not None:
             check_viewer_reachable(connect)
-        self.config, self.annotator, self.linger = config, annotator, linger
+        self.config, self.birdseye, self.linger = config, birdseye, linger
+        self.needs: frozenset[Drawing] = frozenset({"annotated", "minimap"} if overlay else {"minimap"})
         self.bind = bind
         self.save_path = Path(save) if save else None
         self._output = OutputFile(self.save_path, overwrite=overwrite) if self.save_path else None
@@ -286,7 +289,7 @@ class RerunSink(Sink):
         for path, scale in ((INPUT, INPUT_IMAGE_SCALE), (OVERLAY, OVERLAY_IMAGE_SCALE)):
             shown = 1.0 if self.raw_images else scale
             rec.log(path, rr.Transform3D(scale=[1 / shown, 1 / shown, 1]), static=True)
-        rec.log(QUAD, rr.LineStrips2D([perspective_quad(self.annotator.birdseye, self.config.perspective)], colors=[QUAD_COLOR],
+        rec.log(QUAD, rr.LineStrips2D([perspective_quad(self.birdseye, self.config.perspective)], colors=[QUAD_COLOR],
                                       labels=["perspective quad"], radii=LINE_RADIUS_PX / 2), static=True)
         rec.log(RADIUS, rr.SeriesLines(names=list(RADIUS_SERIES)), static=True)
         rec.log(TIMINGS, rr.SeriesLines(names=list(STAGES)), static=True)
@@ -318,10 +321,8 @@ class RerunSink(Sink):
         if result.annotated is not None:
             rec.log(OVERLAY, self._color(result.annotated, OVERLAY_IMAGE_SCALE))
         rec.log(MASK, self._mask(result.mask))
-        view = result.minimap
-        if view is None:  # the overlay has it switched off; the viewer still shows it
-            view = self.annotator.draw_minimap(result)
-        rec.log(MINIMAP, self._color(view))
+        if result.minimap is not None:
+            rec.log(MINIMAP, self._color(result.minimap))
         strips = [_strip(result.rows, xs) for xs in (result.left_x, result.right_x)]
         present = tuple(i for i, strip in enumerate(strips) if len(strip) > 1)
         rec.log(LANE, [_line_strips([strips[i] for i in present])], LANE_STYLES[present])

@@ -54,7 +54,7 @@ def yellow_floor(lab_b_low: int) -> int:
     return YELLOW_SATURATION_FLOOR[lab_b_low - 128] if lab_b_low >= 128 else 0
 
 
-def yellow_pixels(bgr: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+def yellow_pixels(bgr: np.ndarray, saturation: np.ndarray, config: ThresholdConfig) -> np.ndarray:
     """Flat indices (ascending) of yellow paint by LAB b; it stays yellow on pale concrete, where
     its lightness does not stand out. `saturation` is the image's HLS S plane.
 
@@ -62,16 +62,16 @@ def yellow_pixels(bgr: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig)
     YELLOW_SATURATION_FLOOR), which on a road is a few percent of the image; the result is the
     same as converting every pixel.
     """
-    floor = yellow_floor(cfg.lab_b[0])
+    floor = yellow_floor(config.lab_b[0])
     candidates = cv2.compare(saturation, floor, cv2.CMP_GE)  # type: ignore[call-overload]  # stubs lack scalars
     if floor == 0 or cv2.countNonZero(candidates) > FULL_LAB_FRACTION * candidates.size:
-        return _nonzero(_in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], cfg.lab_b))
+        return _nonzero(_in_range(cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[..., 2], config.lab_b))
     flat = _nonzero(candidates)
     if not len(flat):
         return flat
     # one row of pixels: OpenCV converts a 1xN image 4x faster than an Nx1 one
     lab = cv2.cvtColor(bgr.reshape(-1, 3).take(flat, axis=0).reshape(1, -1, 3), cv2.COLOR_BGR2LAB)
-    return np.compress(_in_range(lab[0, :, 2], cfg.lab_b).ravel() > 0, flat)
+    return np.compress(_in_range(lab[0, :, 2], config.lab_b).ravel() > 0, flat)
 
 
 def build_lab_tables() -> None:
@@ -80,11 +80,11 @@ def build_lab_tables() -> None:
     cv2.cvtColor(np.zeros((1, 1, 3), np.uint8), cv2.COLOR_BGR2LAB)
 
 
-def yellow_mask(bgr: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+def yellow_mask(bgr: np.ndarray, config: ThresholdConfig) -> np.ndarray:
     """`yellow_pixels` as a 0/255 mask."""
     mask = np.zeros(bgr.shape[:2], np.uint8)
     saturation = cv2.extractChannel(cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS), 2)
-    mask.ravel()[yellow_pixels(bgr, saturation, cfg)] = MASK_ON
+    mask.ravel()[yellow_pixels(bgr, saturation, config)] = MASK_ON
     return mask
 
 
@@ -98,15 +98,15 @@ def _nonzero(mask: np.ndarray) -> np.ndarray:
     return rows * mask.shape[1] + cols
 
 
-def bright_test(lightness: np.ndarray, saturation: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+def bright_test(lightness: np.ndarray, saturation: np.ndarray, config: ThresholdConfig) -> np.ndarray:
     """Bright (HLS L) or saturated-and-not-dark (HLS S), elementwise on arrays of any shape."""
-    saturated = (saturation >= cfg.hls_s[0]) & (saturation <= cfg.hls_s[1]) & (lightness >= cfg.hls_s_min_lightness)
-    return ((lightness >= cfg.hls_l[0]) & (lightness <= cfg.hls_l[1])) | saturated
+    saturated = (saturation >= config.hls_s[0]) & (saturation <= config.hls_s[1]) & (lightness >= config.hls_s_min_lightness)
+    return ((lightness >= config.hls_l[0]) & (lightness <= config.hls_l[1])) | saturated
 
 
-def bright_mask(hls: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+def bright_mask(hls: np.ndarray, config: ThresholdConfig) -> np.ndarray:
     """`bright_test` over an HLS image, as a 0/255 mask."""
-    return bright_test(hls[..., 1], hls[..., 2], cfg).astype(np.uint8) * MASK_ON
+    return bright_test(hls[..., 1], hls[..., 2], config).astype(np.uint8) * MASK_ON
 
 
 class RoadStrips(NamedTuple):
@@ -121,9 +121,9 @@ class RoadStrips(NamedTuple):
     side: int  # px, a strip's width
 
     @classmethod
-    def of(cls, lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> RoadStrips:
-        side = max(1, round(cfg.ridge_width * scale / 2))
-        reach = max(1, round(cfg.max_line_width * scale)) + side // 2
+    def of(cls, lightness: np.ndarray, config: ThresholdConfig, scale: float) -> RoadStrips:
+        side = max(1, round(config.ridge_width * scale / 2))
+        reach = max(1, round(config.max_line_width * scale)) + side // 2
         strips = cv2.blur(lightness, (side, 1), borderType=cv2.BORDER_REPLICATE)
         return cls(cv2.copyMakeBorder(strips, 0, 0, reach, reach, cv2.BORDER_REPLICATE), reach, side)
 
@@ -133,7 +133,7 @@ class RoadStrips(NamedTuple):
         return cv2.max(padded[:, :width], padded[:, 2 * self.reach :])
 
 
-def ridge_pixels(lightness: np.ndarray, cfg: ThresholdConfig, scale: float,
+def ridge_pixels(lightness: np.ndarray, config: ThresholdConfig, scale: float,
                  strips: RoadStrips | None = None) -> np.ndarray:
     """Flat indices (ascending) of the pixels lighter by `ridge_contrast` than the road on BOTH
     sides (`RoadStrips`), except inside a pale band wider than paint. `strips` are the image's,
@@ -155,24 +155,24 @@ def ridge_pixels(lightness: np.ndarray, cfg: ThresholdConfig, scale: float,
     run as long as a line is wide is still 7 or more samples, and a strip is long), and what it
     drops, it drops in blocks of 2 columns by 4 rows, and the blocks beside them.
     """
-    strips = RoadStrips.of(lightness, cfg, scale) if strips is None else strips
+    strips = RoadStrips.of(lightness, config, scale) if strips is None else strips
     width, reach = lightness.shape[1], strips.reach
-    ridge = cv2.compare(cv2.subtract(lightness, strips.road(width)), cfg.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
+    ridge = cv2.compare(cv2.subtract(lightness, strips.road(width)), config.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
     coarse = np.ascontiguousarray(strips.padded[::4, ::2])  # padded column 2 c is column c here
     lit = np.ascontiguousarray(lightness[::4, ::2])
     columns = lit.shape[1]
     left, right = coarse[:, :columns], coarse[:, reach : reach + columns]
-    band = cv2.compare(cv2.subtract(lit, cv2.min(left, right)), 2 * cfg.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
+    band = cv2.compare(cv2.subtract(lit, cv2.min(left, right)), 2 * config.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
     # the long runs: a horizontal opening (erode's default border does not erode: a run cut by
     # the image's edge counts as long from half the width, as in `narrow_runs`)
-    kernel = _row_kernel(max(3, round(cfg.max_line_width * scale / 2) | 1))
+    kernel = _row_kernel(max(3, round(config.max_line_width * scale / 2) | 1))
     long_runs = cv2.dilate(cv2.erode(band, kernel), kernel)
     if cv2.countNonZero(long_runs):
         # beside: the lighter of the centred strips just left and right of the pixel
         centre, step = reach // 2, max(1, strips.side // 4)
         beside = cv2.max(coarse[:, centre - step : centre - step + columns],
                          coarse[:, centre + step : centre + step + columns])
-        share = 1 - cfg.max_line_width / cfg.ridge_width  # stands out: beside <= lit - share (lit - road)
+        share = 1 - config.max_line_width / config.ridge_width  # stands out: beside <= lit - share (lit - road)
         road = cv2.max(left, right)
         on_band = cv2.compare(beside, cv2.addWeighted(lit, 1 - share, road, share, 0), cv2.CMP_GT)  # type: ignore[call-overload]
         # a block decided from its first column: the next one's too (a band's edge column)
@@ -192,41 +192,41 @@ def _row_kernel(length: int) -> np.ndarray:
     return np.ones((1, length), np.uint8)
 
 
-def ridge_mask(lightness: np.ndarray, cfg: ThresholdConfig, scale: float) -> np.ndarray:
+def ridge_mask(lightness: np.ndarray, config: ThresholdConfig, scale: float) -> np.ndarray:
     """`ridge_pixels` as a 0/255 mask."""
     mask = np.zeros(lightness.shape, np.uint8)
-    mask.ravel()[ridge_pixels(lightness, cfg, scale)] = MASK_ON
+    mask.ravel()[ridge_pixels(lightness, config, scale)] = MASK_ON
     return mask
 
 
-def _sobel(lightness: np.ndarray, cfg: ThresholdConfig) -> tuple[np.ndarray, np.ndarray, float]:
+def _sobel(lightness: np.ndarray, config: ThresholdConfig) -> tuple[np.ndarray, np.ndarray, float]:
     """int16 Sobel x and y, plus the raw units of one threshold level (255 = strongest response,
     so thresholds do not depend on the kernel size)."""
-    k = cfg.sobel_kernel
+    k = config.sobel_kernel
     kx, ky = cv2.getDerivKernels(1, 0, k)
     per_level = float(np.abs(kx).sum() / 2 * np.abs(ky).sum())
     return cv2.Sobel(lightness, cv2.CV_16S, 1, 0, ksize=k), cv2.Sobel(lightness, cv2.CV_16S, 0, 1, ksize=k), per_level
 
 
-def edge_test(gx: np.ndarray, gy: np.ndarray, lightness: np.ndarray, cfg: ThresholdConfig,
+def edge_test(gx: np.ndarray, gy: np.ndarray, lightness: np.ndarray, config: ThresholdConfig,
               per_level: float) -> np.ndarray:
     """A strong (x or magnitude), near-vertical edge on lit road, elementwise on Sobel responses."""
     abs_x, abs_y = np.abs(gx.astype(np.int32)), np.abs(gy.astype(np.int32))
-    sobel_x = (abs_x >= cfg.sobel_x[0] * per_level) & (abs_x <= cfg.sobel_x[1] * per_level)
+    sobel_x = (abs_x >= config.sobel_x[0] * per_level) & (abs_x <= config.sobel_x[1] * per_level)
     squared = abs_x * abs_x + abs_y * abs_y
-    strong = (squared >= (cfg.magnitude[0] * per_level) ** 2) & (squared <= (cfg.magnitude[1] * per_level) ** 2)
-    low, high = np.tan(cfg.direction[0]), np.tan(min(cfg.direction[1], np.pi / 2 - 1e-6))
+    strong = (squared >= (config.magnitude[0] * per_level) ** 2) & (squared <= (config.magnitude[1] * per_level) ** 2)
+    low, high = np.tan(config.direction[0]), np.tan(min(config.direction[1], np.pi / 2 - 1e-6))
     steep = (abs_y >= abs_x * low) & (abs_y <= abs_x * high)
-    return (sobel_x | strong) & steep & (lightness >= cfg.gradient_min_lightness)
+    return (sobel_x | strong) & steep & (lightness >= config.gradient_min_lightness)
 
 
-def gradient_mask(lightness: np.ndarray, cfg: ThresholdConfig) -> np.ndarray:
+def gradient_mask(lightness: np.ndarray, config: ThresholdConfig) -> np.ndarray:
     """`edge_test` over a lightness image, as a 0/255 mask."""
-    gx, gy, per_level = _sobel(lightness, cfg)
-    return edge_test(gx, gy, lightness, cfg, per_level).astype(np.uint8) * MASK_ON
+    gx, gy, per_level = _sobel(lightness, config)
+    return edge_test(gx, gy, lightness, config, per_level).astype(np.uint8) * MASK_ON
 
 
-def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> np.ndarray:
+def lane_mask(bgr: np.ndarray, config: ThresholdConfig, *, scale: float = 1.0) -> np.ndarray:
     """The combined mask (uint8, 0 or 255): yellow OR (ridge AND (bright OR gradient OR ridge alone)).
 
     `scale` is the image's size relative to the bird's-eye canvas, in which `ridge_width` is
@@ -238,26 +238,26 @@ def lane_mask(bgr: np.ndarray, cfg: ThresholdConfig, *, scale: float = 1.0) -> n
     hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
     lightness, saturation = cv2.extractChannel(hls, 1), cv2.extractChannel(hls, 2)
     mask = np.zeros(bgr.shape[:2], np.uint8)
-    mask.ravel()[narrow_runs(yellow_pixels(bgr, saturation, cfg), bgr.shape[1], cfg, scale)] = MASK_ON
-    strips = RoadStrips.of(lightness, cfg, scale)
-    flat = ridge_pixels(lightness, cfg, scale, strips)
+    mask.ravel()[narrow_runs(yellow_pixels(bgr, saturation, config), bgr.shape[1], config, scale)] = MASK_ON
+    strips = RoadStrips.of(lightness, config, scale)
+    flat = ridge_pixels(lightness, config, scale, strips)
     if not len(flat):
         return mask
     lit = lightness.ravel().take(flat)
-    gx, gy, per_level = _sobel(lightness, cfg)
-    keep = bright_test(lit, saturation.ravel().take(flat), cfg) | edge_test(
-        gx.ravel().take(flat), gy.ravel().take(flat), lit, cfg, per_level)
-    if cfg.ridge_alone_contrast is not None:
+    gx, gy, per_level = _sobel(lightness, config)
+    keep = bright_test(lit, saturation.ravel().take(flat), config) | edge_test(
+        gx.ravel().take(flat), gy.ravel().take(flat), lit, config, per_level)
+    if config.ridge_alone_contrast is not None:
         along = max(1, round(RIDGE_ALONE_SMOOTHING_PX * scale))
         smoothed = cv2.blur(lightness, (1, along), borderType=cv2.BORDER_REPLICATE)
         # the smoothed image's road strips: box filters commute, so the strips smoothed
         road = strips.road(bgr.shape[1], cv2.blur(strips.padded, (1, along), borderType=cv2.BORDER_REPLICATE))
-        keep |= smoothed.ravel().take(flat).astype(np.int16) - road.ravel().take(flat) >= cfg.ridge_alone_contrast
+        keep |= smoothed.ravel().take(flat).astype(np.int16) - road.ravel().take(flat) >= config.ridge_alone_contrast
     mask.ravel()[np.compress(keep, flat)] = MASK_ON
     return mask
 
 
-def narrow_runs(flat: np.ndarray, image_width: int, cfg: ThresholdConfig, scale: float) -> np.ndarray:
+def narrow_runs(flat: np.ndarray, image_width: int, config: ThresholdConfig, scale: float) -> np.ndarray:
     """The pixels (ascending flat indices) left after dropping every horizontal run of marked
     pixels at least `max_line_width` (canvas px) long: a yellow car or a sign is a blob, paint is
     a stripe. A run cut by the image's left or right edge counts as wide from half that width.
@@ -265,7 +265,7 @@ def narrow_runs(flat: np.ndarray, image_width: int, cfg: ThresholdConfig, scale:
     marked pixels instead of filtering the whole image."""
     if not len(flat):
         return flat
-    width = max(3, round(cfg.max_line_width * scale) | 1)
+    width = max(3, round(config.max_line_width * scale) | 1)
     cols = flat % image_width
     starts = np.empty(len(flat), bool)
     starts[0] = True
@@ -279,14 +279,11 @@ def narrow_runs(flat: np.ndarray, image_width: int, cfg: ThresholdConfig, scale:
     return flat[np.repeat(~wide, lengths)]
 
 
-def prepare_mask(birdseye: Birdseye, cfg: ThresholdConfig, frame: np.ndarray,
-                 timings_ms: dict[str, float]) -> np.ndarray:
+def prepare_mask(birdseye: Birdseye, config: ThresholdConfig, frame: np.ndarray) -> tuple[np.ndarray, dict[str, float]]:
     """Warp and threshold one input frame (the stateless half of a frame's work, so frames can be
-    prepared ahead and elsewhere), recording the ms of both stages in `timings_ms`."""
+    prepared ahead and elsewhere): the mask, and the ms of both stages ("warp", "threshold")."""
     started = time.perf_counter()
     warped = birdseye.warp(frame)
     warped_at = time.perf_counter()
-    mask = lane_mask(warped, cfg, scale=birdseye.work_scale)
-    timings_ms["warp"] = (warped_at - started) * 1e3
-    timings_ms["threshold"] = (time.perf_counter() - warped_at) * 1e3
-    return mask
+    mask = lane_mask(warped, config, scale=birdseye.work_scale)
+    return mask, {"warp": (warped_at - started) * 1e3, "threshold": (time.perf_counter() - warped_at) * 1e3}

@@ -30,13 +30,12 @@ import imageio_ffmpeg
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine.loop import results, run
-from lanetrack.engine.pipeline import Pipeline
-from lanetrack.engine.runner import ParallelRunner, usable_cores
+from lanetrack.engine.runner import usable_cores
+from lanetrack.engine.session import Session
 from lanetrack.engine.workers import SharedFrames, proc_memory_mb
 from lanetrack.frame import STAGES, FrameResult
 from lanetrack.io.video import VideoError, VideoInfo, VideoSink, read_frames
-from lanetrack.outputs.annotator import LaneAnnotator
+from lanetrack.outputs.sinks import ANNOTATED
 from lanetrack.sources.files import frames_in_memory
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
@@ -289,20 +288,20 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
         wall_s, after_repeat, timings = [], [], []
         loop_cpu_s = workers_peak_mb = 0.0
         started = clock()
-        pipeline = Pipeline(config, info)
-        annotator = LaneAnnotator(config, pipeline.birdseye)
-        with ParallelRunner(pipeline, threads, shared=shared) as runner:
+        session = Session(config, info, threads=threads, runner=True, shared=shared)
+        with session:
+            session.reset()  # makes the annotator: a set-up cost, not the first repeat's
             setup_s = clock() - started
             for _ in range(repeat):
-                runner.reset()
-                annotator.reset()
-                looping, cpu_before = clock(), cpu_s() + _workers_cpu_s(runner)
-                rows = [_stage_ms(result) for result in results(frames_in_memory(shared, info.fps), runner, annotator)]
+                session.reset()
+                looping, cpu_before = clock(), cpu_s() + _workers_cpu_s(session)
+                frames_done = session.results(frames_in_memory(shared, info.fps), needs=ANNOTATED)
+                rows = [_stage_ms(result) for result in frames_done]
                 wall_s.append(clock() - looping)
-                loop_cpu_s += cpu_s() + _workers_cpu_s(runner) - cpu_before
+                loop_cpu_s += cpu_s() + _workers_cpu_s(session) - cpu_before
                 timings += rows
                 gc.collect()
-                own, workers = rss_mb(), _workers_private_mb(runner)
+                own, workers = rss_mb(), _workers_private_mb(session)
                 after_repeat.append(None if own is None else own + workers)
                 workers_peak_mb = max(workers_peak_mb, workers)
             peak_mb = peak_rss_mb() + workers_peak_mb
@@ -315,7 +314,7 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     known = [mb for mb in after_repeat if mb is not None]
     return BenchResult(
         input=str(path), config=config.name, width=info.width, height=info.height,
-        frames=count, repeat=repeat, threads=runner.threads,
+        frames=count, repeat=repeat, threads=session.threads,
         setup_ms=setup_s * 1e3,
         stages={stage: _stats(per_stage[:, column], total) for column, stage in enumerate(STAGES)},
         frame=_stats(per_frame, total),
@@ -330,12 +329,12 @@ def measure_processing(path: Path | str, config: LanetrackConfig, *, frames: int
     )
 
 
-def _workers_cpu_s(runner: ParallelRunner) -> float:
-    return sum(usage.cpu_s for usage in runner.worker_usage())
+def _workers_cpu_s(session: Session) -> float:
+    return sum(usage.cpu_s for usage in session.worker_usage())
 
 
-def _workers_private_mb(runner: ParallelRunner) -> float:
-    return sum(usage.private_mb or 0.0 for usage in runner.worker_usage())
+def _workers_private_mb(session: Session) -> float:
+    return sum(usage.private_mb or 0.0 for usage in session.worker_usage())
 
 
 def _decode_only(path: Path | str, limit: int | None) -> None:
@@ -390,13 +389,12 @@ def measure_rerun(path: Path | str, config: LanetrackConfig, *, frames: int) -> 
     from lanetrack.outputs.rerun_sink import RerunSink  # the only module that imports rerun; optional here
 
     info, shared = decode_shared(path, limit=frames)
-    pipeline = Pipeline(config, info)
-    annotator = LaneAnnotator(config, pipeline.birdseye)
     with shared, tempfile.TemporaryDirectory(prefix="lanetrack-bench-") as scratch:
         target = Path(scratch, "bench.rrd")
-        sink = RerunSink(config, annotator, save=target)
-        with ParallelRunner(pipeline, shared=shared) as runner:
-            run(frames_in_memory(shared, info.fps), runner, [sink], annotator=annotator)
+        session = Session(config, info, threads=None, shared=shared)
+        sink = RerunSink(config, session.pipeline.birdseye, save=target)
+        session.add(sink)
+        session.run(frames_in_memory(shared, info.fps))
         size = target.stat().st_size
     cpu = np.asarray(sink.log_cpu_ms)
     return RerunCost(frames=len(cpu), cpu_median_ms=float(np.median(cpu)),

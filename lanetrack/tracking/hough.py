@@ -1,4 +1,4 @@
-"""The seed's first lane method as a second detector (`detector = "hough"`), in the camera image:
+"""The Hough detector (`detector = "hough"`): straight lane lines in the camera image, smoothed;
 the quick option for a camera that has no preset yet, and the segment finder `lanetrack setup`
 uses (one copy of the edges and segments for both).
 
@@ -13,7 +13,7 @@ of the frame before, or from the side's median) into one line x = b y + c each i
 pixels, extrapolated and smoothed over frames (exponential average). A side with no segments holds its last line for `hold_frames` frames
 (source "predicted").
 
-The pipeline's result is in the preset's bird's-eye canvas, as the tracker's: each image line is
+Its fits are in the preset's bird's-eye canvas, as the tracker's: each image line is
 undistorted and mapped through the preset's homography, where a straight line stays a straight
 line, x = B y + C (fit (0, B, C)). So the telemetry, overlay, video and Rerun code are shared,
 the drawn lines land back on the image lines whatever the preset, the curvature is 0 and the
@@ -33,7 +33,7 @@ import numpy as np
 
 from lanetrack.config import HoughConfig, TrackingConfig
 from lanetrack.frame import LaneEstimate, LineFit, LinePixels, SearchResult, Side, Source
-from lanetrack.geometry.birdseye import Birdseye
+from lanetrack.geometry.birdseye import TELEMETRY_ROW_STEP, Birdseye
 from lanetrack.geometry.measure import measure_lane
 
 SIDES: tuple[Side, Side] = ("left", "right")
@@ -49,18 +49,18 @@ def brightness(frame: np.ndarray) -> np.ndarray:
     return cv2.max(cv2.max(frame[..., 0], frame[..., 1]), frame[..., 2])
 
 
-def edges(gray: np.ndarray, cfg: HoughConfig) -> np.ndarray:
+def edges(gray: np.ndarray, config: HoughConfig) -> np.ndarray:
     """Canny edges of a one-channel image, after a 5x5 blur (so asphalt grain gives none)."""
-    return cv2.Canny(cv2.GaussianBlur(gray, (5, 5), 0), *cfg.canny)
+    return cv2.Canny(cv2.GaussianBlur(gray, (5, 5), 0), *config.canny)
 
 
 @lru_cache(maxsize=4)
-def roi_stencil(size: tuple[int, int], cfg: HoughConfig) -> np.ndarray:
+def roi_stencil(size: tuple[int, int], config: HoughConfig) -> np.ndarray:
     """The region of interest (255 inside) for frames of `size` (w, h): a trapezoid from the
-    bottom row up to cfg.roi_top, centred, its edges cfg.roi_bottom_width and roi_top_width wide."""
+    bottom row up to config.roi_top, centred, its edges config.roi_bottom_width and roi_top_width wide."""
     w, h = size
-    top = cfg.roi_top * h
-    half_top, half_bottom = cfg.roi_top_width * w / 2, cfg.roi_bottom_width * w / 2
+    top = config.roi_top * h
+    half_top, half_bottom = config.roi_top_width * w / 2, config.roi_bottom_width * w / 2
     corners = np.array([[w / 2 - half_bottom, h], [w / 2 - half_top, top], [w / 2 + half_top, top],
                         [w / 2 + half_bottom, h]])
     stencil = np.zeros((h, w), np.uint8)
@@ -69,39 +69,34 @@ def roi_stencil(size: tuple[int, int], cfg: HoughConfig) -> np.ndarray:
     return stencil
 
 
-def edge_mask(frame: np.ndarray, cfg: HoughConfig, timings_ms: dict[str, float]) -> np.ndarray:
-    """The edges of one input frame inside the region of interest (input size); the ms go into
-    `timings_ms` as "threshold" ("warp" is 0: nothing is warped)."""
-    started = time.perf_counter()
+def edge_mask(frame: np.ndarray, config: HoughConfig) -> np.ndarray:
+    """The edges of one input frame inside the region of interest (input size)."""
     h, w = frame.shape[:2]
-    mask = cv2.bitwise_and(edges(brightness(frame), cfg), roi_stencil((w, h), cfg))
-    timings_ms["warp"] = 0.0
-    timings_ms["threshold"] = (time.perf_counter() - started) * 1e3
-    return mask
+    return cv2.bitwise_and(edges(brightness(frame), config), roi_stencil((w, h), config))
 
 
-def line_segments(edge_image: np.ndarray, cfg: HoughConfig, height: int) -> np.ndarray:
+def line_segments(edge_image: np.ndarray, config: HoughConfig, height: int) -> np.ndarray:
     """HoughLinesP segments (N, 4: x1, y1, x2, y2) of an edge image, slanted between
-    cfg.min_angle_deg and max_angle_deg from horizontal; sizes are shares of `height`, the frame's
+    config.min_angle_deg and max_angle_deg from horizontal; sizes are shares of `height`, the frame's
     (the edge image may be a band of it)."""
-    found = cv2.HoughLinesP(edge_image, 1, np.pi / 180, max(10, round(cfg.votes * height)),
-                            minLineLength=max(8, round(cfg.min_length * height)),
-                            maxLineGap=max(2, round(cfg.max_gap * height)))
+    found = cv2.HoughLinesP(edge_image, 1, np.pi / 180, max(10, round(config.votes * height)),
+                            minLineLength=max(8, round(config.min_length * height)),
+                            maxLineGap=max(2, round(config.max_gap * height)))
     if found is None:
         return np.empty((0, 4))
     segments = found.reshape(-1, 4).astype(np.float64)
     dx, dy = segments[:, 2] - segments[:, 0], segments[:, 3] - segments[:, 1]
     slant = np.degrees(np.arctan2(np.abs(dy), np.abs(dx)))
-    return segments[(slant >= cfg.min_angle_deg) & (slant <= cfg.max_angle_deg)]
+    return segments[(slant >= config.min_angle_deg) & (slant <= config.max_angle_deg)]
 
 
-def side_lines(segments: np.ndarray, size: tuple[int, int], cfg: HoughConfig,
+def side_lines(segments: np.ndarray, size: tuple[int, int], config: HoughConfig,
                near: dict[Side, np.ndarray | None] | None = None) -> dict[Side, np.ndarray | None]:
     """One line (b, c) of x = b y + c per side, in the segments' pixels, for frames of `size`.
 
     Left segments fall to the left going down (dx/dy < 0) and lie in the left half, right ones
     the mirror. Each side's line is the length-weighted mean of its segments whose lines cross
-    the bottom row within cfg.spread (share of the width) of a reference there, so a stray (a
+    the bottom row within config.spread (share of the width) of a reference there, so a stray (a
     car's edge, the road's edge, an adjacent lane's line) does not pull it: the side's line in
     `near` (last frame's) when given, otherwise the innermost strong group of segments. Without
     `near`, kept segments shorter in all than two shortest segments (the two edges of a paint
@@ -126,20 +121,20 @@ def side_lines(segments: np.ndarray, size: tuple[int, int], cfg: HoughConfig,
         if previous is not None:
             reference = previous[0] * h + previous[1]
         else:
-            reference = _innermost(xs, weights, cfg.spread * w, inner_is_right=side == "left")
-        keep = np.abs(xs - reference) < cfg.spread * w
-        if keep.any() and (previous is not None or weights[keep].sum() >= 2 * cfg.min_length * h):
+            reference = _innermost(xs, weights, config.spread * w, inner_is_right=side == "left")
+        keep = np.abs(xs - reference) < config.spread * w
+        if keep.any() and (previous is not None or weights[keep].sum() >= 2 * config.min_length * h):
             kept = weights[keep]
             out[side] = np.array([np.average(slope[on_side][keep], weights=kept),
                                   np.average(intercept[on_side][keep], weights=kept)])
     return out
 
 
-def frame_lines(frame: np.ndarray, cfg: HoughConfig) -> dict[Side, np.ndarray | None]:
+def frame_lines(frame: np.ndarray, config: HoughConfig) -> dict[Side, np.ndarray | None]:
     """One frame's line a side (x = b y + c in its pixels) as the detector measures it before any
     smoothing: what `lanetrack setup` falls back on."""
     h, w = frame.shape[:2]
-    return side_lines(line_segments(edge_mask(frame, cfg, {}), cfg, h), (w, h), cfg)
+    return side_lines(line_segments(edge_mask(frame, config), config, h), (w, h), config)
 
 
 def _innermost(xs: np.ndarray, weights: np.ndarray, gap: float, inner_is_right: bool) -> float:
@@ -169,13 +164,13 @@ def canvas_line(birdseye: Birdseye, line: np.ndarray, rows: tuple[float, float])
     return np.array([0.0, -b_c / a_c, -c_c / a_c])
 
 
-def reach(birdseye: Birdseye, cfg: HoughConfig, step: int) -> tuple[Birdseye, np.ndarray]:
+def reach(birdseye: Birdseye, config: HoughConfig, step: int) -> tuple[Birdseye, np.ndarray]:
     """The bird's-eye stage with its curve rows reaching up to the region of interest's top (the
     lines are extrapolated up to it, above the preset's quad when that is lower), and the input
     rows the telemetry gives them at, every `step` from there (on the grid of `step`, as the
     truth's). The canvas ends at the preset's horizon, so they stop HORIZON_GAP below it."""
     w, h = birdseye.camera.size
-    top = cfg.roi_top * h
+    top = config.roi_top * h
     far = birdseye.undistorted_from_canvas[:, 1]  # the canvas's y axis at infinity: the horizon's point
     if abs(far[2]) > 1e-12 * np.linalg.norm(far):
         top = max(top, far[1] / far[2] + HORIZON_GAP * h)
@@ -187,14 +182,25 @@ def reach(birdseye: Birdseye, cfg: HoughConfig, step: int) -> tuple[Birdseye, np
 
 
 class HoughDetector:
-    """Hough lines per frame in the image, smoothed, given in the canvas; the `Detector` of
-    lanetrack.engine.pipeline."""
+    """Hough lines per frame in the image, smoothed, given in the canvas: a
+    `lanetrack.engine.detectors.Detector`. Its mask is the input frame's edges (input size), its
+    `birdseye` the preset's with the curve rows reaching up to the region of interest (`reach`)."""
 
-    def __init__(self, birdseye: Birdseye, cfg: HoughConfig, tracking: TrackingConfig) -> None:
-        self.birdseye, self.cfg, self.tracking = birdseye, cfg, tracking
-        self.size = birdseye.camera.size
-        self.rows = (cfg.roi_top * self.size[1], float(self.size[1]))  # where lines are found
+    def __init__(self, birdseye: Birdseye, config: HoughConfig, tracking: TrackingConfig) -> None:
+        self.birdseye, self.rows = reach(birdseye, config, TELEMETRY_ROW_STEP)
+        self.config, self.tracking = config, tracking
+        self.size = self.mask_size = birdseye.camera.size
+        self.found_rows = (config.roi_top * self.size[1], float(self.size[1]))  # where lines are found
         self.reset()
+
+    def prepare(self, image: np.ndarray) -> tuple[np.ndarray, dict[str, float]]:
+        """The frame's edge mask, timed as "threshold" ("warp" is 0: nothing is warped)."""
+        started = time.perf_counter()
+        mask = edge_mask(image, self.config)
+        return mask, {"warp": 0.0, "threshold": (time.perf_counter() - started) * 1e3}
+
+    def canvas_mask(self, mask: np.ndarray) -> np.ndarray:
+        return self.birdseye.warp(mask)
 
     def reset(self) -> None:
         self._lines: dict[Side, np.ndarray | None] = dict.fromkeys(SIDES)
@@ -204,7 +210,7 @@ class HoughDetector:
         """This frame's line a side, as measured near the smoothed line of the side when there is
         one (image lines; canvas fits in the result)."""
         near = {side: None if line is None else self._image_line(line) for side, line in self._lines.items()}
-        found = side_lines(line_segments(mask, self.cfg, self.size[1]), self.size, self.cfg, near)
+        found = side_lines(line_segments(mask, self.config, self.size[1]), self.size, self.config, near)
         fits = {side: None if line is None else self._fit(line) for side, line in found.items()}
         return SearchResult("hough", fits["left"], fits["right"], EMPTY, EMPTY)
 
@@ -217,7 +223,7 @@ class HoughDetector:
         return np.array([b, x1 - b * y1])
 
     def _fit(self, line: np.ndarray) -> LineFit | None:
-        coeffs = canvas_line(self.birdseye, line, self.rows)
+        coeffs = canvas_line(self.birdseye, line, self.found_rows)
         return None if coeffs is None else LineFit(coeffs, 0.0, 0.0, float(self.birdseye.canvas_size[1]))
 
     def update(self, search: SearchResult) -> LaneEstimate:
@@ -228,7 +234,7 @@ class HoughDetector:
             previous = self._lines[side]
             if fit is not None:
                 line = fit.coeffs[1:]
-                smooth = self.cfg.smoothing
+                smooth = self.config.smoothing
                 self._lines[side] = line if previous is None else smooth * previous + (1 - smooth) * line
                 self._held[side] = 0
                 measured[side] = True
@@ -236,7 +242,7 @@ class HoughDetector:
                 measured[side] = False
                 if previous is not None:
                     self._held[side] += 1
-                    if self._held[side] > self.cfg.hold_frames:
+                    if self._held[side] > self.config.hold_frames:
                         self._lines[side] = None
                         events.append(f"{side} line lost")
         left, right = (None if (kept := self._lines[s]) is None else np.array([0.0, *kept]) for s in SIDES)
