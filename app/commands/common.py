@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from lanetrack.config import DEFAULT_PRESET, SAMPLE_VIDEO, LanetrackConfig, load_config, preset_names
+from lanetrack.engine.detectors import DETECTORS
 
 
 def add_config_options(parser: argparse.ArgumentParser) -> None:
@@ -16,7 +17,7 @@ def add_config_options(parser: argparse.ArgumentParser) -> None:
 
 
 def add_detector_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--detector", choices=("tracker", "hough"), default=None,
+    parser.add_argument("--detector", choices=tuple(DETECTORS), default=None,
                         help="tracker (default): sliding windows, look-ahead and the Kalman tracker; hough:"
                              " straight Hough lines, smoothed (quick, for a camera without a good preset)")
 

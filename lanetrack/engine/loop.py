@@ -88,9 +88,9 @@ def results(source: Iterable[Frame], stages: Stages, annotator: LaneAnnotator | 
             needs: frozenset[Drawing] = ANNOTATED) -> Iterator[FrameResult]:
     """The results of `source`, in order, with the loop's pace, the frames dropped so far (an
     event on the frame after each gap), the drawing `needs` asks for when an annotator is given
-    (`annotated`, with the mini-map inset when the overlay shows it; `minimap`, the bird's-eye
-    view, also drawn for "annotated" when the overlay shows it), and the latency from the frame's
-    arrival to its hand-over."""
+    ("annotated": the drawn frame, with the mini-map inset when the overlay shows it; "minimap":
+    the bird's-eye view, drawn for "annotated" too when the overlay shows it), and the latency
+    from the frame's arrival to its hand-over."""
     annotate = annotator is not None and "annotated" in needs
     draw_minimap = annotator is not None and ("minimap" in needs or annotate and annotator.config.minimap)
     fps = previous = None

@@ -10,15 +10,11 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Self, TextIO
+from typing import Any, Self, TextIO
 
 from lanetrack.frame import dumps
 from lanetrack.io.files import OutputFile, write_error
 from lanetrack.io.signals import finalizing
-
-if TYPE_CHECKING:
-    pass
-
 
 
 class TelemetryWriter:
