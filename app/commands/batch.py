@@ -16,7 +16,6 @@ from tqdm import tqdm
 from lanetrack.batch.pool import run_pool
 from lanetrack.batch.ray_runner import LOCAL, RaySetupError, check_address, import_ray, run_ray
 from lanetrack.batch.task import (
-    BatchInputError,
     FramesDone,
     RunnerEvent,
     BatchJob,
@@ -31,7 +30,6 @@ from lanetrack.engine.runner import usable_cores
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.io.video import VideoError, probe
 
-from ..errors import UserError
 from .common import add_config_options, config_from_args, positive_int
 
 PROBE_THREADS = 8  # ffmpeg probes at once while counting the batch's frames (they wait on I/O)
@@ -121,16 +119,10 @@ def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | Non
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
-    if args.ray is not None:
-        try:
-            import_ray()
-            check_address(args.ray)
-        except RaySetupError as error:
-            raise UserError(str(error)) from None
-    try:
-        videos = expand_inputs(args.inputs, args.output)
-    except BatchInputError as error:
-        raise UserError(str(error)) from None
+    if args.ray is not None:  # errors: LanetrackError, one line (lanetrack_cli.cli)
+        import_ray()
+        check_address(args.ray)
+    videos = expand_inputs(args.inputs, args.output)
     jobs = plan_jobs(videos, args.output, config, video=not args.no_video, frames=args.frames)
     claim = claim_batch(args.output)
     previous = {} if args.force else {i: s for i, job in enumerate(jobs) if (s := finished_summary(job))}
@@ -145,9 +137,9 @@ def run(args: argparse.Namespace) -> int:
     if todo:
         try:
             done, interrupted = _run_jobs(args, [jobs[i] for i in todo], workers, say)
-        except RaySetupError as error:
+        except RaySetupError:
             claim.release()
-            raise UserError(str(error)) from None
+            raise
         results = {todo[index]: row for index, row in done.items()}
     wall_s = time.perf_counter() - started
     rows = []
