@@ -23,11 +23,12 @@ from lanetrack.batch.task import (
     FramesDone,
     RunnerEvent,
     VideoDone,
-    VideoJob,
+    BatchJob,
     failed_summary,
     one_core,
     run_task,
 )
+from lanetrack.errors import LanetrackError
 from lanetrack.io.signals import STOP_SIGNALS
 
 LOCAL = "local"  # the address that starts a Ray instance on this machine
@@ -37,7 +38,7 @@ CLIENT_PORT = 10001  # Ray Client's port, when a ray:// address names none
 CONNECT_TIMEOUT_S = 10.0
 
 
-class RaySetupError(RuntimeError):
+class RaySetupError(LanetrackError, RuntimeError):
     """Ray cannot be used as asked: not installed, not an address, nothing answering there."""
 
 
@@ -55,7 +56,7 @@ class FrameCounter:
         return frames
 
 
-def video_task(job: VideoJob, counter: Any) -> dict[str, Any]:
+def video_task(job: BatchJob, counter: Any) -> dict[str, Any]:
     """`run_task` on a Ray worker, reporting its frames to the `counter` actor."""
     one_core()
     return run_task(job, lambda frames: counter.add.remote(frames))
@@ -95,7 +96,7 @@ def check_listening(address: str) -> None:
                             f" ({(error.strerror or str(error)).lower()})") from None
 
 
-def run_ray(jobs: Sequence[VideoJob], address: str, workers: int | None) -> Generator[RunnerEvent, None, None]:
+def run_ray(jobs: Sequence[BatchJob], address: str, workers: int | None) -> Generator[RunnerEvent, None, None]:
     """Run `jobs` as Ray tasks on a local instance (`address` LOCAL, `workers` CPUs) or on the
     cluster at `address` ('auto', 'ray://HOST:10001'); at most `workers` at a time when given.
     A Ray already initialized in this process is used as it is (and left running)."""
@@ -135,7 +136,7 @@ def init_keeping_stop_handlers(ray: Any, **options: Any) -> None:
                     signal.signal(signum, handler)
 
 
-def _run(ray: Any, jobs: Sequence[VideoJob], workers: int | None) -> Generator[RunnerEvent, None, None]:
+def _run(ray: Any, jobs: Sequence[BatchJob], workers: int | None) -> Generator[RunnerEvent, None, None]:
     counter = ray.remote(num_cpus=0)(FrameCounter).remote()
     task = ray.remote(num_cpus=1)(video_task)
     todo = list(range(len(jobs)))[::-1]
