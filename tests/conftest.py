@@ -1,4 +1,5 @@
-"""Shared fixtures: the real Udacity/P1 data (skipped with a reason when absent) and generated data."""
+"""Shared fixtures: the Udacity preset and camera, the real Udacity/P1 data (skipped with a reason
+when absent) and generated road frames. Helpers that are not fixtures are in tests/support/."""
 
 from __future__ import annotations
 
@@ -12,19 +13,9 @@ from lanetrack.config import CONFIG_DIR, load_config
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import CameraModel
 from lanetrack.synth.renderer import SAMPLE_SCENARIO, renderer_for, scenario
+from tests.support.paths import UDACITY, UDACITY_CLIP, require
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
-DATA_DIR = PROJECT_ROOT.parent / "shared" / "data"
-UDACITY = DATA_DIR / "udacity"
-P1 = DATA_DIR / "p1"
-UDACITY_CLIP = UDACITY / "clips" / "project_video_first7s.mp4"
 GENERATED_FRAMES = (0, 12, 24)  # of the embedded sample's scene: a curve, shadows, concrete
-
-
-def require(path: Path) -> Path:
-    if not path.exists():
-        pytest.skip(f"real data not available: {path} (the shared data folder is absent)")
-    return path
 
 
 @pytest.fixture(scope="session")
@@ -66,23 +57,3 @@ def road_images(request) -> list[np.ndarray]:
     if request.param == "generated":
         return request.getfixturevalue("generated_images")
     return [cv2.imread(str(path)) for path in request.getfixturevalue("udacity_images")]
-
-
-def draw_lane_mask(shape: tuple[int, int], scale: float, fits: list[np.ndarray], width_px: float = 14,
-                   dashed: tuple[int, ...] = (), rng: np.random.Generator | None = None,
-                   noise: float = 0.0) -> np.ndarray:
-    """A work-resolution bird's-eye mask with lines x = f(y) (canvas px), optionally dashed
-    (indices into `fits`) and with a fraction `noise` of random pixels switched on."""
-    height, width = shape
-    mask = np.zeros(shape, np.uint8)
-    y_canvas = (np.arange(height) + 0.5) / scale - 0.5
-    x_canvas = (np.arange(width) + 0.5) / scale - 0.5
-    for index, coeffs in enumerate(fits):
-        center = np.polyval(coeffs, y_canvas)
-        on = np.abs(x_canvas[None, :] - center[:, None]) <= width_px / 2
-        if index in dashed:
-            on &= ((y_canvas // 60) % 3 == 0)[:, None]
-        mask[on] = 255
-    if noise and rng is not None:
-        mask[rng.random(shape) < noise] = 255
-    return mask
