@@ -7,21 +7,16 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from importlib.metadata import version
 from pathlib import Path
 
-import imageio_ffmpeg
 import pytest
 from lanetrack_cli.cli import main
 
 from lanetrack.config import SAMPLE_VIDEO as SAMPLE
 from lanetrack.io.video import probe
 from tests.support.paths import P1, PROJECT_ROOT, require
-
-
-def exact_frames(path: Path) -> int:
-    return imageio_ffmpeg.count_frames_and_secs(str(path))[0]
+from tests.support.runs import frame_count, wait_for_encoded_frames
 
 
 def run_cli(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -36,7 +31,7 @@ def test_real_clip_gives_full_video_and_telemetry(udacity_clip, tmp_path):
     assert code == 0
     info = probe(out)
     assert (info.width, info.height, info.fps) == (1280, 720, 25.0)
-    assert exact_frames(out) == 183
+    assert frame_count(out) == 183
     records = [json.loads(line) for line in telemetry.read_text().splitlines()]
     assert [r["frame"] for r in records] == list(range(183))
     assert all(r["detected"] for r in records)
@@ -54,7 +49,7 @@ def test_no_arguments_processes_the_embedded_sample(tmp_path, capsys):
     finally:
         os.chdir(PROJECT_ROOT)
     out = tmp_path / "out" / "sample_lanes.mp4"
-    assert exact_frames(out) == 12
+    assert frame_count(out) == 12
     summary = capsys.readouterr().out
     assert "12 frames, lanes found on 12 (100.0%)" in summary and "FPS" in summary
 
@@ -97,7 +92,7 @@ def test_existing_output_needs_overwrite(tmp_path):
     assert result.returncode == 1 and "use --overwrite" in result.stderr
     assert out.read_bytes() == b"keep me"
     assert run_cli("process", "--frames", "2", "-o", str(out), "--overwrite", "--quiet").returncode == 0
-    assert exact_frames(out) == 2
+    assert frame_count(out) == 2
 
 
 @pytest.mark.slow
@@ -105,11 +100,7 @@ def test_ctrl_c_leaves_a_playable_partial_video(tmp_path):
     out = tmp_path / "long.mp4"
     process = subprocess.Popen([sys.executable, "-m", "lanetrack_cli", "process", str(SAMPLE), "-o", str(out), "--quiet"],
                                cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not any(p.stat().st_size > 0 for p in tmp_path.glob(".long.*.tmp.mp4")):  # encoding has begun
-        assert process.poll() is None and time.monotonic() < deadline, "process never started writing"
-        time.sleep(0.2)
-    time.sleep(1.0)
+    wait_for_encoded_frames(out, process)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 130, stderr
@@ -118,7 +109,7 @@ def test_ctrl_c_leaves_a_playable_partial_video(tmp_path):
     partial = tmp_path / "long.partial.mp4"
     assert not out.exists() and partial.exists()
     assert 0 < written < 250
-    assert exact_frames(partial) == written
+    assert frame_count(partial) == written
 
 
 def test_config_show_and_bad_override(capsys):

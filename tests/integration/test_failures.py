@@ -28,6 +28,7 @@ from lanetrack.config import SAMPLE_TRUTH
 from lanetrack.config import SAMPLE_VIDEO as SAMPLE
 from lanetrack.io.video import probe
 from tests.support.paths import PROJECT_ROOT, UDACITY, require
+from tests.support.runs import frame_count, wait_for_encoded_frames
 
 pytestmark = pytest.mark.slow  # every test runs the CLI in subprocesses, several under signals
 
@@ -59,10 +60,6 @@ def one_line_error(result: subprocess.CompletedProcess, *words: str) -> str:
     assert len(lines) == 1, result.stderr
     assert all(word in lines[0] for word in words), lines[0]
     return lines[0]
-
-
-def exact_frames(path: Path) -> int:
-    return imageio_ffmpeg.count_frames_and_secs(str(path))[0]
 
 
 def ffmpeg(*argv: str) -> None:
@@ -164,7 +161,7 @@ def test_odd_sized_video_is_padded_for_the_encoder_and_telemetry_keeps_input_pix
     result = lanetrack("process", str(source), "-o", str(out), "--telemetry", str(telemetry), "--quiet")
     assert result.returncode == 0, result.stderr
     info = probe(out)
-    assert (info.width, info.height) == (642, 362) and exact_frames(out) == 8
+    assert (info.width, info.height) == (642, 362) and frame_count(out) == 8
     records = [json.loads(line) for line in telemetry.read_text().splitlines()]
     assert len(records) == 8 and all(r["detected"] for r in records)
     assert max(r["rows"][-1] for r in records) <= 360  # rows of the 361-row input, not of the padded frame
@@ -189,22 +186,13 @@ def test_lossy_input_is_reported_at_the_end(tmp_path):
     cut.write_bytes(whole.read_bytes()[: whole.stat().st_size // 3])  # index first: the rest decodes
     result = lanetrack("process", str(cut), "-o", str(tmp_path / "o.mp4"), "--quiet")
     assert result.returncode == 0, result.stderr
-    decoded = exact_frames(tmp_path / "o.mp4")
+    decoded = frame_count(tmp_path / "o.mp4")
     assert 0 < decoded < 70
     assert f"warning: {cut}: decoded {decoded} of the 75 frames its container lists" in result.stderr
     assert "decoder error" in result.stderr and "Traceback" not in result.stderr
 
 
 # --- signals and concurrent runs ----------------------------------------------------------------
-
-def wait_for_encoding(folder: Path, stem: str, process: subprocess.Popen) -> None:
-    deadline = time.monotonic() + 120
-    while not any(p.stat().st_size > 0 for p in folder.glob(f".{stem}.*.tmp.mp4")):
-        assert process.poll() is None, process.communicate()[1]
-        assert time.monotonic() < deadline, "never started writing"
-        time.sleep(0.1)
-    time.sleep(0.5)
-
 
 def encoders_of(path_part: str) -> list[int]:
     """Live ffmpeg processes whose command line names `path_part`."""
@@ -230,14 +218,14 @@ def kept_frames(stderr: str) -> int:
 def test_stop_signals_keep_a_playable_partial(tmp_path, signum, status, said):
     out, telemetry = tmp_path / "run.mp4", tmp_path / "run.jsonl"
     process = start("process", str(SAMPLE), "-o", str(out), "--telemetry", str(telemetry), "--quiet")
-    wait_for_encoding(tmp_path, "run", process)
+    wait_for_encoded_frames(out, process)
     process.send_signal(signum)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == status, stderr
     assert stderr.strip().splitlines() == [stderr.strip()] and said in stderr and "Traceback" not in stderr
     frames = kept_frames(stderr)
     partial = tmp_path / "run.partial.mp4"
-    assert 0 < frames < 250 and exact_frames(partial) == frames
+    assert 0 < frames < 250 and frame_count(partial) == frames
     assert len((tmp_path / "run.partial.jsonl").read_text().splitlines()) == frames
     assert sorted(os.listdir(tmp_path)) == ["run.partial.jsonl", "run.partial.mp4"]
     assert encoders_of(str(tmp_path)) == []
@@ -246,7 +234,7 @@ def test_stop_signals_keep_a_playable_partial(tmp_path, signum, status, said):
 def test_double_ctrl_c_still_finishes_the_partial(tmp_path):
     out = tmp_path / "run.mp4"
     process = start("process", str(SAMPLE), "-o", str(out), "--quiet")
-    wait_for_encoding(tmp_path, "run", process)
+    wait_for_encoded_frames(out, process)
     process.send_signal(signal.SIGINT)
     time.sleep(0.05)  # while the encoder finishes the file
     process.send_signal(signal.SIGINT)
@@ -254,14 +242,14 @@ def test_double_ctrl_c_still_finishes_the_partial(tmp_path):
     assert process.returncode == 130, stderr
     assert "Traceback" not in stderr and "interrupted: " in stderr
     frames = kept_frames(stderr)
-    assert 0 < frames < 250 and exact_frames(tmp_path / "run.partial.mp4") == frames
+    assert 0 < frames < 250 and frame_count(tmp_path / "run.partial.mp4") == frames
     assert os.listdir(tmp_path) == ["run.partial.mp4"] and encoders_of(str(tmp_path)) == []
 
 
 def test_second_run_on_the_same_output_is_refused_and_a_killed_run_is_cleaned_up(tmp_path, small_clip):
     out = tmp_path / "run.mp4"
     first = start("process", str(SAMPLE), "-o", str(out), "--quiet")
-    wait_for_encoding(tmp_path, "run", first)
+    wait_for_encoded_frames(out, first)
     one_line_error(lanetrack("process", str(small_clip), "-o", str(out), "--overwrite"),
                    f"another run (pid {first.pid}) is writing {out}")
     first.kill()
@@ -274,7 +262,7 @@ def test_second_run_on_the_same_output_is_refused_and_a_killed_run_is_cleaned_up
     rerun = lanetrack("process", str(small_clip), "-o", str(out), "--quiet")
     assert rerun.returncode == 0, rerun.stderr
     assert f".run.{first.pid}.tmp.mp4, left by a run that was killed while writing {out}" in rerun.stderr
-    assert os.listdir(tmp_path) == ["run.mp4"] and exact_frames(out) == 40
+    assert os.listdir(tmp_path) == ["run.mp4"] and frame_count(out) == 40
 
 
 def _wait_until_catching(pid: int, signum: int, timeout_s: float = 30.0) -> None:
@@ -380,4 +368,4 @@ def test_an_empty_preset_asks_for_the_y_scale_then_runs_on_the_defaults(tmp_path
     one_line_error(lanetrack(*argv), "perspective.ym_per_px must be set for an uncalibrated camera")
     result = lanetrack(*argv, "--set", "perspective.ym_per_px=0.05")
     assert result.returncode == 0, result.stderr
-    assert exact_frames(tmp_path / "o.mp4") == 3
+    assert frame_count(tmp_path / "o.mp4") == 3

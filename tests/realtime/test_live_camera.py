@@ -24,9 +24,10 @@ from lanetrack.config import CONFIG_DIR, load_config
 from lanetrack.outputs.rerun_sink import LATENCY
 from lanetrack.outputs.telemetry import read_records
 from lanetrack.synth.renderer import renderer_for, scenario
-from tests.support.live import REALTIME_LINE, frame_count, gaps
+from tests.support.live import REALTIME_LINE, gaps
 from tests.support.paths import FAKE_V4L2_SOURCE
 from tests.support.rerun_recording import read_entity
+from tests.support.runs import frame_count
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]  # a camera in real time
 

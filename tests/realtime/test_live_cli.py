@@ -19,9 +19,10 @@ import lanetrack
 from lanetrack.outputs.rerun_sink import LATENCY
 from lanetrack.outputs.telemetry import read_records
 from lanetrack.sources.live import SourceOptions, StreamError
-from tests.support.live import REALTIME_LINE, frame_count, gaps, when_written
+from tests.support.live import REALTIME_LINE, gaps
 from tests.support.paths import PROJECT_ROOT
 from tests.support.rerun_recording import read_entity
+from tests.support.runs import frame_count, when_written
 from tests.support.streams import free_port, pattern_input, publisher
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]  # real streams through ffmpeg, in real time

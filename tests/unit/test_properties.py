@@ -10,7 +10,7 @@ import json
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from lanetrack.config import CONFIG_DIR, DEFAULT_CONFIG, ConfigError, load_config
@@ -99,8 +99,10 @@ def test_config_values_either_fail_as_config_errors_or_run(values, clip):
     overrides = [f"{key}={str(value).lower() if isinstance(value, bool) else value}" for key, value in values.items()]
     try:
         config = load_config(DEFAULT_CONFIG, overrides)
-    except ConfigError:
-        return  # a value the preset refuses, with the key's name: the project's own error
+    except ConfigError:  # a value the preset refuses, with the key's name: the project's own error
+        config = None
+    # a refused set counts for nothing: hypothesis draws until as many sets have run
+    assume(config is not None)
     pipeline = Pipeline(config, SMALL)
     for result in pipeline.results(frames_in_memory(clip, SMALL.fps)):
         finite_json(result.record.to_dict())
@@ -124,8 +126,9 @@ def test_random_quads_build_a_birdseye_that_runs(src, clip):
     override = "perspective.src=[" + ",".join(f"[{x:.2f},{y:.2f}]" for x, y in src) + "]"
     try:
         config = load_config(DEFAULT_CONFIG, [override])
-    except ConfigError:
-        return
+    except ConfigError:  # a quad the perspective model refuses
+        config = None
+    assume(config is not None)
     pipeline = Pipeline(config, SMALL)
     assert all(math.isfinite(v) and v > 0 for v in (pipeline.birdseye.xm_per_px, pipeline.birdseye.ym_per_px))
     for result in pipeline.results(frames_in_memory(clip, SMALL.fps)):
