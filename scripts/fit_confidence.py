@@ -9,7 +9,7 @@ only where it does better there). The cases include scenes the tracker gets wron
 gone, deep shadows over faded paint, a camera the preset does not fit), so that wrong lanes are
 in the data:
 
-    python tests/fit_confidence.py            # minutes: 32 clips of 100 frames
+    python -m scripts.fit_confidence          # from the checkout's root; minutes: 32 clips of 100 frames
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ FRAMES = 100
 HELD_OUT_SEED_OFFSET = 100
 L2 = 1e-2
 # (scene, its overrides, the camera filming it); the rolled wide camera is not the preset's:
-# its lane is off by ~0.7 m (tests/test_confidence.py checks another scene, on the unrolled one)
+# its lane is off by ~0.7 m (tests/unit/tracking/test_confidence.py checks another scene, on the unrolled one)
 HARD_CASES = [("worn_paint", {"paint_contrast": 0.12, "paint_wear": 0.8}, PRESET_CAMERA),
               ("shadows_concrete", {"shadows": 0.7, "paint_contrast": 0.3}, PRESET_CAMERA),
               ("gentle_curves", {"camera_yaw_deg": 4.0}, PRESET_CAMERA),

@@ -3,7 +3,7 @@
 (the first fifth of the run: allocator pools, the encoder's lookahead) the resident set must stay
 within a few MiB; a leak of one small array a frame would add tens of MiB over the run.
 It takes minutes, so it runs only when asked: `LANETRACK_LONG_RUN=1 python -m pytest
-tests/test_long_run.py -s` prints the figures.
+tests/integration/test_long_run.py -s` prints the figures.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The pipeline's results are pinned: speed-ups must reproduce the lane boundaries of the reference
-telemetry (tests/data, made by tests/make_reference.py from the unoptimized pipeline) within
+telemetry (tests/data, made by scripts/make_reference.py from the unoptimized pipeline) within
 BOUNDARY_TOLERANCE_PX, on the real clip and on the synthetic one."""
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def test_boundaries_match_reference(case: str) -> None:
     assert [list(record) for record in actual] == [list(FIELDS)] * len(expected), "frame count or fields changed"
     moved = sorted(_mismatches(actual, expected), reverse=True)
     assert not moved, (f"{len(moved)} boundary values moved by more than {BOUNDARY_TOLERANCE_PX} px, the largest"
-                       " first (regenerate with `python tests/make_reference.py` only if the change is meant):\n"
+                       " first (regenerate with `python -m scripts.make_reference` only if the change is meant):\n"
                        + "\n".join(where for _, where in moved[:SHOWN_MISMATCHES]))
 
 

@@ -1,6 +1,6 @@
 """The confidence means what it says: high where the reported lane is right, low where it is not
 (rendered scenes at the preset's work resolution, and bird's-eye masks drawn from known lines;
-tests/fit_confidence.py gives the full table)."""
+scripts/fit_confidence.py gives the full table)."""
 
 from __future__ import annotations
 
