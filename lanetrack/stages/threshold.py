@@ -29,7 +29,7 @@ MASK_ON = 255
 RIDGE_ALONE_SMOOTHING_PX = 24  # canvas rows: worn paint persists along the line, speckle does not
 FULL_LAB_FRACTION = 0.3  # above this share of candidates, converting the whole image is cheaper
 # Generated exhaustively over all 2^24 colors with OpenCV's 8-bit BGR->LAB and BGR->HLS (the test
-# tests/test_threshold.py::test_yellow_saturation_floor_is_exact regenerates and checks it): a
+# tests/unit/stages/test_threshold.py::test_yellow_saturation_floor_is_exact regenerates and checks it): a
 # color whose LAB b is at least 128 + i has an HLS saturation of at least
 # YELLOW_SATURATION_FLOOR[i], so pixels below the floor cannot pass the yellow test and are never
 # converted to LAB. The saturation plane is made for the other tests anyway.

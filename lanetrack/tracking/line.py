@@ -32,13 +32,13 @@ STATE_DIM = 2 * COEFFS
 POSITION = COEFFS - 1  # c, the line's x at the vehicle row
 SHARED = np.r_[0:POSITION, COEFFS:STATE_DIM]  # state indices of the shape (d, a, b) and every rate
 # Fitted internals, not settings: the confidence features and their weights were fitted
-# together (tests/fit_confidence.py), so changing one of these values uncalibrates the confidence.
+# together (scripts/fit_confidence.py), so changing one of these values uncalibrates the confidence.
 # A fit whose pixels scatter by this much (canvas px rms) has its measurement noise doubled and
 # its quality (a confidence feature) halved: about twice a clean line's scatter (half its width).
 _RESIDUAL_REFERENCE_PX = 8.0
 # The confidence is the probability that the reported lane is right (every boundary within the
 # TuSimple tolerance): logistic in `LaneTracker.confidence_features`, with the weights (bias
-# first) fitted on the synthetic scenes by tests/fit_confidence.py, which prints them and the
+# first) fitted on the synthetic scenes by scripts/fit_confidence.py, which prints them and the
 # reliability table on scenes of other seeds.
 _CONFIDENCE_WEIGHTS = np.array([-8.371, 9.674, 3.197, -3.647, -19.078, 6.906])
 # The lane's recent width: a mean over the frames with both lines measured, each moving it by
