@@ -41,7 +41,7 @@ def test_wheel_holds_the_presets_and_sample_and_no_top_level_app(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     assert {"lanetrack/presets/udacity.toml", "lanetrack/presets/p1.toml", "lanetrack/presets/udacity_camera.json",
             "lanetrack/sample/sample.mp4", "lanetrack/sample/sample.truth.jsonl", "lanetrack_cli/cli.py"} <= names
-    assert not [name for name in names if name.startswith(("app/", "configs/", "sample_videos/", "tests/"))]
+    assert not [name for name in names if name.startswith(("app/", "configs/", "sample_videos/", "tests/", "scripts/"))]
 
 
 def test_installed_wheel_runs_outside_the_checkout(wheel, tmp_path):
