@@ -28,7 +28,7 @@ STATE_DIM = 2 * COEFFS
 POSITION = COEFFS - 1  # c, the line's x at the vehicle row
 SHARED = np.r_[0:POSITION, COEFFS:STATE_DIM]  # state indices of the shape (d, a, b) and every rate
 # A fitted internal, not a setting: the confidence features (lanetrack.tracking.lane_tracker)
-# and their weights were fitted with it (tests/fit_confidence.py); changing it uncalibrates them.
+# and their weights were fitted with it (scripts/fit_confidence.py); changing it uncalibrates them.
 # A fit whose pixels scatter by this much (canvas px rms) has its measurement noise doubled and
 # its quality (a confidence feature) halved: about twice a clean line's scatter (half its width).
 RESIDUAL_REFERENCE_PX = 8.0
