@@ -13,19 +13,11 @@ from typing import Any
 
 from tqdm import tqdm
 
+from lanetrack.batch.inputs import expand_inputs
 from lanetrack.batch.pool import run_pool
 from lanetrack.batch.ray_runner import LOCAL, RaySetupError, check_address, import_ray, run_ray
-from lanetrack.batch.task import (
-    FramesDone,
-    RunnerEvent,
-    BatchJob,
-    claim_batch,
-    expand_inputs,
-    finished_summary,
-    plan_jobs,
-    run_figures,
-    write_batch_summary,
-)
+from lanetrack.batch.summary import claim_batch, run_figures, write_batch_summary
+from lanetrack.batch.task import BatchJob, FramesDone, RunnerEvent, finished_summary, plan_jobs
 from lanetrack.engine.runner import usable_cores
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.io.video import VideoError, probe

@@ -21,10 +21,10 @@ from typing import Any
 
 from lanetrack.batch.task import (
     STOP_TIMEOUT_S,
+    BatchJob,
     FramesDone,
     RunnerEvent,
     VideoDone,
-    BatchJob,
     failed_summary,
     one_core,
     one_line,

@@ -20,10 +20,10 @@ from typing import Any
 from lanetrack.batch.task import (
     PROGRESS_INTERVAL_S,
     STOP_TIMEOUT_S,
+    BatchJob,
     FramesDone,
     RunnerEvent,
     VideoDone,
-    BatchJob,
     failed_summary,
     one_core,
     run_task,

@@ -1,53 +1,41 @@
-"""Many videos, one command: the inputs of a batch, where each one's outputs go, the per-video
-task, and the batch summary.
+"""One video of a batch: where its outputs go, the task a worker runs for it, and its summary.
 
-A batch's inputs are video files, folders (searched recursively), glob patterns and `@list.txt`
-files. Each video keeps its path relative to what named it (a folder, a glob's fixed prefix,
-the list file's folder; a lone file just its name), so two `front.mp4` from different folders
-land apart in OUTDIR, and a batch run again from the same arguments finds the same outputs.
-
-Per video, in OUTDIR/<relative folder>/: `<stem>_lanes.mp4` (unless the video is not wanted),
-`<stem>.jsonl` (telemetry) and `<stem>.summary.json`. Each output takes its name only when
-complete, and the summary JSON is written last: a video is finished when its summary says
-`done` for the same input file and settings and the outputs it lists exist. `run_task` is the
-one function a worker runs for a video (a `BatchJob`: the `VideoJob` of the video and where its
-summary goes), on the local pool and on Ray alike; it never raises for a bad video: the failure
-is a `failed` summary with a one-line reason.
-"""
+Per video, in OUTDIR/<relative folder>/ (the relative path from lanetrack.batch.inputs):
+`<stem>_lanes.mp4` (unless the video is not wanted), `<stem>.jsonl` (telemetry) and
+`<stem>.summary.json`. Each output takes its name only when complete, and the summary JSON is
+written last: a video is finished when its summary says `done` for the same input file and
+settings and the outputs it lists exist. `run_task` is the one function a worker runs for a
+video (a `BatchJob`: the `VideoJob` of the video and where its summary goes), on the local pool
+and on Ray alike; it never raises for a bad video: the failure is a `failed` summary with a
+one-line reason."""
 
 from __future__ import annotations
 
-import csv
-import glob
 import hashlib
-import io
 import json
 import math
 import os
 import resource
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from lanetrack.batch.inputs import VideoInput
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine.loop import RunSummary
 from lanetrack.engine.session import Session, VideoJob
-from lanetrack.errors import LanetrackError
 from lanetrack.frame import FrameRecord, FrameResult
-from lanetrack.io.files import OutputFile, partial_path, write_error, write_text_output
+from lanetrack.io.files import partial_path, write_text_output
 from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.sinks import Progress, Sink
 from lanetrack.setup.camera_setup import fit_warnings
 from lanetrack.sources.files import video_frames
 
-VIDEO_SUFFIXES = frozenset({
-    ".mp4", ".m4v", ".mov", ".mkv", ".avi", ".webm", ".mpg", ".mpeg", ".ts", ".mts", ".m2ts", ".wmv", ".flv",
-})
 PROGRESS_INTERVAL_S = 0.25  # how often a task reports the frames it has done
 # how long a stopped video may take to finish its partial outputs (x264 flushes its queue),
 # on the local pool and on Ray alike
@@ -55,108 +43,8 @@ STOP_TIMEOUT_S = 30.0
 # a worker runs one video on one core: OpenCV's thread pool and the video's ffmpeg decoder each
 # get this many threads (by default each takes every core, and N workers would not mean N cores)
 WORKER_THREADS = 1
-SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
-CSV_COLUMNS = (
-    "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
-    "duration_s", "offset_abs_mean_m", "offset_abs_p95_m", "lane_width_median_m", "curvature_min_1pm",
-    "curvature_max_1pm", "events_total", "events", "fps", "preset",
-    "fit_warnings",
-)
 
 ProgressReport = Callable[[int], None]  # called with the frames done since the last call
-
-
-class BatchInputError(LanetrackError, ValueError):
-    """An input argument that names no video (the message says which and why)."""
-
-
-@dataclass(frozen=True)
-class VideoInput:
-    """One video of a batch: where it is, and its path relative to what named it."""
-
-    path: Path  # absolute, symlinks kept (two links to one file are two videos)
-    relative: Path
-
-
-def _is_video(path: Path) -> bool:
-    return path.suffix.lower() in VIDEO_SUFFIXES and not path.name.startswith(".")
-
-
-def _in_folder(folder: Path, excluded: Path | None) -> list[VideoInput]:
-    found = []
-    for root, dirs, files in os.walk(folder, followlinks=True):
-        here = Path(root)
-        # hidden folders and the batch's own output folder (when it sits inside an input) are not inputs
-        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and here / d != excluded)
-        found += [VideoInput(here / name, (here / name).relative_to(folder))
-                  for name in sorted(files) if _is_video(Path(name))]
-    return found
-
-
-def _glob_root(pattern: str) -> Path:
-    """The folders of `pattern` before its first wildcard (what matches are relative to)."""
-    prefix = []
-    for part in Path(pattern).parts:
-        if glob.has_magic(part):
-            break
-        prefix.append(part)
-    return Path(*prefix) if prefix else Path(".")
-
-
-def _expand_one(item: str, excluded: Path | None, base: Path) -> list[VideoInput]:
-    if item.startswith("@"):
-        listing = Path(item[1:])
-        if not (base / listing).is_file():
-            raise BatchInputError(f"list file not found: {listing}")
-        lines = (base / listing).read_text(encoding="utf-8").splitlines()
-        entries = [line.strip() for line in lines if line.strip() and not line.lstrip().startswith("#")]
-        # entries are relative to the list's own folder, so a list works from any working directory
-        return [video for entry in entries
-                for video in _expand_one(entry, excluded, (base / listing).parent)]
-    if glob.has_magic(item):
-        root = Path(os.path.abspath(base / _glob_root(item)))
-        matches = sorted(Path(os.path.abspath(base / match)) for match in glob.glob(item, root_dir=base, recursive=True))
-        found = []
-        for match in matches:
-            if match.is_dir():
-                found += [VideoInput(v.path, match.relative_to(root) / v.relative) for v in _in_folder(match, excluded)]
-            elif _is_video(match):
-                found.append(VideoInput(match, match.relative_to(root)))
-        if not found:
-            raise BatchInputError(f"no videos match {item}")
-        return found
-    path = Path(os.path.abspath(base / item))
-    if path.is_dir():
-        found = _in_folder(path, excluded)
-        if not found:
-            raise BatchInputError(f"no videos in folder {item} (looked for {', '.join(sorted(VIDEO_SUFFIXES))})")
-        return found
-    if not path.exists():
-        raise BatchInputError(f"input not found: {item}")
-    return [VideoInput(path, Path(path.name))]
-
-
-def expand_inputs(items: Sequence[str], outdir: Path | str | None = None) -> list[VideoInput]:
-    """The videos that `items` name, in order, each once. Two videos whose outputs would have the
-    same name (same relative folder and stem) are an error: give their common folder instead."""
-    excluded = Path(os.path.abspath(outdir)) if outdir is not None else None
-    videos: list[VideoInput] = []
-    seen: set[Path] = set()
-    owners: dict[Path, Path] = {}
-    for item in items:
-        for video in _expand_one(item, excluded, Path.cwd()):
-            if video.path in seen:
-                continue
-            seen.add(video.path)
-            key = video.relative.with_suffix("")
-            if key in owners:
-                raise BatchInputError(f"{owners[key]} and {video.path} would write the same outputs"
-                                      f" ({key}.*): name their common folder instead")
-            owners[key] = video.path
-            videos.append(video)
-    if not videos:
-        raise BatchInputError("no input videos")
-    return videos
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -328,56 +216,6 @@ def run_task(job: BatchJob, progress: ProgressReport | None = None) -> dict[str,
                 path.unlink(missing_ok=True)
     write_text_output(job.summary, json.dumps(summary, indent=1) + "\n", overwrite=True)
     return summary
-
-
-def run_figures(rows: Sequence[dict[str, Any]], wall_s: float) -> dict[str, Any]:
-    """The batch figures of the videos one run processed: frames, FPS over the whole run
-    (`wall_s`) and from the first video's start to the last one's end (leaving out the start of
-    the workers or of Ray), and the CPU seconds (workers and their ffmpeg processes) per hour of
-    video, what a fleet costs."""
-    frames = sum(row.get("frames") or 0 for row in rows)
-    spans = [(row["started_at"], row["finished_at"]) for row in rows if "started_at" in row]
-    working_s = max(end for _, end in spans) - min(start for start, _ in spans) if spans else 0.0
-    done = [row for row in rows if row["status"] == "done"]
-    cpu_s, video_s = sum(row["cpu_s"] for row in done), sum(row["duration_s"] or 0 for row in done)
-    return {
-        "frames": frames, "fps": round(frames / wall_s, 1) if frames and wall_s else None,
-        "processing_fps": round(frames / working_s, 1) if frames and working_s else None,
-        "cpu_s": round(cpu_s, 1), "cpu_s_per_video_hour": round(3600 * cpu_s / video_s) if video_s else None,
-    }
-
-
-def _csv_cell(value: Any) -> Any:
-    if isinstance(value, dict):
-        return "; ".join(f"{key}={count}" for key, count in value.items())
-    if isinstance(value, list):  # messages with semicolons of their own
-        return " | ".join(map(str, value))
-    return "" if value is None else value
-
-
-def claim_batch(outdir: Path | str) -> OutputFile:
-    """Claim OUTDIR's `summary.json` for this batch, before any work: a second batch on the same
-    folder is refused (naming the first one's pid) instead of redoing the same videos beside it."""
-    return OutputFile(Path(outdir) / SUMMARY_JSON, overwrite=True)
-
-
-def write_batch_summary(claim: OutputFile, rows: Sequence[dict[str, Any]], batch: dict[str, Any]) -> tuple[Path, Path]:
-    """`summary.json` (the batch figures and every row; into the file `claim_batch` claimed) and
-    `summary.csv` (one row per video) beside it."""
-    json_path, csv_path = claim.path, claim.path.with_name(SUMMARY_CSV)
-    try:
-        claim.tmp.write_text(json.dumps({"batch": batch, "videos": list(rows)}, indent=1) + "\n", encoding="utf-8")
-    except OSError as exc:
-        claim.finish(OSError, 0)
-        raise write_error(json_path, exc) from None
-    claim.finish(None, 1)
-    text = io.StringIO()
-    writer = csv.DictWriter(text, CSV_COLUMNS, extrasaction="ignore", lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({column: _csv_cell(row.get(column)) for column in CSV_COLUMNS})
-    write_text_output(csv_path, text.getvalue(), overwrite=True)
-    return json_path, csv_path
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,15 @@ from lanetrack.engine.workers import SharedFrames, WorkerUsage
 from lanetrack.frame import Frame, FrameResult
 from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.annotator import LaneAnnotator
-from lanetrack.outputs.sinks import ANNOTATED, NOTHING, AnnotatedVideoSink, Drawing, Sink, TelemetrySink, drawing_needed
+from lanetrack.outputs.sinks import (
+    ANNOTATED,
+    NOTHING,
+    AnnotatedVideoSink,
+    Drawing,
+    Sink,
+    TelemetrySink,
+    drawing_needed,
+)
 from lanetrack.sources.ffmpeg_input import SourceOptions, StreamError, is_realtime
 from lanetrack.sources.live import EventHandler, Frames, open_source
 

@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 from lanetrack_cli.cli import main
 
-from lanetrack.batch.task import BatchInputError, VideoStats, claim_batch, event_kind, expand_inputs
+from lanetrack.batch.inputs import BatchInputError, expand_inputs
+from lanetrack.batch.summary import claim_batch
+from lanetrack.batch.task import VideoStats, event_kind
 from lanetrack.config import load_config
 from lanetrack.frame import RECORD_FIELDS, FrameRecord
 from lanetrack.io.video import FrameReader, VideoInfo, VideoSink, probe

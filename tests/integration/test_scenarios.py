@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from lanetrack.config import CONFIG_DIR, SAMPLE_TRUTH, SAMPLE_VIDEO, load_config
-from lanetrack.engine.session import track
 from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.session import track
 from lanetrack.frame import Frame
 from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.telemetry import read_records

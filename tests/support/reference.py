@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 
 from lanetrack.config import CONFIG_DIR, LanetrackConfig, PerspectiveConfig, load_config
-from lanetrack.engine.session import track
 from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.session import track
 from lanetrack.frame import FrameResult
 from lanetrack.io.video import VideoInfo
 from lanetrack.sources.files import frames_in_memory

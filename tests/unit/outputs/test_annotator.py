@@ -8,8 +8,8 @@ import numpy as np
 
 from lanetrack.config import SAMPLE_VIDEO, OverlayConfig, PerspectiveConfig, SearchConfig, load_config
 from lanetrack.engine.loop import results
-from lanetrack.engine.session import track
 from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.session import track
 from lanetrack.frame import LaneEstimate
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import CameraModel, camera_for

@@ -10,8 +10,8 @@ import pytest
 from lanetrack_cli.cli import main
 
 from lanetrack.config import HoughConfig, load_config
-from lanetrack.engine.session import track
 from lanetrack.engine.pipeline import Pipeline
+from lanetrack.engine.session import track
 from lanetrack.frame import Frame
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import camera_for
