@@ -23,7 +23,7 @@ from lanetrack.config import HoughConfig, LanetrackConfig, PerspectiveConfig
 from lanetrack.geometry.birdseye import build_birdseye, derive_ym_per_px
 from lanetrack.geometry.camera import CameraModel
 from lanetrack.setup import road_geometry as rg
-from lanetrack.tracking.hough import brightness, frame_lines
+from lanetrack.stages.hough_lines import brightness, frame_lines
 
 SAMPLE_FRAMES = 60
 MIN_SAMPLED_FRAMES = 8

@@ -27,7 +27,7 @@ import numpy as np
 from lanetrack.config import HoughConfig
 from lanetrack.errors import LanetrackError
 from lanetrack.frame import Side
-from lanetrack.tracking import hough
+from lanetrack.stages import hough_lines
 
 # Segments: the Hough detector's edge and segment settings, slanted a little flatter (the next
 # lanes' lines of a wide camera, or one that looks sideways, lie flat in the image)
@@ -74,11 +74,11 @@ class RoadGeometryError(LanetrackError, ValueError):
 
 def lane_segments(brightness: np.ndarray, bottom_row: int) -> np.ndarray:
     """Straight edge segments (N, 4) between BAND_TOP and `bottom_row` slanted like lane lines:
-    lanetrack.tracking.hough's Canny edges and probabilistic Hough segments (sizes relative to the frame
-    height), with the SEGMENTS settings."""
+    lanetrack.stages.hough_lines' Canny edges and probabilistic Hough segments (sizes relative to
+    the frame height), with the SEGMENTS settings."""
     top = int(BAND_TOP * brightness.shape[0])
-    band = hough.edges(brightness[top:bottom_row], SEGMENTS)
-    return hough.line_segments(band, SEGMENTS, brightness.shape[0]) + [0, top, 0, top]
+    band = hough_lines.edges(brightness[top:bottom_row], SEGMENTS)
+    return hough_lines.line_segments(band, SEGMENTS, brightness.shape[0]) + [0, top, 0, top]
 
 
 def segment_lines(segments: np.ndarray) -> np.ndarray:
@@ -176,7 +176,7 @@ def _at_the_car(segments: np.ndarray, lines: np.ndarray, weights: np.ndarray, po
 def lines_vanishing_point(lines: dict[Side, np.ndarray | None],
                           segments: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """The fallback for frames whose RANSAC points disagree: where the Hough detector's left and
-    right line of the frame (x = b y + c, from lanetrack.tracking.hough.frame_lines: its region of
+    right line of the frame (x = b y + c, from lanetrack.stages.hough_lines.frame_lines: its region of
     interest in the lower middle of the frame, one averaged line a side) meet, with the segments
     that point there. Clutter beside and above the road (buildings, poles, trees) can outvote
     the lane lines in RANSAC over the whole band; it is outside the detector's region. None

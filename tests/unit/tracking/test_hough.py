@@ -20,7 +20,8 @@ from lanetrack.io.video import VideoInfo, VideoSink
 from lanetrack.synth.renderer import render_clip, renderer_for
 from lanetrack.synth.scenarios import scenario
 from lanetrack.tools.evaluate import evaluate
-from lanetrack.tracking.hough import canvas_line, side_lines
+from lanetrack.stages.hough_lines import side_lines
+from lanetrack.tracking.hough import canvas_line
 
 HOUGH = load_config(overrides=["detector=hough"])
 SIZE = (640, 360)
