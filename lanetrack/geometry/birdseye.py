@@ -48,12 +48,12 @@ class RoadPose:
     skew_deg: float
 
 
-def homography(cfg: PerspectiveConfig, input_size: tuple[int, int]) -> np.ndarray:
+def homography(config: PerspectiveConfig, input_size: tuple[int, int]) -> np.ndarray:
     """Undistorted-image -> canvas homography; the src quad scales with the input size."""
-    sx = input_size[0] / cfg.reference_size[0]
-    sy = input_size[1] / cfg.reference_size[1]
-    src = np.array(cfg.src, np.float32) * np.array([sx, sy], np.float32)
-    return cv2.getPerspectiveTransform(src, np.array(cfg.dst, np.float32)).astype(np.float64)
+    sx = input_size[0] / config.reference_size[0]
+    sy = input_size[1] / config.reference_size[1]
+    src = np.array(config.src, np.float32) * np.array([sx, sy], np.float32)
+    return cv2.getPerspectiveTransform(src, np.array(config.dst, np.float32)).astype(np.float64)
 
 
 def _plane_in_camera(camera: CameraModel, canvas_from_undistorted: np.ndarray) -> np.ndarray:
@@ -131,27 +131,27 @@ class Birdseye:
         return cv2.perspectiveTransform(undistorted, self.canvas_from_undistorted).reshape(-1, 2)
 
 
-def build_birdseye(camera: CameraModel, cfg: PerspectiveConfig) -> Birdseye:
+def build_birdseye(camera: CameraModel, config: PerspectiveConfig) -> Birdseye:
     """Build the fused input -> work bird's-eye map for a camera at its frame size."""
-    canvas_from_undistorted = homography(cfg, camera.size)
-    ym = cfg.ym_per_px
+    canvas_from_undistorted = homography(config, camera.size)
+    ym = config.ym_per_px
     if ym is None:
         if camera.is_ideal:
             raise ConfigError(
                 "perspective.ym_per_px must be set for an uncalibrated camera (it cannot be derived)"
             )
-        ym = derive_ym_per_px(camera, canvas_from_undistorted, cfg.xm_per_px)
-    scale = cfg.work_scale
-    work_size = (round(cfg.size[0] * scale), round(cfg.size[1] * scale))
-    work_from_canvas = np.diag([work_size[0] / cfg.size[0], work_size[1] / cfg.size[1], 1.0])
+        ym = derive_ym_per_px(camera, canvas_from_undistorted, config.xm_per_px)
+    scale = config.work_scale
+    work_size = (round(config.size[0] * scale), round(config.size[1] * scale))
+    work_from_canvas = np.diag([work_size[0] / config.size[0], work_size[1] / config.size[1], 1.0])
     new_matrix = work_from_canvas @ canvas_from_undistorted @ camera.matrix
     map1, map2 = cv2.initUndistortRectifyMap(
         camera.matrix, camera.dist, np.eye(3), new_matrix, work_size, cv2.CV_16SC2
     )
     return Birdseye(
-        camera, canvas_from_undistorted, cfg.size, work_size[0] / cfg.size[0],
-        cfg.xm_per_px, ym, map1, map2, vehicle_point(camera, canvas_from_undistorted, cfg.xm_per_px, ym),
-        curve_rows(camera, canvas_from_undistorted, cfg.size[1]),
+        camera, canvas_from_undistorted, config.size, work_size[0] / config.size[0],
+        config.xm_per_px, ym, map1, map2, vehicle_point(camera, canvas_from_undistorted, config.xm_per_px, ym),
+        curve_rows(camera, canvas_from_undistorted, config.size[1]),
     )
 
 
@@ -189,10 +189,10 @@ def vehicle_point(camera: CameraModel, canvas_from_undistorted: np.ndarray, xm_p
     return float(canvas[0] / canvas[2]), float(canvas[1] / canvas[2])
 
 
-def quad_rows(cfg: PerspectiveConfig, height: int, step: int = 1) -> np.ndarray:
+def quad_rows(config: PerspectiveConfig, height: int, step: int = 1) -> np.ndarray:
     """Input rows from the perspective quad's top to the image bottom, every `step` rows: where
     telemetry (step 10) and ground truth (step 1) give the boundaries' x."""
-    top = min(y for _, y in cfg.src) * height / cfg.reference_size[1]
+    top = min(y for _, y in config.src) * height / config.reference_size[1]
     return np.arange(int(np.ceil(top)), height, step)
 
 

@@ -123,11 +123,11 @@ class CameraModel:
 
 def camera_for(config: LanetrackConfig, size: tuple[int, int]) -> CameraModel:
     """The configured camera at this video's size (ideal when uncalibrated)."""
-    cfg = config.camera
-    if cfg.calibration is None:
+    camera_config = config.camera
+    if camera_config.calibration is None:
         return CameraModel.ideal(size)
-    camera = CameraModel.load(cfg.calibration)
-    if tuple(camera.size) != tuple(size) and cfg.on_size_mismatch == "error":
+    camera = CameraModel.load(camera_config.calibration)
+    if tuple(camera.size) != tuple(size) and camera_config.on_size_mismatch == "error":
         raise CalibrationError(
             f"video is {size[0]}x{size[1]} but the camera was calibrated at {camera.size[0]}x{camera.size[1]}"
             " (set camera.on_size_mismatch = \"scale\" to scale the intrinsics)"

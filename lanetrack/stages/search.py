@@ -31,11 +31,11 @@ def mask_pixels(mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]
     return points[:, 0].copy(), points[:, 1].copy()
 
 
-def fit_line(pixels: LinePixels, scale: float, cfg: SearchConfig) -> LineFit | None:
+def fit_line(pixels: LinePixels, scale: float, config: SearchConfig) -> LineFit | None:
     """Least-squares x = D y^3 + A y^2 + B y + C (near rows weighted more, see `_Moments`), or
-    None with less support than `cfg.min_fit_pixels` (canvas pixels) or no vertical extent."""
-    trimmed = _trimmed(pixels, scale, cfg)
-    return None if trimmed is None else trimmed.fit(cfg.curvature_rate_prior)
+    None with less support than `config.min_fit_pixels` (canvas pixels) or no vertical extent."""
+    trimmed = _trimmed(pixels, scale, config)
+    return None if trimmed is None else trimmed.fit(config.curvature_rate_prior)
 
 
 @dataclass(frozen=True)
@@ -53,49 +53,49 @@ class _Trimmed:
         return LineFit(self.scaled / _FIT_POWERS, self.support_px, self.rms, self.y_span, covariance)
 
 
-def _trimmed(pixels: LinePixels, scale: float, cfg: SearchConfig) -> _Trimmed | None:
+def _trimmed(pixels: LinePixels, scale: float, config: SearchConfig) -> _Trimmed | None:
     """`fit_line`'s fit with the pixels behind it. When the pixels scatter (rms above
-    `cfg.outlier_trigger_px`, e.g. a shadow fragment inside a window), those farther than
-    `cfg.outlier_sigmas` rms from the curve are dropped and the curve is fitted again once: a
+    `config.outlier_trigger_px`, e.g. a shadow fragment inside a window), those farther than
+    `config.outlier_sigmas` rms from the curve are dropped and the curve is fitted again once: a
     trimmed least squares that keeps one blob from bending the line."""
     t, x = pixels.y / np.float64(_FIT_Y_UNIT), pixels.x.astype(np.float64)
     for attempt in range(2):
         support = len(t) / scale**2
         # pixels on fewer than three rows (a tiny frame's few mask rows) fix no curve: singular
-        if len(t) < 4 or support < cfg.min_fit_pixels or np.count_nonzero(np.diff(t)) < 2:
+        if len(t) < 4 or support < config.min_fit_pixels or np.count_nonzero(np.diff(t)) < 2:
             return None
         y_span = float((t[-1] - t[0]) * _FIT_Y_UNIT)
         if y_span < 1.0:
             return None
         moments = _Moments.of(t, x)
-        scaled = moments.solve(cfg.curvature_rate_prior)
+        scaled = moments.solve(config.curvature_rate_prior)
         rms = moments.rms(scaled)
-        if rms <= cfg.outlier_trigger_px or attempt == 1:
+        if rms <= config.outlier_trigger_px or attempt == 1:
             return _Trimmed(moments, scaled, rms, support, y_span)
-        inliers = np.abs(x - polyval(scaled, t)) <= cfg.outlier_sigmas * rms
+        inliers = np.abs(x - polyval(scaled, t)) <= config.outlier_sigmas * rms
         t, x = t[inliers], x[inliers]
     raise AssertionError("unreachable")
 
 
 def fit_pair(left: LinePixels, right: LinePixels, scale: float,
-             cfg: SearchConfig) -> tuple[LineFit | None, LineFit | None]:
+             config: SearchConfig) -> tuple[LineFit | None, LineFit | None]:
     """Fit both lines. Lane lines are parallel, so when both span `min_fit_span` rows they share
     one shape (D, A, B) fitted to both lines' pixels at once, each keeping its own position C:
     the solid line steadies the dashed one, whose few dashes alone would bend a cubic (unless the
     shared shape scatters a line's pixels `parallel_tolerance_px` more than its own fit). A line
     spanning fewer rows (one dash, say) cannot fix its own shape either: it takes the other
     line's and fits only its position."""
-    trimmed = [_trimmed(left, scale, cfg), _trimmed(right, scale, cfg)]
-    spans = [part is not None and part.y_span >= cfg.min_fit_span for part in trimmed]
+    trimmed = [_trimmed(left, scale, config), _trimmed(right, scale, config)]
+    spans = [part is not None and part.y_span >= config.min_fit_span for part in trimmed]
     first, second = trimmed
     if first is not None and second is not None and all(spans):
-        joint = _joint_fit(first, second, cfg.curvature_rate_prior)
+        joint = _joint_fit(first, second, config.curvature_rate_prior)
         # lines that do not look parallel (a preset that does not fit the camera: they converge)
         # are not one shape: it would leave a line's pixels far from it, so each fits its own
-        if all(fit.residual_px <= part.rms + cfg.parallel_tolerance_px
+        if all(fit.residual_px <= part.rms + config.parallel_tolerance_px
                for fit, part in zip(joint, (first, second))):
             return joint
-    fits = [None if part is None else part.fit(cfg.curvature_rate_prior) for part in trimmed]
+    fits = [None if part is None else part.fit(config.curvature_rate_prior) for part in trimmed]
     for index, pixels in enumerate((left, right)):
         fit, partner = fits[index], fits[1 - index]
         if fit is not None and not spans[index]:
@@ -200,13 +200,13 @@ class _Moments:
         return math.sqrt(max(float(sse), 0.0) / self.weight)
 
 
-def line_bases(mask: np.ndarray, scale: float, cfg: SearchConfig, lane_center_x: float) -> tuple[float, float]:
+def line_bases(mask: np.ndarray, scale: float, config: SearchConfig, lane_center_x: float) -> tuple[float, float]:
     """Histogram peaks of the lower mask: starting x (canvas px) of the left and right line."""
     height, width = mask.shape
-    top = round(height * (1 - cfg.histogram_fraction))
+    top = round(height * (1 - config.histogram_fraction))
     histogram = cv2.reduce(mask[top:], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
     center = int(np.clip(round((lane_center_x + 0.5) * scale - 0.5), 1, width - 1))
-    edge = round(cfg.base_margin * scale)
+    edge = round(config.base_margin * scale)
     left_part = histogram[edge:center]
     right_part = histogram[center : max(center + 1, width - edge)]
     left = edge + int(np.argmax(left_part)) if left_part.size else center // 2
@@ -214,23 +214,23 @@ def line_bases(mask: np.ndarray, scale: float, cfg: SearchConfig, lane_center_x:
     return (left + 0.5) / scale - 0.5, (right + 0.5) / scale - 0.5
 
 
-def sliding_window_search(mask: np.ndarray, scale: float, cfg: SearchConfig, canvas_height: int,
+def sliding_window_search(mask: np.ndarray, scale: float, config: SearchConfig, canvas_height: int,
                           lane_center_x: float) -> SearchResult:
     """Search from scratch: windows stacked from the bottom, each recentered on its pixels."""
     xs, ys = mask_pixels(mask, scale)
-    bases = line_bases(mask, scale, cfg, lane_center_x)
-    window_height = canvas_height / cfg.n_windows
-    minpix = max(1, round(cfg.minpix * scale * scale))
+    bases = line_bases(mask, scale, config, lane_center_x)
+    window_height = canvas_height / config.n_windows
+    minpix = max(1, round(config.minpix * scale * scale))
     windows: list[Window] = []
     chosen: dict[str, list[np.ndarray]] = {"left": [], "right": []}
     centers = {"left": bases[0], "right": bases[1]}
-    for index in range(cfg.n_windows):
+    for index in range(config.n_windows):
         y_high = canvas_height - index * window_height
         y_low = y_high - window_height
         start, stop = np.searchsorted(ys, [y_low, y_high])
         row_x = xs[start:stop]
         for side in ("left", "right"):
-            x_low, x_high = centers[side] - cfg.margin, centers[side] + cfg.margin
+            x_low, x_high = centers[side] - config.margin, centers[side] + config.margin
             inside = np.flatnonzero((row_x >= x_low) & (row_x < x_high)) + start
             windows.append(Window(side, x_low, x_high, y_low, y_high, len(inside)))
             chosen[side].append(inside)
@@ -239,12 +239,12 @@ def sliding_window_search(mask: np.ndarray, scale: float, cfg: SearchConfig, can
     pixels = {side: _gather(xs, ys, chosen[side]) for side in chosen}
     return SearchResult(
         "sliding_window",
-        *fit_pair(pixels["left"], pixels["right"], scale, cfg),
+        *fit_pair(pixels["left"], pixels["right"], scale, config),
         pixels["left"], pixels["right"], tuple(windows),
     )
 
 
-def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
+def look_ahead_search(mask: np.ndarray, scale: float, config: SearchConfig,
                       left: np.ndarray | None, right: np.ndarray | None) -> SearchResult:
     """Search only within `look_ahead_margin` of the given fits (None: that line is not searched)."""
     xs, ys = mask_pixels(mask, scale)
@@ -253,13 +253,13 @@ def look_ahead_search(mask: np.ndarray, scale: float, cfg: SearchConfig,
         if coeffs is None:
             pixels[side] = LinePixels(xs[:0], ys[:0])
             continue
-        near = np.abs(xs - polyval(coeffs, ys).astype(np.float32)) < cfg.look_ahead_margin
+        near = np.abs(xs - polyval(coeffs, ys).astype(np.float32)) < config.look_ahead_margin
         pixels[side] = LinePixels(xs[near], ys[near])
     return SearchResult(
         "look_ahead",
-        *fit_pair(pixels["left"], pixels["right"], scale, cfg),
+        *fit_pair(pixels["left"], pixels["right"], scale, config),
         pixels["left"], pixels["right"],
-        band_fits=(left, right), band_margin=float(cfg.look_ahead_margin),
+        band_fits=(left, right), band_margin=float(config.look_ahead_margin),
     )
 
 

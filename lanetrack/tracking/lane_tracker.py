@@ -42,23 +42,23 @@ SIDES: tuple[Side, Side] = ("left", "right")
 PARTNERS: tuple[tuple[Side, Side], ...] = (("left", "right"), ("right", "left"))  # each side and the other
 
 
-def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, cfg: TrackingConfig) -> str | None:
+def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, config: TrackingConfig) -> str | None:
     """Lane-level sanity of two fits; the name of the failed check, or None when plausible."""
     widths = lane_widths_m(left, right, birdseye.canvas_size[1], birdseye.xm_per_px)
-    low, high = cfg.lane_width_m
+    low, high = config.lane_width_m
     if widths[-1] < low or widths[-1] > high:
         return f"lane width {widths[-1]:.2f} m outside {low}-{high} m"
     if widths.min() < low * 0.75 or widths.max() > high * 1.25:
         return f"lane width {widths.min():.2f}-{widths.max():.2f} m along the lane"
-    if widths.max() - widths.min() > cfg.max_width_change_m:
+    if widths.max() - widths.min() > config.max_width_change_m:
         return f"lines not parallel (width changes {widths.max() - widths.min():.2f} m)"
     y = birdseye.vehicle_point[1]
     kl = signed_curvature(left, y, birdseye.xm_per_px, birdseye.ym_per_px)
     kr = signed_curvature(right, y, birdseye.xm_per_px, birdseye.ym_per_px)
-    straight = 1.0 / cfg.straight_radius_m
+    straight = 1.0 / config.straight_radius_m
     if abs(kl) > straight and abs(kr) > straight:
         ratio = max(abs(kl), abs(kr)) / min(abs(kl), abs(kr))
-        if ratio > cfg.curvature_ratio or np.sign(kl) != np.sign(kr):
+        if ratio > config.curvature_ratio or np.sign(kl) != np.sign(kr):
             return f"curvatures differ (radius {1 / abs(kl):.0f} m vs {1 / abs(kr):.0f} m)"
     return None
 
@@ -68,7 +68,7 @@ class LaneTracker:
 
     def __init__(self, birdseye: Birdseye, search: SearchConfig, tracking: TrackingConfig, fps: float) -> None:
         """`fps`, the video's frame rate, turns per-frame lateral motion into time to crossing."""
-        self.birdseye, self.search_cfg, self.cfg, self.fps = birdseye, search, tracking, fps
+        self.birdseye, self.search_config, self.config, self.fps = birdseye, search, tracking, fps
         scale_m = (birdseye.xm_per_px, birdseye.ym_per_px)
         pivot_y = float(birdseye.canvas_size[1])  # the nearest row the camera sees, see `Line`
         self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m, pivot_y) for side in SIDES}
@@ -86,12 +86,12 @@ class LaneTracker:
     def _search(self, mask: np.ndarray) -> SearchResult:
         b = self.birdseye
         left, right = self.lines["left"], self.lines["right"]
-        if self.cfg.enabled and left.tracked and right.tracked:
-            return look_ahead_search(mask, b.work_scale, self.search_cfg, left.coeffs, right.coeffs)
+        if self.config.enabled and left.tracked and right.tracked:
+            return look_ahead_search(mask, b.work_scale, self.search_config, left.coeffs, right.coeffs)
         center_x = b.vehicle_point[0]
         if left.coeffs is not None and right.coeffs is not None:
             center_x = float(polyval((left.coeffs + right.coeffs) / 2, b.canvas_size[1]))
-        return sliding_window_search(mask, b.work_scale, self.search_cfg, b.canvas_size[1], center_x)
+        return sliding_window_search(mask, b.work_scale, self.search_config, b.canvas_size[1], center_x)
 
     def search(self, mask: np.ndarray) -> SearchResult:
         """Predict both lines to this frame, then search the mask (look-ahead when tracked)."""
@@ -101,7 +101,7 @@ class LaneTracker:
 
     def update(self, result: SearchResult) -> LaneEstimate:
         """Fold this frame's sane measurements in and report the lane."""
-        if not self.cfg.enabled:
+        if not self.config.enabled:
             return self._raw_estimate(result)
         events: list[str] = []
         accepted = self._validate(result, events)
@@ -155,7 +155,7 @@ class LaneTracker:
         `departure_time_s` at the present lateral speed); an event when a warning starts.
         Returns the time until a wheel reaches the line the vehicle moves toward (0 when over it;
         None when not moving toward either)."""
-        half_width = self.cfg.vehicle_width_m / 2
+        half_width = self.config.vehicle_width_m / 2
         left_m, right_m = left.base_m, right.base_m
         assert left_m is not None and right_m is not None  # both lines have filters
         gaps: dict[Side, float] = {"left": -left_m - half_width, "right": right_m - half_width}  # m, <0: over
@@ -166,7 +166,7 @@ class LaneTracker:
         over = [side for side, gap in gaps.items() if gap <= 0]
         if over:
             departure: Side | None = over[0]
-        elif time_s is not None and time_s < self.cfg.departure_time_s:
+        elif time_s is not None and time_s < self.config.departure_time_s:
             departure = toward
         else:
             departure = None
@@ -183,12 +183,12 @@ class LaneTracker:
             fit = result.fit(side)
             if fit is None:
                 gated[side] = False
-            elif fit.residual_px > self.cfg.max_residual_px:
+            elif fit.residual_px > self.config.max_residual_px:
                 gated[side] = False
                 events.append(f"{side} measurement rejected: scattered pixels (residual {fit.residual_px:.0f} px)")
             elif line.tracked:
                 distance = line.gate_distance(fit)
-                gated[side] = distance <= self.cfg.gate_chi2
+                gated[side] = distance <= self.config.gate_chi2
                 if not gated[side]:
                     events.append(f"{side} measurement rejected: far from prediction (d2={distance:.0f})")
             else:
@@ -196,19 +196,19 @@ class LaneTracker:
         left_fit, right_fit = result.left, result.right
         if gated["left"] and gated["right"]:
             assert left_fit is not None and right_fit is not None  # only a measured fit passes the gate
-            problem = check_pair(left_fit.own_coeffs, right_fit.own_coeffs, self.birdseye, self.cfg)
+            problem = check_pair(left_fit.own_coeffs, right_fit.own_coeffs, self.birdseye, self.config)
             if problem is None:
                 return gated
             events.append(f"measurement rejected: {problem}")
             return {"left": False, "right": False}
         for side, other in PARTNERS:
             partner = self.lines[other].coeffs
-            if gated[side] and partner is not None and self.lines[other].frames_since_update <= self.cfg.hold_frames:
+            if gated[side] and partner is not None and self.lines[other].frames_since_update <= self.config.hold_frames:
                 fit = result.fit(side)
                 assert fit is not None  # only a measured fit passes the gate
                 own = fit.own_coeffs
                 pair_left, pair_right = (own, partner) if side == "left" else (partner, own)
-                problem = check_pair(pair_left, pair_right, self.birdseye, self.cfg)
+                problem = check_pair(pair_left, pair_right, self.birdseye, self.config)
                 if problem is not None:
                     events.append(f"{side} measurement rejected: {problem}")
                     gated[side] = False
@@ -229,7 +229,7 @@ class LaneTracker:
             if accepted[side]:
                 continue
             if (accepted[other] and self.lane_width_px is not None
-                    and line.frames_since_update < self.cfg.hold_frames):
+                    and line.frames_since_update < self.config.hold_frames):
                 shift = -self.lane_width_px if side == "left" else self.lane_width_px
                 partner = self.lines[other]
                 partner_coeffs, partner_fit = partner.coeffs, partner.last_fit
@@ -238,9 +238,9 @@ class LaneTracker:
                           partner.measurement_noise(partner_fit))
             else:
                 line.miss()
-            if line.frames_since_update == self.cfg.max_lost_frames:
+            if line.frames_since_update == self.config.max_lost_frames:
                 events.append(f"{side} line lost")
-        if all(ln.frames_since_update > max(self.cfg.hold_frames, self.cfg.max_lost_frames)
+        if all(ln.frames_since_update > max(self.config.hold_frames, self.config.max_lost_frames)
                for ln in self.lines.values()):
             if any(ln.initialized for ln in self.lines.values()):
                 events.append("lane lost: search restarted")
@@ -292,7 +292,7 @@ class LaneTracker:
     def _support(self, line: Line) -> float:
         """0..1: the square root of the last accepted fit's share of a well-supported fit."""
         fit = line.last_fit
-        return 0.0 if fit is None else float(np.sqrt(min(1.0, fit.support_px / self.cfg.well_supported_pixels)))
+        return 0.0 if fit is None else float(np.sqrt(min(1.0, fit.support_px / self.config.well_supported_pixels)))
 
     def _fit_quality(self, line: Line) -> float:
         """0..1: the last accepted fit's support (`_support`) over its scatter."""
@@ -306,7 +306,7 @@ class LaneTracker:
         if result.left is None or result.right is None:
             return LaneEstimate("none", None, None, None, 0.0, (False, False))
         measurement = self._measure(result.left.coeffs, result.right.coeffs)
-        support = min(result.left.support_px, result.right.support_px) / self.cfg.well_supported_pixels
+        support = min(result.left.support_px, result.right.support_px) / self.config.well_supported_pixels
         return LaneEstimate(result.method, result.left.coeffs, result.right.coeffs, measurement,
                             float(min(1.0, support)), (True, True))
 

@@ -66,7 +66,7 @@ class Line:
     """
 
     side: Side
-    cfg: TrackingConfig
+    config: TrackingConfig
     vehicle: tuple[float, float]
     scale_m: tuple[float, float]
     pivot_y: float
@@ -77,12 +77,12 @@ class Line:
     bias: np.ndarray = field(init=False, repr=False)  # smoothed normalized innovation of (d, a, b, c)
 
     def __post_init__(self) -> None:
-        self.history = deque(maxlen=self.cfg.history)
+        self.history = deque(maxlen=self.config.history)
         self.bias = np.zeros(COEFFS)
         self._to_pivot = pivot_transform(self.pivot_y)
         self._from_pivot = np.linalg.inv(self._to_pivot)
-        self._base_noise = np.diag(np.square(self.cfg.measurement_noise))
-        self._base_process = np.diag(np.square([*self.cfg.process_noise, *self.cfg.rate_noise]))
+        self._base_noise = np.diag(np.square(self.config.measurement_noise))
+        self._base_process = np.diag(np.square([*self.config.process_noise, *self.config.rate_noise]))
 
     @property
     def curvature_1pm(self) -> float | None:
@@ -104,7 +104,7 @@ class Line:
     def tracked(self) -> bool:
         """Initialized and measured within `max_lost_frames`: its prediction can be searched around
         and gate measurements (otherwise the line counts as lost)."""
-        return self.kf is not None and self.frames_since_update < self.cfg.max_lost_frames
+        return self.kf is not None and self.frames_since_update < self.config.max_lost_frames
 
     @property
     def filter(self) -> KalmanFilter:
@@ -119,7 +119,7 @@ class Line:
     def measurement_noise(self, fit: LineFit) -> np.ndarray:
         """R (pivot form) for a fit: the configured noise of a well-supported fit, inflated when
         the fit rests on less mask area or its pixels scatter around the curve."""
-        support = max(1.0, self.cfg.well_supported_pixels / max(fit.support_px, 1.0))
+        support = max(1.0, self.config.well_supported_pixels / max(fit.support_px, 1.0))
         scatter = 1.0 + (fit.residual_px / RESIDUAL_REFERENCE_PX) ** 2
         noise = self._base_noise * min(max(support * scatter, 1.0), _MAX_NOISE_INFLATION)
         if fit.covariance is not None:  # what the pixels' spread leaves unsure, correlations kept
@@ -131,17 +131,17 @@ class Line:
         if self.kf is None:
             kf = KalmanFilter(dim_x=STATE_DIM, dim_z=COEFFS)
             eye, zeros = np.eye(COEFFS), np.zeros((COEFFS, COEFFS))
-            kf.F = np.block([[eye, eye], [zeros, eye * self.cfg.rate_damping]])
+            kf.F = np.block([[eye, eye], [zeros, eye * self.config.rate_damping]])
             kf.H = np.hstack([eye, zeros])
             kf.Q = self._base_process.copy()
             kf.x = np.r_[z, np.zeros(COEFFS)].reshape(-1, 1)
             kf.P = np.block([[r, zeros],
-                             [zeros, np.diag(np.square(self.cfg.rate_noise) * _INITIAL_RATE_VARIANCE)]])
+                             [zeros, np.diag(np.square(self.config.rate_noise) * _INITIAL_RATE_VARIANCE)]])
             self.kf = kf
         else:
             innovation = z - self.kf.x[:COEFFS, 0]
             spread = np.sqrt(np.diag(self.kf.P)[:COEFFS] + np.diag(r))
-            self.bias += self.cfg.innovation_smoothing * (innovation / spread - self.bias)
+            self.bias += self.config.innovation_smoothing * (innovation / spread - self.bias)
             self.kf.update(z, R=r)
 
     def predict(self) -> None:
@@ -149,7 +149,7 @@ class Line:
             # a filter that lags (in a clothoid, a lane change) sees innovations of one sign, white
             # noise does not: a coefficient whose smoothed innovation is beyond manoeuvre_level
             # standard deviations gets its process noise scaled by the square, so it catches up
-            inflation = np.clip(np.square(self.bias / self.cfg.manoeuvre_level), 1.0, self.cfg.max_process_inflation)
+            inflation = np.clip(np.square(self.bias / self.config.manoeuvre_level), 1.0, self.config.max_process_inflation)
             self.kf.Q = self._base_process * np.tile(inflation, 2)[:, None]
             self.kf.predict()
 
@@ -167,7 +167,7 @@ class Line:
     def hold(self, coeffs: np.ndarray, noise: np.ndarray) -> None:
         """Pseudo-measurement (pivot-form noise) for a lost line, e.g. the other line shifted by
         the lane width, with the noise of the measurement it was derived from (inflated)."""
-        self._fold_in(coeffs, noise * self.cfg.hold_noise_inflation)
+        self._fold_in(coeffs, noise * self.config.hold_noise_inflation)
         self.frames_since_update += 1
 
     def miss(self) -> None:
@@ -182,7 +182,7 @@ class Line:
         kf = copy.deepcopy(other.filter)
         if shift_px:
             kf.x[POSITION, 0] += shift_px
-            kf.P[POSITION, POSITION] += self.cfg.lane_change_position_std_px**2
+            kf.P[POSITION, POSITION] += self.config.lane_change_position_std_px**2
         self.kf, self.last_fit, self.frames_since_update = kf, other.last_fit, other.frames_since_update
         self.bias = other.bias.copy()
         self.history.clear()

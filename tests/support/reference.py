@@ -53,13 +53,13 @@ def _polyline(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     return np.stack([xs, ys], axis=1).round().astype(np.int32)
 
 
-def _draw_canvas(index: int, cfg: PerspectiveConfig) -> np.ndarray:
-    width, height = cfg.size
+def _draw_canvas(index: int, config: PerspectiveConfig) -> np.ndarray:
+    width, height = config.size
     canvas = np.full((height, width, 3), ROAD_GRAY, np.uint8)
     phase = 2 * np.pi * index / CYCLE_FRAMES
     ys = np.arange(height, dtype=np.float64)
     shift = BEND_PX * np.cos(phase) * ((height - ys) / height) ** 2 + DRIFT_PX * np.sin(2 * phase)
-    left, right = cfg.dst[0][0] + shift, cfg.dst[3][0] + shift
+    left, right = config.dst[0][0] + shift, config.dst[3][0] + shift
     cv2.polylines(canvas, [_polyline(left, ys)], False, YELLOW_BGR, LINE_WIDTH_PX)
     offset = index * DASH_SPEED_PX % DASH_PERIOD_PX
     for start in range(offset - DASH_PERIOD_PX, height, DASH_PERIOD_PX):
@@ -75,13 +75,13 @@ def synthetic_frames(count: int = SYNTHETIC_FRAMES, *,
 
     Kept in memory rather than encoded, so the pinned results do not depend on the codec.
     """
-    cfg = SYNTHETIC_CONFIG.perspective
-    size = cfg.reference_size
-    to_camera = cv2.getPerspectiveTransform(np.float32(cfg.dst), np.float32(cfg.src))
+    config = SYNTHETIC_CONFIG.perspective
+    size = config.reference_size
+    to_camera = cv2.getPerspectiveTransform(np.float32(config.dst), np.float32(config.src))
     rng = np.random.default_rng(seed)
     frames = []
     for index in range(count):
-        view = cv2.warpPerspective(_draw_canvas(index, cfg), to_camera, size, flags=cv2.INTER_LINEAR,
+        view = cv2.warpPerspective(_draw_canvas(index, config), to_camera, size, flags=cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=SKY_BGR)
         noise = rng.integers(-NOISE_LEVEL, NOISE_LEVEL + 1, view.shape, dtype=np.int16)
         frames.append(np.clip(view + noise, 0, 255).astype(np.uint8))

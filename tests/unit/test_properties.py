@@ -171,9 +171,9 @@ def test_the_tracker_on_random_masks_reports_finite_lanes(seed, noise, n_lines, 
 def test_both_searches_take_any_mask(seed, density, margin):
     rng = np.random.default_rng(seed)
     mask = np.where(rng.random((90, 160)) < density, 255, 0).astype(np.uint8)
-    cfg = CONFIG.search.model_copy(update={"margin": margin, "look_ahead_margin": margin})
-    for result in (sliding_window_search(mask, 0.125, cfg, 720, 640.0),
-                   look_ahead_search(mask, 0.125, cfg, np.array([0.0, 0.0, 400.0]), np.array([0.0, 0.0, 900.0]))):
+    config = CONFIG.search.model_copy(update={"margin": margin, "look_ahead_margin": margin})
+    for result in (sliding_window_search(mask, 0.125, config, 720, 640.0),
+                   look_ahead_search(mask, 0.125, config, np.array([0.0, 0.0, 400.0]), np.array([0.0, 0.0, 900.0]))):
         for side in ("left", "right"):
             fit = result.fit(side)
             assert fit is None or np.isfinite(fit.coeffs).all()

@@ -12,12 +12,12 @@ from lanetrack.geometry.camera import CameraModel
 
 
 def test_fused_remap_equals_undistort_then_warp(udacity_camera, road_images):
-    cfg = PerspectiveConfig(work_scale=1.0)
-    birdseye = build_birdseye(udacity_camera, cfg)
+    config = PerspectiveConfig(work_scale=1.0)
+    birdseye = build_birdseye(udacity_camera, config)
     map1, map2 = udacity_camera.undistort_maps()
     for frame in road_images[:2]:
         reference = cv2.warpPerspective(cv2.remap(frame, map1, map2, cv2.INTER_LINEAR),
-                                        homography(cfg, udacity_camera.size), cfg.size)
+                                        homography(config, udacity_camera.size), config.size)
         difference = np.abs(birdseye.warp(frame).astype(int) - reference.astype(int))
         assert difference.mean() < 1.5
         assert reference.std() > 10  # a road, not a blank image, was compared
@@ -52,11 +52,11 @@ def test_y_scale_and_pose_are_derived_from_the_camera(pitch_deg):
     camera = CameraModel(np.array([[1150.0, 0, 640], [0, 1150.0, 360], [0, 0, 1]]), np.zeros(5), (1280, 720))
     near, far, half_width, height = 6.0, 36.0, 1.85, 1.4
     src = synthetic_quad(camera, height, pitch_deg, near, far, half_width)
-    cfg = PerspectiveConfig(src=tuple(map(tuple, src)))
-    h = homography(cfg, camera.size)
-    ym = derive_ym_per_px(camera, h, cfg.xm_per_px)
+    config = PerspectiveConfig(src=tuple(map(tuple, src)))
+    h = homography(config, camera.size)
+    ym = derive_ym_per_px(camera, h, config.xm_per_px)
     assert ym == pytest.approx((far - near) / 720, rel=1e-3)
-    pose = road_pose(camera, h, cfg.xm_per_px, ym)
+    pose = road_pose(camera, h, config.xm_per_px, ym)
     assert pose.height_m == pytest.approx(height, rel=1e-3)
     assert pose.pitch_deg == pytest.approx(pitch_deg, abs=0.01)
     assert pose.skew_deg == pytest.approx(0, abs=0.01)

@@ -46,8 +46,8 @@ def test_fit_reports_its_rms_and_trims_a_blob():
     rng = np.random.default_rng(4)
     y = np.sort(rng.uniform(0, CANVAS_H, 4000)).astype(np.float32)
     x = (np.polyval(LEFT, y) + rng.normal(0, 3.0, len(y))).astype(np.float32)
-    cfg = SearchConfig(min_fit_pixels=10)
-    fit = fit_line(LinePixels(x, y), 1.0, cfg)
+    config = SearchConfig(min_fit_pixels=10)
+    fit = fit_line(LinePixels(x, y), 1.0, config)
     weight = np.square(y / CANVAS_H)  # near rows count more (the canvas rows scaled to 0..1)
     direct = np.sqrt(np.average(np.square(x - np.polyval(fit.coeffs, y.astype(np.float64))), weights=weight))
     assert fit.residual_px == pytest.approx(direct, rel=1e-6)
@@ -55,13 +55,13 @@ def test_fit_reports_its_rms_and_trims_a_blob():
     blob = (y > 500) & (y < 560)  # a shadow fragment 80 px beside the line
     x_blob = np.where(blob, x + 80, x).astype(np.float32)
     untrimmed = np.polyfit(y, x_blob, 2)
-    trimmed = fit_line(LinePixels(x_blob, y), 1.0, cfg)
+    trimmed = fit_line(LinePixels(x_blob, y), 1.0, config)
     assert np.sqrt(np.mean(np.square(x_blob - np.polyval(untrimmed, y)))) > SearchConfig().outlier_trigger_px
     rows = np.linspace(0, CANVAS_H, 50)
     assert np.max(np.abs(np.polyval(trimmed.coeffs, rows) - np.polyval(LEFT, rows))) < 3.0
     assert np.max(np.abs(np.polyval(untrimmed, rows) - np.polyval(LEFT, rows))) > 6.0
     # the trigger is a setting: above the blob's scatter, the blob stays in and bends the fit
-    kept = fit_line(LinePixels(x_blob, y), 1.0, cfg.model_copy(update={"outlier_trigger_px": 1000.0}))
+    kept = fit_line(LinePixels(x_blob, y), 1.0, config.model_copy(update={"outlier_trigger_px": 1000.0}))
     assert np.max(np.abs(np.polyval(kept.coeffs, rows) - np.polyval(LEFT, rows))) > 6.0
 
 
@@ -111,11 +111,11 @@ def test_measure_signs_and_straight_road():
 
 def test_real_frames_show_both_lines(udacity_images, udacity_birdseye):
     assert len(udacity_images) == 8
-    cfg = SearchConfig()
+    config = SearchConfig()
     for path in udacity_images:
         mask = lane_mask(udacity_birdseye.warp(cv2.imread(str(path))), ThresholdConfig(),
                          scale=udacity_birdseye.work_scale)
-        result = sliding_window_search(mask, udacity_birdseye.work_scale, cfg, CANVAS_H, 640)
+        result = sliding_window_search(mask, udacity_birdseye.work_scale, config, CANVAS_H, 640)
         assert result.left is not None and result.right is not None, path.name
         m = measure_lane(result.left.coeffs, result.right.coeffs, udacity_birdseye.vehicle_point, CANVAS_H,
                          udacity_birdseye.xm_per_px, udacity_birdseye.ym_per_px)

@@ -140,11 +140,11 @@ def test_narrow_runs_equal_a_horizontal_opening(seed: int) -> None:
         row, start, length = rng.integers(0, 60), rng.integers(-20, 200), rng.integers(1, 60)
         mask[row, max(start, 0) : start + length] = 255
     mask[5] = 255  # a full row
-    cfg, scale = ThresholdConfig(), 0.5
-    width = max(3, round(cfg.max_line_width * scale) | 1)
+    config, scale = ThresholdConfig(), 0.5
+    width = max(3, round(config.max_line_width * scale) | 1)
     wide = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (width, 1)))
     flat = np.flatnonzero(mask)
     expected = np.flatnonzero(cv2.subtract(mask, wide))
     assert 0 < len(expected) < len(flat)
-    assert np.array_equal(narrow_runs(flat, mask.shape[1], cfg, scale), expected)
-    assert len(narrow_runs(flat[:0], mask.shape[1], cfg, scale)) == 0
+    assert np.array_equal(narrow_runs(flat, mask.shape[1], config, scale), expected)
+    assert len(narrow_runs(flat[:0], mask.shape[1], config, scale)) == 0

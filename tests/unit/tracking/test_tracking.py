@@ -71,8 +71,8 @@ def test_blank_noise_and_false_line_frames_are_bridged(birdseye):
 
 def test_lost_lane_restarts_search_and_recovers(birdseye):
     rng = np.random.default_rng(5)
-    cfg = TrackingConfig(max_lost_frames=3, hold_frames=3)
-    tracker = LaneTracker(birdseye, SearchConfig(), cfg, 25.0)
+    config = TrackingConfig(max_lost_frames=3, hold_frames=3)
+    tracker = LaneTracker(birdseye, SearchConfig(), config, 25.0)
     events, sources = [], []
     for frame in range(30):
         blank = 8 <= frame < 16
