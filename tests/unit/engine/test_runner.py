@@ -109,7 +109,7 @@ def test_shared_frames_and_frames_prepared_here_give_the_same(clip, expected, mo
     prepared_here = []
     original = Pipeline.prepare
     monkeypatch.setattr(runner_module, "QUEUED_PER_WORKER", 1)
-    monkeypatch.setattr(Pipeline, "prepare", lambda self, frame, t: prepared_here.append(frame.index) or original(self, frame, t))
+    monkeypatch.setattr(Pipeline, "prepare", lambda self, frame: prepared_here.append(frame.index) or original(self, frame))
     with SharedFrames(frames, frames[0].shape, len(frames)) as shared, \
             ParallelRunner(Pipeline(CONFIG, info), threads=2, shared=shared) as runner:
         assert shared.index_of(shared[5]) == 5 and shared.index_of(frames[5]) is None  # a copy is not in it
