@@ -88,7 +88,8 @@ class CameraConfig(StageConfig):
     """Lens model. Without a calibration file the frames are taken as already undistorted."""
 
     calibration: Path | None = Field(
-        None, description="JSON written by `lanetrack calibrate`; unset: the frames are used as they are"
+        None, description=("`lanetrack calibrate`'s JSON, OpenCV FileStorage YAML/JSON, ROS camera_info YAML"
+                           " or K:/D: text; unset: the frames are used as they are")
     )
     on_size_mismatch: Literal["scale", "error"] = Field(
         "scale", description="video size differs from calibration: scale intrinsics or refuse"

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 from pathlib import Path
 
+from lanetrack.geometry.calibration_checks import plausibility_warnings
 from lanetrack.io.files import check_target, write_text_output
 from lanetrack.setup.calibration import calibrate, calibration_images
 
@@ -41,5 +43,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  rejected {name}: {reason}")
     print(f"fx={cam.matrix[0, 0]:.1f} fy={cam.matrix[1, 1]:.1f} cx={cam.matrix[0, 2]:.1f} cy={cam.matrix[1, 2]:.1f}"
           f"  dist (k1 k2 p1 p2 k3) = {' '.join(f'{d:.4f}' for d in cam.dist)}")
+    for warning in plausibility_warnings(cam.matrix, cam.size, cam.rms_px):
+        print(f"lanetrack calibrate: warning: {warning}", file=sys.stderr)
     print(f"wrote {args.output}")
     return 0

@@ -56,8 +56,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("input", help=f"a video of the camera driving on a marked road: {INPUT_HELP} (a live"
                                       f" source is sampled for --duration seconds while it drives)")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="PRESET.toml", help="preset to write")
-    parser.add_argument("--calibration", type=Path, default=None, metavar="CAMERA.json",
-                        help="the camera's calibration (from `lanetrack calibrate`): undistorts the frames"
+    parser.add_argument("--calibration", type=Path, default=None, metavar="FILE",
+                        help="the camera's calibration (`lanetrack calibrate`'s JSON, OpenCV YAML/JSON, ROS"
+                             " camera_info YAML or K:/D: text): undistorts the frames"
                              " and derives ym_per_px; without it ym_per_px is estimated")
     parser.add_argument("--lane-width", type=_positive("meters"), default=3.7, metavar="M",
                         help="width of the lane in the video, meters (default 3.7)")

@@ -2,12 +2,13 @@
 
 The lens is OpenCV's pinhole + (k1, k2, p1, p2, k3) model. A model calibrated at one size is
 scaled to another frame size (the intrinsics scale with the frame, distortion coefficients are
-unitless), so a 1280x720 calibration serves a 640x360 copy of the same video.
+unitless), so a 1280x720 calibration serves a 640x360 copy of the same video. A calibration
+file without an image size (see calibration_files) gives a model whose `size` is only nominal
+(`size_known` False): its intrinsics are taken at the video's size, unscaled.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -17,6 +18,7 @@ import cv2
 import numpy as np
 
 from lanetrack.errors import LanetrackError
+from lanetrack.geometry.calibration_files import read_calibration_file
 
 if TYPE_CHECKING:
     from lanetrack.config import LanetrackConfig
@@ -38,6 +40,7 @@ class CameraModel:
     dist: np.ndarray
     size: tuple[int, int]
     rms_px: float | None = None
+    size_known: bool = True  # False: the file gave no size, `size` is nominal (see the module docstring)
 
     @classmethod
     def ideal(cls, size: tuple[int, int]) -> CameraModel:
@@ -59,19 +62,15 @@ class CameraModel:
 
     @classmethod
     def load(cls, path: Path | str) -> CameraModel:
-        try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-            return cls(
-                np.asarray(data["camera_matrix"], dtype=np.float64).reshape(3, 3),
-                np.asarray(data["dist_coeffs"], dtype=np.float64).reshape(-1)[:5],
-                (int(data["image_size"][0]), int(data["image_size"][1])),
-                data.get("rms_px"),
-            )
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise CalibrationError(f"{path}: not a lanetrack calibration file ({exc})") from None
+        """The camera of a calibration file in any format calibration_files reads."""
+        lens = read_calibration_file(path)
+        nominal = (round(2 * lens.matrix[0, 2]), round(2 * lens.matrix[1, 2]))
+        return cls(lens.matrix, lens.dist, lens.size or nominal, lens.rms_px, lens.size is not None)
 
     def scaled_to(self, size: tuple[int, int]) -> CameraModel:
         """The same lens for frames of another size; aspect ratio must match within 1%."""
+        if not self.size_known:
+            return CameraModel(self.matrix, self.dist, (int(size[0]), int(size[1])), self.rms_px)
         if tuple(size) == tuple(self.size):
             return self
         sx, sy = size[0] / self.size[0], size[1] / self.size[1]
@@ -127,7 +126,7 @@ def camera_for(config: LanetrackConfig, size: tuple[int, int]) -> CameraModel:
     if camera_config.calibration is None:
         return CameraModel.ideal(size)
     camera = CameraModel.load(camera_config.calibration)
-    if tuple(camera.size) != tuple(size) and camera_config.on_size_mismatch == "error":
+    if camera.size_known and tuple(camera.size) != tuple(size) and camera_config.on_size_mismatch == "error":
         raise CalibrationError(
             f"video is {size[0]}x{size[1]} but the camera was calibrated at {camera.size[0]}x{camera.size[1]}"
             " (set camera.on_size_mismatch = \"scale\" to scale the intrinsics)"

@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lanetrack.geometry.calibration_checks import reprojection_rms_px
 from lanetrack.geometry.camera import CalibrationError, CameraModel
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -108,6 +109,6 @@ def calibrate(files: list[Path], board: tuple[int, int]) -> CalibrationResult:
     per_image = {}
     for name, obj, img, rvec, tvec in zip(names, object_points, image_points, rvecs, tvecs):
         projected, _ = cv2.projectPoints(obj, rvec, tvec, matrix, dist)
-        per_image[name] = float(np.sqrt(np.mean(np.sum((projected - img) ** 2, axis=2))))
+        per_image[name] = reprojection_rms_px(img, projected)
     camera = CameraModel(matrix, dist.reshape(-1)[:5], size, float(rms))
     return CalibrationResult(camera, board, names, rejected, per_image)

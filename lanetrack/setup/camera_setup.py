@@ -188,8 +188,9 @@ def fit_warnings(config: LanetrackConfig, size: tuple[int, int], frames: int, me
                    f" the preset {config.name!r} may not fit this camera; {hint}")
     calibration = config.camera.calibration
     if calibration is not None:
-        calibrated = CameraModel.load(calibration).size
-        if tuple(calibrated) != tuple(size):
+        lens = CameraModel.load(calibration)
+        calibrated = lens.size
+        if lens.size_known and tuple(calibrated) != tuple(size):
             out.append(f"the calibration {calibration.name} is for {calibrated[0]}x{calibrated[1]} frames and was"
                        f" scaled onto this {size[0]}x{size[1]} video: right for a resized copy of the same camera,"
                        f" wrong for another one (calibrate it, or {hint})")
