@@ -54,12 +54,14 @@ class _Trimmed:
 
 
 def _trimmed(pixels: LinePixels, scale: float, config: SearchConfig) -> _Trimmed | None:
-    """`fit_line`'s fit with the pixels behind it. When the pixels scatter (rms above
+    """`fit_line`'s fit with the pixels behind it. While the pixels scatter (rms above
     `config.outlier_trigger_px`, e.g. a shadow fragment inside a window), those farther than
-    `config.outlier_sigmas` rms from the curve are dropped and the curve is fitted again once: a
-    trimmed least squares that keeps one blob from bending the line."""
+    `config.outlier_sigmas` rms from the curve are dropped and the curve is fitted again, up to
+    TRIM_ROUNDS times: a trimmed least squares that keeps blobs from bending the line. One round
+    is not enough where the line's own pixels are few against many others (a dashed line beside
+    cracks and patches): the first fit lies between them and keeps both."""
     t, x = pixels.y / np.float64(_FIT_Y_UNIT), pixels.x.astype(np.float64)
-    for attempt in range(2):
+    for attempt in range(TRIM_ROUNDS + 1):
         support = len(t) / scale**2
         # pixels on fewer than three rows (a tiny frame's few mask rows) fix no curve: singular
         if len(t) < 4 or support < config.min_fit_pixels or np.count_nonzero(np.diff(t)) < 2:
@@ -70,9 +72,11 @@ def _trimmed(pixels: LinePixels, scale: float, config: SearchConfig) -> _Trimmed
         moments = _Moments.of(t, x)
         scaled = moments.solve(config.curvature_rate_prior)
         rms = moments.rms(scaled)
-        if rms <= config.outlier_trigger_px or attempt == 1:
+        if rms <= config.outlier_trigger_px or attempt == TRIM_ROUNDS:
             return _Trimmed(moments, scaled, rms, support, y_span)
         inliers = np.abs(x - polyval(scaled, t)) <= config.outlier_sigmas * rms
+        if inliers.all():
+            return _Trimmed(moments, scaled, rms, support, y_span)
         t, x = t[inliers], x[inliers]
     raise AssertionError("unreachable")
 
@@ -158,6 +162,7 @@ def fit_offset(pixels: LinePixels, shape: np.ndarray, support_px: float) -> Line
 # Rows are divided by this before forming the normal equations (conditioning: t about 0..1 on a
 # 720-row canvas); a numerical detail that changes no result.
 _FIT_Y_UNIT = 720.0
+TRIM_ROUNDS = 5  # refits of a scattered line on its inliers, at most (see `_trimmed`)
 _FIT_POWERS = np.array([_FIT_Y_UNIT**3, _FIT_Y_UNIT**2, _FIT_Y_UNIT, 1.0])  # (d, a, b, c) in t -> (D, A, B, C) in y
 
 
