@@ -111,3 +111,12 @@ def test_the_shared_kitti_parameters():
     assert lens.size is None
     assert lens.matrix[0, 0] == pytest.approx(903.7596) and lens.matrix[1, 2] == pytest.approx(224.2509)
     assert lens.dist[0] == pytest.approx(-0.3639558) and len(lens.dist) == 5
+
+
+@pytest.mark.slow  # samples and undistorts 60 frames of the clip
+def test_setup_reads_the_kitti_parameters_beside_its_video(tmp_path, capsys):
+    video = require(DATA_DIR / "real" / "kitti_karlsruhe_first15s.mp4")
+    preset = tmp_path / "kitti.toml"
+    assert main(["setup", str(video), "--calibration", str(require(KITTI_PARAMS)), "-o", str(preset)]) == 0
+    assert "calibrated focal length 904 px" in capsys.readouterr().out
+    assert "kitti_karlsruhe_camera_params.yaml" in preset.read_text()
