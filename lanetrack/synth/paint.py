@@ -7,8 +7,13 @@ the lane center); colors are linear 0..1 BGR.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from lanetrack.synth.scenarios import Scene
 
 # Road layout (meters). Line centers of the ego lane are at d = -+lane_width/2.
 LINE_WIDTH_M = 0.15
@@ -24,6 +29,8 @@ SEAM_WIDTH_M, SEAM_DARKENING = 0.12, 0.45  # a tar-filled pavement seam
 SEAM_STEP_GRAY = 0.08  # the pavement right of the seam is lighter (another surfacing)
 SEAM_STRIP_GRAY = 0.14  # a strip of older, paler surfacing right of the seam (an edge on each side)
 SEAM_WANDER_PERIOD_M = 160.0  # a seam laid by hand is not parallel to lines painted by machine
+CRACK_WIDTH_M, CRACK_DARKENING = 0.05, 0.6  # a narrow crack, or a tar line sealing one
+CRACK_WANDER_PERIOD_M = 110.0
 OVERPASS_SHADOW_M, OVERPASS_DEPTH = 14.0, 0.7
 OVERPASS_SLANT = 0.6  # m along the road per m across: the shadow's edges cross the lines obliquely
 GRAVEL_M = 1.0  # gravel strip beyond the paved shoulder
@@ -73,6 +80,26 @@ def coverage(distance_inside: np.ndarray, footprint: np.ndarray) -> np.ndarray:
 def wrap(values: np.ndarray, period: float) -> np.ndarray:
     """values mod period (np.mod is ~5x slower on float32)."""
     return values - np.floor(values * np.float32(1 / period)) * np.float32(period)
+
+
+def surface_marks(pavement: np.ndarray, d: np.ndarray, s_abs: np.ndarray, fp_d: np.ndarray,
+                  scene: Scene) -> np.ndarray:
+    """The pavement gray with the scene's seam and crack, none of them paint: a tar seam between
+    two surfacings (the one right of it `seam_step_gray` lighter, or darker), with a pale strip
+    beside it, and a narrow dark crack (or the tar line sealing one)."""
+    if scene.seam_m is not None:
+        across = d - np.float32(scene.seam_m)  # from the seam
+        if scene.seam_wander_m:
+            across -= np.float32(scene.seam_wander_m) * np.sin(s_abs * np.float32(2 * np.pi / SEAM_WANDER_PERIOD_M))
+        strip = scene.seam_strip_m / 2 + SEAM_WIDTH_M / 4  # from the seam's middle to the strip's
+        pavement = (pavement + np.float32(scene.seam_step_gray) * coverage(across, fp_d)
+                    + SEAM_STRIP_GRAY * coverage(scene.seam_strip_m / 2 - np.abs(across - np.float32(strip)), fp_d)) \
+            * (1 - SEAM_DARKENING * coverage(SEAM_WIDTH_M / 2 - np.abs(across), fp_d))
+    if scene.crack_m is not None:
+        off_crack = d - np.float32(scene.crack_m) - np.float32(scene.crack_wander_m) * np.sin(
+            s_abs * np.float32(2 * np.pi / CRACK_WANDER_PERIOD_M))
+        pavement = pavement * (1 - CRACK_DARKENING * coverage(CRACK_WIDTH_M / 2 - np.abs(off_crack), fp_d))
+    return pavement
 
 
 def footprints(values: np.ndarray) -> np.ndarray:

@@ -37,10 +37,10 @@ from lanetrack.synth.paint import (
     ASPHALT_GRAY, COARSE_RES_M, COARSE_TILE_PX, CONCRETE_GRAY, DASH_M, EDGE_SUBDIVISIONS, GAP_M, GLASS,
     GRASS, GRAVEL, GRAVEL_M, HAZE, HOOD, HOOD_SHEEN, HOOD_SHEEN_PX, JOINT_DARKENING, JOINT_SPACING_M,
     JOINT_WIDTH_M, LINE_WIDTH_M, NEAR_PLANE_M, NOISE_BANK_HEIGHTS, NOISE_OFFSETS, OPTICS_BLUR_SIGMA_PX,
-    OVERPASS_DEPTH, OVERPASS_SHADOW_M, OVERPASS_SLANT, REFERENCE_WIDTH_PX, SEAM_DARKENING,
-    SEAM_STEP_GRAY, SEAM_STRIP_GRAY, SEAM_WANDER_PERIOD_M, SEAM_WIDTH_M, SHADOW_DEPTH, SHADOW_RES_M,
+    OVERPASS_DEPTH, OVERPASS_SHADOW_M, OVERPASS_SLANT, REFERENCE_WIDTH_PX, SHADOW_DEPTH, SHADOW_RES_M,
     SHADOW_TILE_PX, SHOULDER_M, TEXTURE_RES_M, TEXTURE_TILE_PX, TREES, TREE_ELEVATION_RAD,
-    VEHICLE_SHADOW_DEPTH, VIGNETTE, WHITE, YELLOW, ZENITH, coverage, footprints, value_noise, wrap,
+    VEHICLE_SHADOW_DEPTH, VIGNETTE, WHITE, YELLOW, ZENITH, coverage, footprints, surface_marks, value_noise,
+    wrap,
 )
 from lanetrack.synth.rig import CAMERAS, PRESET_CAMERA, Rig, preset_rig
 from lanetrack.synth.road import BEHIND_M, TABLE_STEP_M, Vehicle, build_road, curvature_knots
@@ -321,14 +321,7 @@ class Renderer:
         joints = concrete * coverage(
             JOINT_WIDTH_M / 2 - np.abs(wrap(s_abs, JOINT_SPACING_M) - JOINT_SPACING_M / 2), fp_s)
         pavement = (ASPHALT_GRAY + concrete * (CONCRETE_GRAY - ASPHALT_GRAY)) * (1 - JOINT_DARKENING * joints)
-        if scene.seam_m is not None:
-            across = d - np.float32(scene.seam_m)  # from the seam
-            if scene.seam_wander_m:
-                across -= np.float32(scene.seam_wander_m) * np.sin(s_abs * np.float32(2 * np.pi / SEAM_WANDER_PERIOD_M))
-            strip = scene.seam_strip_m / 2 + SEAM_WIDTH_M / 4  # from the seam's middle to the strip's
-            pavement = (pavement + SEAM_STEP_GRAY * coverage(across, fp_d)
-                        + SEAM_STRIP_GRAY * coverage(scene.seam_strip_m / 2 - np.abs(across - np.float32(strip)), fp_d)) \
-                * (1 - SEAM_DARKENING * coverage(SEAM_WIDTH_M / 2 - np.abs(across), fp_d))
+        pavement = surface_marks(pavement, d, s_abs, fp_d, scene)
         edge = 1.5 * w + SHOULDER_M
         paved = coverage(edge - np.abs(d), fp_d)
         gravel = coverage(edge + GRAVEL_M - np.abs(d), fp_d)[..., None]

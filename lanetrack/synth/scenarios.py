@@ -9,6 +9,8 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from lanetrack.synth.paint import SEAM_STEP_GRAY
+
 # Curvature profile segments (meters).
 LEAD_STRAIGHT_M = (30.0, 70.0)
 TRANSITION_M = (30.0, 80.0)
@@ -48,11 +50,18 @@ class Scene(BaseModel):
         (), description="(start s, duration s, shift m): smooth sideways moves of the vehicle, right"
         " positive, on top of the drift; a shift of one lane width is a lane change")
     seam_m: float | None = Field(
-        None, description="lateral position d of a tar seam along the road, the pavement right of it lighter")
+        None, description="lateral position d of a tar seam along the road between two shades of pavement")
     seam_strip_m: float = Field(
         0.0, ge=0, le=1.5, description="width of a pale strip of surfacing right of the seam (0: none)")
     seam_wander_m: float = Field(
         0.0, ge=0, le=1.0, description="amplitude of the seam's sideways wander along the road")
+    seam_step_gray: float = Field(
+        SEAM_STEP_GRAY, ge=-0.2, le=0.2, description="how much lighter the pavement right of the seam is (linear"
+        " gray; negative: darker)")
+    crack_m: float | None = Field(
+        None, description="lateral position d of a narrow crack along the road (none if unset)")
+    crack_wander_m: float = Field(
+        0.0, ge=0, le=1.0, description="amplitude of the crack's sideways wander along the road")
     overpass_spacing_m: float | None = Field(
         None, gt=0, description="distance between the oblique shadow bands of overpasses (none if unset)")
 
@@ -104,6 +113,14 @@ SCENARIOS: dict[str, Scene] = {
     # looks like paint to the brightness and edge tests and is solid where the line is dashed.
     "seam_overpass": Scene(seed=10, straight_probability=1.0, seam_m=1.0, seam_strip_m=0.45,
                            seam_wander_m=0.2, overpass_spacing_m=90.0, vehicles=2),
+    # Not paint, inside the lane: a dark crack (a tar line) wandering up to the dashed line, and a
+    # seam near the yellow line with darker pavement right of it.
+    "dark_crack": Scene(seed=11, radius_range_m=(1500, 3000), straight_probability=0.5, seam_m=-1.3,
+                        seam_step_gray=-0.08, crack_m=1.45, crack_wander_m=0.3, vehicles=1),
+    # A seam with lighter pavement right of it hugging the dashed line from inside the lane (as on
+    # a freeway whose lanes were paved apart), and a tar line wandering across the lane.
+    "seam_crack": Scene(seed=12, radius_range_m=(1000, 3000), straight_probability=0.3, seam_m=1.6,
+                        seam_wander_m=0.1, crack_m=-0.2, crack_wander_m=0.8, vehicles=2),
 }
 SAMPLE_SCENARIO = "mixed"
 

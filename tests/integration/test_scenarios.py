@@ -70,6 +70,19 @@ def render_and_track(scene: Scene) -> tuple[list[dict], list[dict]]:
     return truth, telemetry
 
 
+def assert_on_the_paint(scene: Scene, truth: list[dict], telemetry: list[dict]) -> None:
+    """Every frame's lane found, as wide as it is and steady, both boundaries on the paint."""
+    report = evaluate(truth, telemetry)
+    assert report.detection_rate == 1.0
+    widths = [record["lane_width_m"] for record in telemetry]
+    assert np.std(widths) <= 0.03 and abs(np.mean(widths) - scene.lane_width_m) <= 0.05, widths
+    for lane in ("left", "right"):
+        near = report.x_error_px[lane]["near"]
+        assert near.median is not None and near.p95 is not None
+        assert abs(near.median) <= 2 and near.p95 <= 8, (lane, near)
+    assert report.offset_error_m.median is not None and abs(report.offset_error_m.median) <= 0.05
+
+
 def test_a_straight_road_with_a_pale_strip_and_overpass_shadows_reads_straight():
     """`seam_overpass`: a pale strip of surfacing beside a tar seam runs in the lane, solid where
     the right line is dashed, wandering to within 0.15 m of it, under overpass shadows. It must
@@ -77,18 +90,19 @@ def test_a_straight_road_with_a_pale_strip_and_overpass_shadows_reads_straight()
     paint (the issue's targets for new scenarios)."""
     scene = scenario("seam_overpass", size=SIZE, duration_s=REDUCED_S)
     truth, telemetry = render_and_track(scene)
-    report = evaluate(truth, telemetry)
-    assert report.detection_rate == 1.0
-    widths = [record["lane_width_m"] for record in telemetry]
-    assert np.std(widths) <= 0.03 and abs(np.mean(widths) - scene.lane_width_m) <= 0.05, widths
+    assert_on_the_paint(scene, truth, telemetry)
     # straight: no frame curves tighter than a 3 km radius (the strip read as the line bends
     # the fit toward it, 500-900 m)
     assert max(abs(record["curvature_1pm"]) for record in telemetry) < 1 / 3000
-    for lane in ("left", "right"):
-        near = report.x_error_px[lane]["near"]
-        assert near.median is not None and near.p95 is not None
-        assert abs(near.median) <= 2 and near.p95 <= 8, (lane, near)
-    assert report.offset_error_m.median is not None and abs(report.offset_error_m.median) <= 0.05
+
+
+@pytest.mark.parametrize("name", ["dark_crack", "seam_crack"])
+def test_cracks_and_seams_in_the_lane_are_not_paint(name):
+    """A dark crack or tar line reaching the dashed line, a seam between two shades of pavement
+    (darker or lighter beyond it) beside either line: none is lighter than the road on both
+    sides, so none becomes a boundary (a crack taken for the dashed line narrows the lane)."""
+    scene = scenario(name, size=SIZE, duration_s=REDUCED_S)
+    assert_on_the_paint(scene, *render_and_track(scene))
 
 
 def test_tracker_meets_targets_on_embedded_sample():
