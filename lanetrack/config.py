@@ -222,7 +222,11 @@ class TrackingConfig(StageConfig):
     well_supported_pixels: int = Field(3000, ge=1, description="mask area (canvas px) of a confident fit")
     gate_chi2: float = Field(16.3, gt=0, description="Mahalanobis^2 gate (4 dof, 99.7%)")
     lane_width_m: tuple[PositiveFloat, PositiveFloat] = Field((2.8, 4.6), description="plausible lane width (low, high)")
-    max_width_change_m: float = Field(1.0, gt=0, description="max spread of the width along the lane")
+    max_width_change_m: float = Field(
+        1.0, gt=0, description="max spread of the width along the lane (about its straight trend, for lines that converge)")
+    max_convergence: float = Field(
+        0.65, ge=0, description="how much the width may change along a straight trend over the canvas height, share"
+        " of the width at the bottom: lines converge under a camera pitched unlike its preset, on a crest, in a dip")
     curvature_ratio: float = Field(4.0, ge=1, description="max ratio of the two lines' curvatures")
     straight_radius_m: float = Field(1500, gt=0, description="lines above this radius skip the ratio test")
     max_lost_frames: int = Field(5, ge=1, description="frames without a good fit before a fresh search")

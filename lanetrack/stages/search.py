@@ -86,19 +86,21 @@ def fit_pair(left: LinePixels, right: LinePixels, scale: float,
     """Fit both lines. Lane lines are parallel, so when both span `min_fit_span` rows they share
     one shape (D, A, B) fitted to both lines' pixels at once, each keeping its own position C:
     the solid line steadies the dashed one, whose few dashes alone would bend a cubic (unless the
-    shared shape scatters a line's pixels `parallel_tolerance_px` more than its own fit). A line
-    spanning fewer rows (one dash, say) cannot fix its own shape either: it takes the other
-    line's and fits only its position."""
+    shared shape scatters a line's pixels `parallel_tolerance_px` more than its own fit). Lines
+    that do not look parallel (a camera pitched unlike its preset, a crest: straight lines that
+    converge in the bird's-eye view) still share their bend (D, A), each with its own heading B
+    and position C, under the same tolerance. A line spanning fewer rows (one dash, say) cannot
+    fix its own shape either: it takes the other line's and fits only its position."""
     trimmed = [_trimmed(left, scale, config), _trimmed(right, scale, config)]
     spans = [part is not None and part.y_span >= config.min_fit_span for part in trimmed]
     first, second = trimmed
     if first is not None and second is not None and all(spans):
-        joint = _joint_fit(first, second, config.curvature_rate_prior)
-        # lines that do not look parallel (a preset that does not fit the camera: they converge)
-        # are not one shape: it would leave a line's pixels far from it, so each fits its own
-        if all(fit.residual_px <= part.rms + config.parallel_tolerance_px
-               for fit, part in zip(joint, (first, second))):
-            return joint
+        for shared in SHARED_TIERS:
+            joint = _joint_fit(first, second, config.curvature_rate_prior, shared)
+            # a shape that leaves a line's pixels far from it is not the lines' one
+            if all(fit.residual_px <= part.rms + config.parallel_tolerance_px
+                   for fit, part in zip(joint, (first, second))):
+                return joint
     fits = [None if part is None else part.fit(config.curvature_rate_prior) for part in trimmed]
     for index, pixels in enumerate((left, right)):
         fit, partner = fits[index], fits[1 - index]
@@ -109,28 +111,45 @@ def fit_pair(left: LinePixels, right: LinePixels, scale: float,
     return fits[0], fits[1]
 
 
-def _joint_fit(left: _Trimmed, right: _Trimmed, prior: float) -> tuple[LineFit, LineFit]:
-    """Both lines' fits with one shape (d, a, b) and their own positions (c): weighted least
-    squares over both pixel sets, the 5x5 normal equations assembled from each line's moments
-    (the cubic term pulled toward 0 with weight `prior`, as in `_Moments.solve`)."""
+def shared_shape(left: LineFit | None, right: LineFit | None) -> int:
+    """How many of (D, A, B) two fits share: 3 for `fit_pair`'s whole-shape tier (or one line
+    fitted as the other shifted: the lines look parallel), 2 for its bend tier (the lines
+    converge), 0 otherwise. The joint fit gives both one value for what they share."""
+    if left is None or right is None:
+        return 0
+    for shared in SHARED_TIERS:
+        if np.array_equal(left.coeffs[:shared], right.coeffs[:shared]):
+            return shared
+    return 0
+
+
+# What two lines' joint fit shares, tried in turn: the whole shape (d, a, b), then the bend (d, a)
+SHARED_TIERS = (3, 2)
+COEFFICIENTS = 4  # d, a, b, c
+
+
+def _joint_fit(left: _Trimmed, right: _Trimmed, prior: float, shared: int) -> tuple[LineFit, LineFit]:
+    """Both lines' fits sharing the first `shared` of (d, a, b, c), each with its own rest:
+    weighted least squares over both pixel sets, the normal equations assembled from each
+    line's moments (the cubic term pulled toward 0 with weight `prior`, as in `_Moments.solve`)."""
     moments = (left.moments, right.moments)
-    normal = np.zeros((5, 5))
-    rhs = np.zeros(5)
+    own_count = COEFFICIENTS - shared
+    size = shared + 2 * own_count
+    normal = np.zeros((size, size))
+    rhs = np.zeros(size)
+    columns = []
     for index, m in enumerate(moments):
-        own = 3 + index  # the position c of this line
-        normal[:3, :3] += m.normal[:3, :3]
-        normal[:3, own] = normal[own, :3] = m.normal[:3, 3]
-        normal[own, own] = m.normal[3, 3]
-        rhs[:3] += m.rhs[:3]
-        rhs[own] = m.rhs[3]
+        own = [*range(shared), *range(shared + index * own_count, shared + (index + 1) * own_count)]
+        normal[np.ix_(own, own)] += m.normal
+        rhs[own] += m.rhs
+        columns.append(own)
     normal[0, 0] += prior
     solution = np.linalg.solve(normal, rhs)
     fits = []
-    for index, (part, m) in enumerate(zip((left, right), moments)):
-        columns = [0, 1, 2, 3 + index]  # the shared shape and this line's position
-        scaled = solution[columns]
+    for part, m, own in zip((left, right), moments, columns):
+        scaled = solution[own]
         rms = m.rms(scaled)
-        covariance = _covariance(normal[np.ix_(columns, columns)], 0.0, rms, m.weight)
+        covariance = _covariance(normal[np.ix_(own, own)], 0.0, rms, m.weight)
         fits.append(LineFit(scaled / _FIT_POWERS, part.support_px, rms, part.y_span, covariance,
                             part.scaled / _FIT_POWERS))
     return fits[0], fits[1]

@@ -71,7 +71,18 @@ def preset_rig(scene: Scene, config: LanetrackConfig) -> Rig:
     """The config's camera at the mount its perspective preset implies; truth rows from the quad top."""
     camera = camera_for(config, scene.size)
     mount = camera_mount(camera, config.perspective, yaw_deg=scene.camera_yaw_deg)
+    if scene.camera_pitch_offset_deg:
+        mount = _pitched(mount, scene.camera_pitch_offset_deg)
     return Rig(camera, mount, quad_rows(config.perspective, scene.size[1]))
+
+
+def _pitched(mount: CameraMount, offset_deg: float) -> CameraMount:
+    """The mount with the camera turned `offset_deg` further down about its own x axis (camera y
+    points down, so the road's forward axis rises in the image)."""
+    angle = math.radians(offset_deg)
+    c, s = math.cos(angle), math.sin(angle)
+    turn = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    return replace(mount, rotation=turn @ mount.rotation, pitch_deg=mount.pitch_deg + offset_deg)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,9 @@ class Scene(BaseModel):
     camera_yaw_deg: float | None = Field(
         None, description="camera yaw right of the lane direction; unset: derived from the preset"
     )
+    camera_pitch_offset_deg: float = Field(
+        0.0, ge=-5, le=5, description="the camera looks this much further down than its preset implies (negative:"
+        " up): the preset no longer fits, and the lines converge or diverge in the bird's-eye view")
     transition_m: tuple[float, float] = Field(TRANSITION_M, description="clothoid transitions' length range")
     segment_m: tuple[float, float] = Field(SEGMENT_M, description="arcs' and straights' length range")
     lateral_moves: tuple[tuple[float, float, float], ...] = Field(
@@ -121,6 +124,10 @@ SCENARIOS: dict[str, Scene] = {
     # a freeway whose lanes were paved apart), and a tar line wandering across the lane.
     "seam_crack": Scene(seed=12, radius_range_m=(1000, 3000), straight_probability=0.3, seam_m=1.6,
                         seam_wander_m=0.1, crack_m=-0.2, crack_wander_m=0.8, vehicles=2),
+    # The preset's camera pitched 1 deg up from where the preset has it (mounted otherwise, or a
+    # road rising ahead): straight lines converge in the bird's-eye view, by over 1 m across it.
+    "pitched_camera": Scene(seed=13, straight_probability=1.0, camera_pitch_offset_deg=-1.0, crack_m=1.6,
+                            crack_wander_m=0.25, vehicles=1),
 }
 SAMPLE_SCENARIO = "mixed"
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 import numpy as np
 
 from lanetrack.config import SearchConfig, TrackingConfig
-from lanetrack.frame import LaneEstimate, LaneMeasurement, SearchResult, Side, Source
+from lanetrack.frame import LaneEstimate, LaneMeasurement, LinePixels, SearchResult, Side, Source
 from lanetrack.geometry.birdseye import Birdseye
-from lanetrack.geometry.measure import lane_widths_m, measure_lane, polyval, signed_curvature
-from lanetrack.stages.search import look_ahead_search, sliding_window_search
-from lanetrack.tracking.line import POSITION, RESIDUAL_REFERENCE_PX, SHARED, Line
+from lanetrack.geometry.measure import WIDTH_SAMPLE_ROWS, measure_lane, polyval, signed_curvature
+from lanetrack.stages.search import look_ahead_search, shared_shape, sliding_window_search
+from lanetrack.tracking.line import HEADING, RESIDUAL_REFERENCE_PX, SHARED, SHARED_BEND, Line
 
 # Fitted internals, not settings: the confidence features and their weights were fitted
 # together (tests/fit_confidence.py) with the line's RESIDUAL_REFERENCE_PX, so changing one of
@@ -42,16 +42,34 @@ SIDES: tuple[Side, Side] = ("left", "right")
 PARTNERS: tuple[tuple[Side, Side], ...] = (("left", "right"), ("right", "left"))  # each side and the other
 
 
-def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, config: TrackingConfig) -> str | None:
-    """Lane-level sanity of two fits; the name of the failed check, or None when plausible."""
-    widths = lane_widths_m(left, right, birdseye.canvas_size[1], birdseye.xm_per_px)
+def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, config: TrackingConfig,
+               seen_from_row: float = 0.0, converging: bool = False) -> str | None:
+    """Lane-level sanity of two fits; the name of the failed check, or None when plausible.
+
+    The width along the lane is judged on the canvas rows from `seen_from_row` down, where the
+    lines were seen (above them a fit is an extrapolation). Lines whose fits share one bend but
+    not one heading (`converging`) are judged as a straight trend and what departs from it: a
+    camera pitched unlike its preset, a crest or a dip make parallel lines converge or diverge,
+    and since a homography keeps straight lines straight, the width then changes linearly (by at
+    most `max_convergence` of itself over the canvas height); fits that bend apart depart from
+    the trend (by at most `max_width_change_m`, the spread allowed to other lines' width)."""
+    height = birdseye.canvas_size[1]
+    rows = np.linspace(min(max(seen_from_row, 0.0), height - 1.0), height, WIDTH_SAMPLE_ROWS)
+    widths = polyval(np.subtract(right, left), rows) * birdseye.xm_per_px
     low, high = config.lane_width_m
     if widths[-1] < low or widths[-1] > high:
         return f"lane width {widths[-1]:.2f} m outside {low}-{high} m"
-    if widths.min() < low * 0.75 or widths.max() > high * 1.25:
+    departure = widths
+    if converging:
+        centred = rows - rows.mean()
+        slope = float(centred @ (widths - widths.mean()) / (centred @ centred))  # m per row, least squares
+        if abs(slope) * height / widths[-1] > config.max_convergence:
+            return f"lines converge (width {widths.min():.2f}-{widths.max():.2f} m along the lane)"
+        departure = widths - slope * centred
+    elif widths.min() < low * 0.75 or widths.max() > high * 1.25:
         return f"lane width {widths.min():.2f}-{widths.max():.2f} m along the lane"
-    if widths.max() - widths.min() > config.max_width_change_m:
-        return f"lines not parallel (width changes {widths.max() - widths.min():.2f} m)"
+    if departure.max() - departure.min() > config.max_width_change_m:
+        return f"lines not parallel (width changes {departure.max() - departure.min():.2f} m)"
     y = birdseye.vehicle_point[1]
     kl = signed_curvature(left, y, birdseye.xm_per_px, birdseye.ym_per_px)
     kr = signed_curvature(right, y, birdseye.xm_per_px, birdseye.ym_per_px)
@@ -61,6 +79,17 @@ def check_pair(left: np.ndarray, right: np.ndarray, birdseye: Birdseye, config: 
         if ratio > config.curvature_ratio or np.sign(kl) != np.sign(kr):
             return f"curvatures differ (radius {1 / abs(kl):.0f} m vs {1 / abs(kr):.0f} m)"
     return None
+
+
+def _slope(coeffs: np.ndarray, y: float) -> float:
+    """dx/dy of a canvas-form cubic (D, A, B, C) at row y."""
+    d, a, b, _ = coeffs
+    return float(3 * d * y * y + 2 * a * y + b)
+
+
+def _top_row(pixels: LinePixels) -> float:
+    """The farthest canvas row a line's pixels reach (they are sorted by row); 0 with none."""
+    return float(pixels.y[0]) if len(pixels) else 0.0
 
 
 class LaneTracker:
@@ -73,6 +102,7 @@ class LaneTracker:
         pivot_y = float(birdseye.canvas_size[1])  # the nearest row the camera sees, see `Line`
         self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m, pivot_y) for side in SIDES}
         self.lane_width_px: float | None = None
+        self.heading_gap = 0.0  # d(width)/dy at the vehicle, canvas px per row (0: parallel lines)
         self.recent_width_px: float | None = None  # see _WIDTH_MEMORY_GAIN
         self.lane_index = 0  # kept through a search restart: a lost lane is not a lane change
         self.departure: Side | None = None
@@ -81,6 +111,7 @@ class LaneTracker:
         for line in self.lines.values():
             line.reset()
         self.lane_width_px = self.recent_width_px = None
+        self.heading_gap = 0.0
         self.departure = None
 
     def _search(self, mask: np.ndarray) -> SearchResult:
@@ -113,23 +144,27 @@ class LaneTracker:
                 line.accept(fit)
                 if was_lost:
                     events.append(f"{side} line recovered")
-        self._hold_or_miss(accepted, events)
-        self._share_lateral_rate(accepted)
+        parallel = shared_shape(result.left, result.right) != HEADING
+        self._hold_or_miss(accepted, events, parallel)
+        self._share_lateral_rate(accepted, parallel)
         self._follow_lane_change(events)
         return self._estimate(result, accepted, events)
 
-    def _share_lateral_rate(self, accepted: dict[str, bool]) -> None:
+    def _share_lateral_rate(self, accepted: dict[str, bool], parallel: bool) -> None:
         """Both lines move sideways at the vehicle's lateral speed and have one shape (the lane
         keeps its width): with both measured, each filter's rate of c and its shape (d, a, b)
         and their rates are replaced by their precision-weighted means, so one line's
-        measurement noise does not make the width jitter."""
+        measurement noise does not make the width jitter. Lines whose fits shared only the bend
+        (`parallel` false: they converge, under a preset that does not fit the camera) share only
+        the bend (d, a) and the rates: each keeps its own heading."""
         if not (accepted["left"] and accepted["right"]):
             return
+        shared = SHARED if parallel else SHARED_BEND
         filters = [self.lines[side].filter for side in SIDES]
-        weights = [1.0 / np.diagonal(kf.P)[SHARED] for kf in filters]
-        value = sum(w * kf.x[SHARED, 0] for w, kf in zip(weights, filters)) / sum(weights)
+        weights = [1.0 / np.diagonal(kf.P)[shared] for kf in filters]
+        value = sum(w * kf.x[shared, 0] for w, kf in zip(weights, filters)) / sum(weights)
         for kf in filters:
-            kf.x[SHARED, 0] = value
+            kf.x[shared, 0] = value
 
     def _follow_lane_change(self, events: list[str]) -> None:
         """When the vehicle's center has crossed a tracked line, that line becomes the other side
@@ -176,6 +211,18 @@ class LaneTracker:
         self.departure = departure
         return 0.0 if over else time_s
 
+    def _check_fits(self, result: SearchResult) -> str | None:
+        """`check_pair` on a frame's two fits (each line's own); when their joint fit shared only
+        the bend, as converging lines over the rows both were seen on (parallel ones, and lines
+        that share nothing, over the whole canvas: there a fit that bends off where it was not
+        seen gives away a fit on scattered blobs)."""
+        assert result.left is not None and result.right is not None  # only measured fits pass the gate
+        if shared_shape(result.left, result.right) != HEADING:
+            return check_pair(result.left.own_coeffs, result.right.own_coeffs, self.birdseye, self.config)
+        seen_from = max(_top_row(result.left_pixels), _top_row(result.right_pixels))
+        return check_pair(result.left.own_coeffs, result.right.own_coeffs, self.birdseye, self.config, seen_from,
+                          converging=True)
+
     def _validate(self, result: SearchResult, events: list[str]) -> dict[str, bool]:
         """Which measured fits may be folded in; rejected ones are named in `events`."""
         gated: dict[str, bool] = {}
@@ -193,10 +240,8 @@ class LaneTracker:
                     events.append(f"{side} measurement rejected: far from prediction (d2={distance:.0f})")
             else:
                 gated[side] = True
-        left_fit, right_fit = result.left, result.right
         if gated["left"] and gated["right"]:
-            assert left_fit is not None and right_fit is not None  # only a measured fit passes the gate
-            problem = check_pair(left_fit.own_coeffs, right_fit.own_coeffs, self.birdseye, self.config)
+            problem = self._check_fits(result)
             if problem is None:
                 return gated
             events.append(f"measurement rejected: {problem}")
@@ -208,7 +253,9 @@ class LaneTracker:
                 assert fit is not None  # only a measured fit passes the gate
                 own = fit.own_coeffs
                 pair_left, pair_right = (own, partner) if side == "left" else (partner, own)
-                problem = check_pair(pair_left, pair_right, self.birdseye, self.config)
+                converging = self.heading_gap != 0.0  # the lane was last measured converging
+                seen_from = _top_row(result.left_pixels if side == "left" else result.right_pixels) if converging else 0.0
+                problem = check_pair(pair_left, pair_right, self.birdseye, self.config, seen_from, converging)
                 if problem is not None:
                     events.append(f"{side} measurement rejected: {problem}")
                     gated[side] = False
@@ -216,12 +263,16 @@ class LaneTracker:
                 gated[side] = False  # a lone line cannot start a lane: wait for both
         return gated
 
-    def _hold_or_miss(self, accepted: dict[str, bool], events: list[str]) -> None:
+    def _hold_or_miss(self, accepted: dict[str, bool], events: list[str], parallel: bool) -> None:
+        """Hold a line that was not measured off the other (shifted by the lane's width at the
+        vehicle and, for lines that converge, turned by their heading gap, both as last measured
+        together), or let it miss."""
+        row = self.birdseye.vehicle_point[1]
         if accepted["left"] and accepted["right"]:  # the width at the vehicle, where it is measured
-            row = self.birdseye.vehicle_point[1]
             left_coeffs, right_coeffs = self.lines["left"].coeffs, self.lines["right"].coeffs
             assert left_coeffs is not None and right_coeffs is not None  # both just measured
             self.lane_width_px = float(polyval(right_coeffs, row) - polyval(left_coeffs, row))
+            self.heading_gap = 0.0 if parallel else _slope(right_coeffs - left_coeffs, row)
             recent = self.lane_width_px if self.recent_width_px is None else self.recent_width_px
             self.recent_width_px = recent + _WIDTH_MEMORY_GAIN * (self.lane_width_px - recent)
         for side, other in PARTNERS:
@@ -230,12 +281,12 @@ class LaneTracker:
                 continue
             if (accepted[other] and self.lane_width_px is not None
                     and line.frames_since_update < self.config.hold_frames):
-                shift = -self.lane_width_px if side == "left" else self.lane_width_px
+                sign = -1.0 if side == "left" else 1.0
+                gap = np.r_[0.0, 0.0, self.heading_gap, self.lane_width_px - self.heading_gap * row]
                 partner = self.lines[other]
                 partner_coeffs, partner_fit = partner.coeffs, partner.last_fit
                 assert partner_coeffs is not None and partner_fit is not None  # the partner was just measured
-                line.hold(partner_coeffs + np.r_[np.zeros(POSITION), shift],
-                          partner.measurement_noise(partner_fit))
+                line.hold(partner_coeffs + sign * gap, partner.measurement_noise(partner_fit))
             else:
                 line.miss()
             if line.frames_since_update == self.config.max_lost_frames:

@@ -27,6 +27,8 @@ COEFFS = 4
 STATE_DIM = 2 * COEFFS
 POSITION = COEFFS - 1  # c, the line's x at the vehicle row
 SHARED = np.r_[0:POSITION, COEFFS:STATE_DIM]  # state indices of the shape (d, a, b) and every rate
+HEADING = POSITION - 1  # b, the line's direction at the vehicle row
+SHARED_BEND = np.r_[0:HEADING, COEFFS:STATE_DIM]  # the bend (d, a) and every rate: lines that converge
 # A fitted internal, not a setting: the confidence features (lanetrack.tracking.lane_tracker)
 # and their weights were fitted with it (scripts/fit_confidence.py); changing it uncalibrates them.
 # A fit whose pixels scatter by this much (canvas px rms) has its measurement noise doubled and

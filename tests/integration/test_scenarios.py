@@ -105,6 +105,17 @@ def test_cracks_and_seams_in_the_lane_are_not_paint(name):
     assert_on_the_paint(scene, *render_and_track(scene))
 
 
+def test_a_camera_pitched_unlike_its_preset_finds_the_lane_at_once():
+    """`pitched_camera`: the preset's camera looks 1 deg higher than the preset has it, so the
+    straight lines converge in the bird's-eye view (over 1 m across its height). Both lines
+    share their bend but not their heading, and the lane is measured from the first frames,
+    as wide as it is, on the paint."""
+    scene = scenario("pitched_camera", size=SIZE, duration_s=REDUCED_S)
+    truth, telemetry = render_and_track(scene)
+    assert_on_the_paint(scene, truth, telemetry)
+    assert all(record["source"] not in ("none", "predicted") for record in telemetry[2:])
+
+
 def test_tracker_meets_targets_on_embedded_sample():
     truth = read_records(SAMPLE_TRUTH)
     telemetry = [result.record.to_dict() for result in track(SAMPLE_VIDEO, CONFIG)]
