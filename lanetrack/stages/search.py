@@ -224,8 +224,15 @@ class _Moments:
         return math.sqrt(max(float(sse), 0.0) / self.weight)
 
 
-def line_bases(mask: np.ndarray, scale: float, config: SearchConfig, lane_center_x: float) -> tuple[float, float]:
-    """Histogram peaks of the lower mask: starting x (canvas px) of the left and right line."""
+def line_bases(mask: np.ndarray, scale: float, config: SearchConfig, lane_center_x: float,
+               lane_width_px: float | None = None) -> tuple[float, float]:
+    """Histogram peaks of the lower mask: starting x (canvas px) of the left and right line.
+
+    With the lane's width known (the tracker lost its lines a moment ago), peaks that are not a
+    lane width apart (within `config.margin`) are not taken as they are: a patch, a rail or a car's
+    edge may outweigh the line on one side. The pair chosen then is the one a lane width apart
+    (within the margin) with the most pixels, unless it holds less than half as many as the
+    peaks do."""
     height, width = mask.shape
     top = round(height * (1 - config.histogram_fraction))
     histogram = cv2.reduce(mask[top:], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
@@ -235,14 +242,40 @@ def line_bases(mask: np.ndarray, scale: float, config: SearchConfig, lane_center
     right_part = histogram[center : max(center + 1, width - edge)]
     left = edge + int(np.argmax(left_part)) if left_part.size else center // 2
     right = center + int(np.argmax(right_part)) if right_part.size else (center + width) // 2
+    if lane_width_px is not None and left_part.size and right_part.size:
+        left, right = _paired_bases(histogram, (edge, center, center + right_part.size), (left, right),
+                                    lane_width_px * scale, config.margin * scale)
     return (left + 0.5) / scale - 0.5, (right + 0.5) / scale - 0.5
 
 
+def _paired_bases(histogram: np.ndarray, bounds: tuple[int, int, int], peaks: tuple[int, int],
+                  span: float, tolerance: float) -> tuple[int, int]:
+    """`line_bases`' pair a lane width (`span`, work px) apart, or the `peaks` when they are
+    that far apart already or the pair holds less than half their pixels. `bounds` are the
+    left part's first column, the centre and the right part's end."""
+    left, right = peaks
+    if abs(right - left - span) <= tolerance:
+        return peaks
+    start, center, stop = bounds
+    reach = max(1, round(tolerance))
+    # best right column within the tolerance of a lane width beyond each column
+    nearby = cv2.dilate(histogram.astype(np.float32).reshape(1, -1), np.ones((1, 2 * reach + 1), np.uint8)).ravel()
+    columns = np.arange(start, center)
+    partners = np.clip(np.round(columns + span).astype(np.intp), center, stop - 1)
+    scores = histogram[columns] + nearby[partners]
+    best = int(np.argmax(scores))
+    if scores[best] < (int(histogram[left]) + int(histogram[right])) / 2:
+        return peaks
+    low, high = max(center, int(partners[best]) - reach), min(stop, int(partners[best]) + reach + 1)
+    return int(columns[best]), low + int(np.argmax(histogram[low:high]))
+
+
 def sliding_window_search(mask: np.ndarray, scale: float, config: SearchConfig, canvas_height: int,
-                          lane_center_x: float) -> SearchResult:
-    """Search from scratch: windows stacked from the bottom, each recentered on its pixels."""
+                          lane_center_x: float, lane_width_px: float | None = None) -> SearchResult:
+    """Search from scratch: windows stacked from the bottom, each recentered on its pixels
+    (started a lane width apart when the lane's width is known, see `line_bases`)."""
     xs, ys = mask_pixels(mask, scale)
-    bases = line_bases(mask, scale, config, lane_center_x)
+    bases = line_bases(mask, scale, config, lane_center_x, lane_width_px)
     window_height = canvas_height / config.n_windows
     minpix = max(1, round(config.minpix * scale * scale))
     windows: list[Window] = []

@@ -122,7 +122,8 @@ class LaneTracker:
         center_x = b.vehicle_point[0]
         if left.coeffs is not None and right.coeffs is not None:
             center_x = float(polyval((left.coeffs + right.coeffs) / 2, b.canvas_size[1]))
-        return sliding_window_search(mask, b.work_scale, self.search_config, b.canvas_size[1], center_x)
+        return sliding_window_search(mask, b.work_scale, self.search_config, b.canvas_size[1], center_x,
+                                     self.recent_width_px)
 
     def search(self, mask: np.ndarray) -> SearchResult:
         """Predict both lines to this frame, then search the mask (look-ahead when tracked)."""

@@ -10,7 +10,7 @@ import pytest
 from lanetrack.config import SearchConfig, ThresholdConfig, TrackingConfig
 from lanetrack.frame import LinePixels
 from lanetrack.geometry.measure import measure_lane, radius_from_curvature, signed_curvature
-from lanetrack.stages.search import fit_line, look_ahead_search, sliding_window_search
+from lanetrack.stages.search import fit_line, line_bases, look_ahead_search, sliding_window_search
 from lanetrack.stages.threshold import lane_mask
 from tests.support.masks import draw_lane_mask
 
@@ -29,6 +29,20 @@ def test_sliding_windows_recover_known_polynomials():
         y = np.linspace(0, CANVAS_H, 50)
         assert np.max(np.abs(np.polyval(fit.coeffs, y) - np.polyval(truth, y))) < 2.0
     assert len(result.windows) == 2 * SearchConfig().n_windows
+
+
+def test_a_known_lane_width_starts_the_windows_on_the_line_not_on_a_wider_band():
+    """A band of clutter left of a dashed line (a rail, a patch) outweighs the line in the
+    histogram; a lane width known from the frames before makes the windows start on the line."""
+    band = draw_lane_mask(WORK_SHAPE, SCALE, [np.array([0.0, 0.0, 200.0])], width_px=40)
+    mask = cv2.max(band, draw_lane_mask(WORK_SHAPE, SCALE, [LEFT, RIGHT], dashed=(0,)))
+    cfg = SearchConfig()
+    bottom = float(np.polyval(LEFT, CANVAS_H)), float(np.polyval(RIGHT, CANVAS_H))
+    alone = line_bases(mask, SCALE, cfg, 640)
+    assert abs(alone[0] - 200) < 25  # the band's peak
+    paired = line_bases(mask, SCALE, cfg, 640, lane_width_px=bottom[1] - bottom[0])
+    assert abs(paired[0] - np.polyval(LEFT, 600)) < 40 and abs(paired[1] - np.polyval(RIGHT, 600)) < 40
+    assert line_bases(mask, SCALE, cfg, 640, lane_width_px=bottom[1] - 200) == alone  # they are a lane apart
 
 
 def test_look_ahead_follows_the_given_fits_and_ignores_far_pixels():
