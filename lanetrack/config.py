@@ -165,6 +165,9 @@ class PerspectiveConfig(StageConfig):
     ym_per_px: float | None = Field(
         None, gt=0, description="meters per canvas px along the road; unset: derived from the calibration"
     )
+    hood_row: float | None = Field(
+        None, gt=0, description="first row of the car's hood or dashboard in the undistorted input at reference_size:"
+        " no lane is drawn or measured below it; unset: none in view")
 
     @field_validator("src", "dst")
     @classmethod

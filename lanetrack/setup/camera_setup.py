@@ -133,6 +133,7 @@ def measure_setup(frames: list[np.ndarray], camera: CameraModel, *, lane_width_m
     perspective = DST_PERSPECTIVE.model_copy(update={
         "src": tuple((round(float(x), 2), round(float(y), 2)) for x, y in src),
         "reference_size": size, "xm_per_px": round(xm_per_px, 8), "ym_per_px": None,
+        "hood_row": float(hood) if hood < h else None,
     })
     pitch, yaw = rg.pitch_yaw_deg(matrix, vanishing.point)
     ym_per_px, ym_source = _y_scale(frames, camera, perspective, dash_period_m)
@@ -235,6 +236,8 @@ def preset_toml(result: SetupResult, name: str, calibration: str | None, lane_wi
         f"work_scale = {p.work_scale:g}",
         f"xm_per_px = {p.xm_per_px:.8g}   # a {lane_width_m:g} m lane over the dst rectangle's width",
     ]
+    if p.hood_row is not None:
+        lines.append(f"hood_row = {p.hood_row:g}   # the hood or dashboard from here down: nothing drawn on it")
     if p.ym_per_px is None:
         lines.append(f"# ym_per_px unset: {result.ym_source} ({result.ym_per_px:.5f} m/px)")
     else:

@@ -52,6 +52,7 @@ HOOD_EDGE_CONTRAST = 4.0  # times the column's median
 HOOD_MIN_COLUMNS = 0.6  # share of the middle columns that must show the edge
 HOOD_EDGE_PERCENTILE = 2.0  # the edge's highest rows, where it bulges up
 HOOD_EDGE_SPAN = 0.05  # of the height: the hood's edge stays this close to its median row
+HOOD_SOFT_SCALE = 4  # a soft edge is looked for again at 1/4 of the size
 
 # Boundaries and quad
 BOUNDARY_BINS = 400  # over [-0.5 w, 1.5 w]
@@ -232,7 +233,21 @@ def hood_top_row(grays: list[np.ndarray]) -> int:
     shadows) blur away and the hood's stay. Only the middle third of the columns is searched:
     a hood spans it, while static shallow edges of a straight road (its shoulders) lie at the
     sides. The hood starts at the highest part of its edge there (hoods bulge up in the middle).
+    An edge too soft to be found (a dashboard out of focus, lit only by the road at night) is
+    looked for again at HOOD_SOFT_SCALE of the size, where it is that much sharper.
     """
+    h = grays[0].shape[0]
+    row = _hood_edge_row(grays)
+    if row is None:
+        small = [cv2.resize(gray, None, fx=1 / HOOD_SOFT_SCALE, fy=1 / HOOD_SOFT_SCALE, interpolation=cv2.INTER_AREA)
+                 for gray in grays]
+        found = _hood_edge_row(small)
+        row = None if found is None else found * HOOD_SOFT_SCALE
+    return h if row is None else row
+
+
+def _hood_edge_row(grays: list[np.ndarray]) -> int | None:
+    """`hood_top_row`'s edge at the frames' own size, or None when none is in view."""
     h, w = grays[0].shape
     top = int(h * (1 - HOOD_BAND))
     middle = slice(w // 3, 2 * w // 3)
@@ -249,7 +264,7 @@ def hood_top_row(grays: list[np.ndarray]) -> int:
     edge = rows[confident]
     edge = edge[np.abs(edge - np.median(edge)) < HOOD_EDGE_SPAN * h] if len(edge) else edge
     if len(edge) < HOOD_MIN_COLUMNS * len(rows):
-        return h
+        return None
     return int(top + np.percentile(edge, HOOD_EDGE_PERCENTILE))
 
 

@@ -112,6 +112,7 @@ def test_setup_recovers_the_wide_cameras_geometry(wide_frames):
     # the hood: its edge in the middle column, in the undistorted frame, within 2 px
     middle = camera.undistort_points(np.array([[SIZE[0] / 2, SIZE[1] * (1 - spec.hood_fraction)]]))[0, 1]
     assert result.hood_top == pytest.approx(middle, abs=2)
+    assert result.perspective.hood_row == result.hood_top  # the preset keeps it: nothing is drawn on the hood
     assert result.perspective.src[0][1] % 10 == 0 and result.perspective.src[0][1] > result.vanishing.y
     assert result.confidence > 0.5
 
@@ -140,6 +141,18 @@ def test_setup_without_calibration_estimates_ym_from_the_dashes(wide_frames):
     assert result.perspective.ym_per_px is not None
     true_ym = build_birdseye(renderer.camera, calibrated.perspective).ym_per_px
     assert abs(result.ym_per_px / true_ym - 1) < 0.15
+
+
+def test_a_soft_dark_hood_edge_is_found(wide_frames):
+    """A dashboard out of focus and lit only by the road (night): the wide camera's frames dimmed
+    to half and blurred so the hood's edge spreads over some 15 rows; it is still found, at the
+    row of the sharp edge within the search's quarter-size step."""
+    renderer, rendered = wide_frames
+    grays = [cv2.cvtColor(r.image, cv2.COLOR_BGR2GRAY) for r in rendered]
+    sharp = rg.hood_top_row(grays)
+    soft = [cv2.GaussianBlur((gray * 0.5).astype(np.uint8), (1, 0), sigmaX=0.1, sigmaY=4) for gray in grays]
+    assert rg._hood_edge_row(soft) is None  # too soft at full size
+    assert rg.hood_top_row(soft) == pytest.approx(sharp, abs=2 * rg.HOOD_SOFT_SCALE)
 
 
 def test_hood_row_is_the_image_height_without_a_hood():
