@@ -161,9 +161,9 @@ class PerspectiveConfig(StageConfig):
         (1280, 720), description="input size (w, h) the src quad is given for"
     )
     work_scale: float = Field(0.5, gt=0.05, le=1.0, description="mask resolution relative to the canvas")
-    xm_per_px: float = Field(3.7 / 640, gt=0, description="meters per canvas px across the road")
+    xm_per_px: float = Field(3.7 / 640, ge=1e-6, description="meters per canvas px across the road")
     ym_per_px: float | None = Field(
-        None, gt=0, description="meters per canvas px along the road; unset: derived from the calibration"
+        None, ge=1e-6, description="meters per canvas px along the road; unset: derived from the calibration"
     )
     hood_row: float | None = Field(
         None, gt=0, description="first row of the car's hood or dashboard in the undistorted input at reference_size:"
