@@ -50,6 +50,14 @@ def _positive(unit: str):
     return parse
 
 
+def _point(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in pixels, e.g. 640,420, got {text!r}") from None
+    return x, y
+
+
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "setup", help="write a preset for a new camera from its own video (quad, scales, preview)")
@@ -65,6 +73,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--dash-period", type=_positive("meters"), default=DEFAULT_DASH_PERIOD_M, metavar="M",
                         help=f"dash + gap of dashed lane lines, meters (default {DEFAULT_DASH_PERIOD_M:g});"
                              " used for ym_per_px without a calibration")
+    parser.add_argument("--vanishing-point", type=_point, default=None, metavar="X,Y",
+                        help="where the lane's straight lines meet, in the video's pixels (read it off a frame):"
+                             " taken instead of the one setup finds, for a video where it finds none (at night,"
+                             " say); check the preview")
     parser.add_argument("--preview", type=Path, default=None, metavar="PREVIEW.png",
                         help="write a picture of what was found (default: PRESET.preview.png)")
     parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
@@ -168,7 +180,12 @@ def _set_up(args: argparse.Namespace, lens: CameraModel | None,
     frames, size, seen = _sampled_frames(args)
     camera = CameraModel.ideal(size) if lens is None else lens.scaled_to(size)
     try:
-        result = measure_setup(frames, camera, lane_width_m=args.lane_width, dash_period_m=args.dash_period)
+        point = None
+        if args.vanishing_point is not None:  # the frames setup measures are undistorted
+            x, y = camera.undistort_points(np.array([args.vanishing_point]))[0]
+            point = (float(x), float(y))
+        result = measure_setup(frames, camera, lane_width_m=args.lane_width, dash_period_m=args.dash_period,
+                               vanishing_point=point)
     except RoadGeometryError as exc:
         raise UserError(f"{args.input}: cannot set up this camera: {exc}") from None
     calibration = None

@@ -71,8 +71,10 @@ def sample_indices(frame_count: int, samples: int = SAMPLE_FRAMES) -> list[int]:
 
 
 def measure_setup(frames: list[np.ndarray], camera: CameraModel, *, lane_width_m: float = 3.7,
-                  dash_period_m: float = DEFAULT_DASH_PERIOD_M, seed: int = 0) -> SetupResult:
-    """Road geometry and a perspective preset from frames (BGR, input size) of one camera.
+                  dash_period_m: float = DEFAULT_DASH_PERIOD_M, seed: int = 0,
+                  vanishing_point: tuple[float, float] | None = None) -> SetupResult:
+    """Road geometry and a perspective preset from frames (BGR, input size) of one camera;
+    `vanishing_point` (undistorted px) given, it is taken instead of the frames' own.
 
     Raises road_geometry.RoadGeometryError, with the reason, when the frames cannot be set up.
     """
@@ -91,19 +93,13 @@ def measure_setup(frames: list[np.ndarray], camera: CameraModel, *, lane_width_m
     total = sum(len(s) for s in segments)
     if total < MIN_SEGMENTS:
         raise rg.RoadGeometryError(f"no lane lines found: {total} line segments in {len(frames)} sampled frames")
-    rng = np.random.default_rng(seed)
-    per_frame = [rg.frame_vanishing_point(s, rng) for s in segments]
-    try:
-        vanishing = rg.combine_vanishing_points([found[0] for found in per_frame if found is not None], size)
-        fallback = None
-    except rg.RoadGeometryError as own:
-        detector = HoughConfig()
-        per_frame = [rg.lines_vanishing_point(frame_lines(f, detector), s) for f, s in zip(frames, segments)]
-        try:
-            vanishing = rg.combine_vanishing_points([found[0] for found in per_frame if found is not None], size)
-        except rg.RoadGeometryError as theirs:
-            raise rg.RoadGeometryError(f"{own}; with the Hough detector's lines, {_reason(theirs)}") from None
-        fallback = f"from the Hough detector's lines: RANSAC over the segments found none ({_reason(own)})"
+    fallback: str | None
+    if vanishing_point is not None:
+        per_frame, fallback = _given_vanishing_point(vanishing_point, len(frames), size)
+        vanishing = rg.VanishingPoint(*vanishing_point, len(frames), len(frames), (0.0, 0.0))
+    else:
+        vanishing, per_frame, fallback = _vanishing_point(frames, segments, size, seed)
+
 
     # Intercepts on the bottom row of every segment that points at its frame's vanishing point
     # (on a curve that is where the lane near the car points) or, without one, at the overall one.
@@ -152,6 +148,38 @@ def measure_setup(frames: list[np.ndarray], camera: CameraModel, *, lane_width_m
 def _reason(error: rg.RoadGeometryError) -> str:
     """The reason of a "no consistent vanishing point: <reason>" error."""
     return str(error).split(": ", 1)[-1]
+
+
+Found = tuple[np.ndarray, np.ndarray] | None  # a frame's vanishing point and its segments' inliers
+
+
+def _vanishing_point(frames: list[np.ndarray], segments: list[np.ndarray], size: tuple[int, int],
+                     seed: int) -> tuple[rg.VanishingPoint, list[Found], str | None]:
+    """The frames' vanishing point, each frame's own, and why the Hough detector's lines gave
+    it (None: RANSAC over the segments did)."""
+    rng = np.random.default_rng(seed)
+    per_frame = [rg.frame_vanishing_point(s, rng) for s in segments]
+    try:
+        return rg.combine_vanishing_points([found[0] for found in per_frame if found is not None], size), per_frame, None
+    except rg.RoadGeometryError as own:
+        detector = HoughConfig()
+        per_frame = [rg.lines_vanishing_point(frame_lines(f, detector), s) for f, s in zip(frames, segments)]
+        try:
+            vanishing = rg.combine_vanishing_points([found[0] for found in per_frame if found is not None], size)
+        except rg.RoadGeometryError as theirs:
+            raise rg.RoadGeometryError(f"{own}; with the Hough detector's lines, {_reason(theirs)}"
+                                       " (give it with --vanishing-point X,Y: where the lane's lines meet,"
+                                       " read off a frame)") from None
+        return vanishing, per_frame, f"from the Hough detector's lines: RANSAC over the segments found none ({_reason(own)})"
+
+
+def _given_vanishing_point(point: tuple[float, float], frames: int,
+                           size: tuple[int, int]) -> tuple[list[Found], str]:
+    """No frame's own point (the given one serves every frame) and what the output says of it."""
+    w, h = size
+    if not (0 <= point[0] < w and 0 <= point[1] < h):
+        raise rg.RoadGeometryError(f"the vanishing point ({point[0]:g}, {point[1]:g}) is outside the {w}x{h} frame")
+    return [None] * frames, "given with --vanishing-point"
 
 
 def _y_scale(frames: list[np.ndarray], camera: CameraModel, perspective: PerspectiveConfig,

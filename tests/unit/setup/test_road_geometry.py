@@ -130,6 +130,19 @@ def test_setup_recovers_the_wide_cameras_geometry(wide_frames):
         assert np.median(columns) == pytest.approx(column, abs=12)
 
 
+def test_a_vanishing_point_given_by_hand_is_taken(wide_frames):
+    """`--vanishing-point`: the point given is the one the quad is built on (the found one gives
+    the same quad), and one outside the frame is refused with the reason."""
+    renderer, rendered = wide_frames
+    images = [r.image for r in rendered]
+    found = measure_setup(images, renderer.camera)
+    given = measure_setup(images, renderer.camera, vanishing_point=(found.vanishing.x, found.vanishing.y))
+    assert given.vanishing_fallback == "given with --vanishing-point"
+    assert np.allclose(given.perspective.src, found.perspective.src, atol=2.0)
+    with pytest.raises(rg.RoadGeometryError, match="outside the 640x360 frame"):
+        measure_setup(images, renderer.camera, vanishing_point=(900.0, 100.0))
+
+
 def test_setup_without_calibration_estimates_ym_from_the_dashes(wide_frames):
     from lanetrack.geometry.camera import CameraModel
 
