@@ -235,6 +235,9 @@ class TrackingConfig(StageConfig):
     max_lost_frames: int = Field(5, ge=1, description="frames without a good fit before a fresh search")
     hold_frames: int = Field(25, ge=0, description="frames a lost line is held off the good one")
     history: int = Field(8, ge=1, description="fits kept for display")
+    min_confidence: float = Field(
+        0.5, ge=0, le=1, description="a lane less sure than this is uncertain: drawn as an outline, the HUD says so,"
+        " and no departure is warned of (telemetry says why)")
     vehicle_width_m: float = Field(1.8, gt=0, le=4, description="track width: a wheel over a line is a departure")
     departure_time_s: float = Field(
         1.0, ge=0, description="warn of a departure when a wheel would reach a line within this time")

@@ -120,6 +120,7 @@ class LaneEstimate:
     lane_index: int = 0  # lanes moved since the start: -1 per change to the left, +1 to the right
     departure: Side | None = None  # the line a wheel is over or will reach within departure_time_s
     time_to_crossing_s: float | None = None  # until a wheel reaches the line it moves toward
+    confident: bool = True  # confidence at least tracking.min_confidence: drawn solid, departures warned of
 
     @property
     def detected(self) -> bool:

@@ -50,6 +50,7 @@ class RunSummary:
     latency_ms: tuple[float, float, float] | None = None  # median, 95th percentile and maximum
     lost: str | None = None  # why a live source ended in an error (`LiveSource.lost`)
     departure_warnings: int = 0  # warnings started (`departure warning` events)
+    confident: int = 0  # frames whose lane was at least tracking.min_confidence sure
     lane_changes: int = 0
 
     @property
@@ -65,7 +66,8 @@ class RunSummary:
         return (f"{self.frames} frames, lanes found on {self.detected}"
                 f" ({100 * self.detected / max(self.frames, 1):.1f}%), {self.fps:.1f} FPS end-to-end,"
                 f" {self.work_ms_per_frame:.1f} ms of pipeline work a frame"
-                f" (lane measured on {self.measured}, predicted on {self.predicted}, none on {self.none});"
+                f" (lane measured on {self.measured}, predicted on {self.predicted}, none on {self.none};"
+                f" confident on {self.confident});"
                 f" {self.departure_warnings} departure warnings, {self.lane_changes} lane changes")
 
     def describe_realtime(self) -> str:
@@ -126,7 +128,7 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
     if needs and annotator is None:
         raise ValueError(f"the sinks show the drawing ({', '.join(sorted(needs))}): run the loop with an annotator")
     counts = {"sliding_window": 0, "look_ahead": 0, "hough": 0, "predicted": 0, "none": 0}
-    frames = detected = dropped = warnings = lane_changes = 0
+    frames = detected = confident = dropped = warnings = lane_changes = 0
     work_ms = 0.0
     latencies_ms: list[float] = []
     started = time.perf_counter()
@@ -141,6 +143,7 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
                     sink.write(result)
             frames += 1
             detected += result.lane.detected
+            confident += result.lane.detected and result.lane.confident
             counts[result.lane.source] += 1
             warnings += sum(event.startswith("departure warning") for event in result.lane.events)
             lane_changes += sum(event.startswith("lane change") for event in result.lane.events)
@@ -153,4 +156,4 @@ def run(source: Iterable[Frame], stages: Stages, sinks: Sequence[Sink], *,
     return RunSummary(frames=frames, detected=detected, measured=measured,
                       predicted=counts["predicted"], none=counts["none"], elapsed_s=elapsed_s, work_ms=work_ms,
                       dropped=dropped, latency_ms=latency_summary(latencies_ms), lost=getattr(source, "lost", None),
-                      departure_warnings=warnings, lane_changes=lane_changes)
+                      departure_warnings=warnings, lane_changes=lane_changes, confident=confident)

@@ -82,9 +82,12 @@ def fill_lane(image: np.ndarray, polygon: np.ndarray, color: tuple[int, int, int
             cv2.copyTo(cv2.transform(part, tint), band[y : y + h, x : x + w], part)
 
 
-def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, config: OverlayConfig) -> None:
-    """Lane area and boundaries (polylines in the image's own pixels) onto `image`, in place."""
-    fill_lane(image, np.vstack([left_pts, right_pts[::-1]]), config.lane_color, config.alpha)
+def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, config: OverlayConfig,
+              solid: bool = True) -> None:
+    """Lane area and boundaries (polylines in the image's own pixels) onto `image`, in place;
+    an uncertain lane (`solid` false) is its boundaries only, so it does not look like a sure one."""
+    if solid:
+        fill_lane(image, np.vstack([left_pts, right_pts[::-1]]), config.lane_color, config.alpha)
     for points, color in ((left_pts, LEFT_COLOR), (right_pts, RIGHT_COLOR)):
         outline = np.round(stroke_outline(points, config.line_thickness) * SUBPIXEL_SCALE).astype(np.int32)
         cv2.fillPoly(image, [outline], color, cv2.LINE_AA, SUBPIXEL_BITS)
@@ -125,6 +128,8 @@ def hud_lines(estimate: LaneEstimate, fps: float | None, dropped: int = 0) -> li
         lines.append((f"Vehicle: {describe_offset(m.offset_m)}", WHITE))
         status = f"Lane {m.lane_width_m:.2f} m  conf {estimate.confidence:.2f}  {estimate.source}"
         lines.append((status, STATUS_COLORS.get(estimate.source, WHITE)))
+        if not estimate.confident:
+            lines.append(("LANE UNCERTAIN: no warnings", WARNING_COLOR))
     if estimate.departure is not None:
         lines.append((f"LANE DEPARTURE {estimate.departure.upper()}", WARNING_COLOR))
     if fps is not None:
@@ -153,7 +158,8 @@ class Hud:
 
     def draw(self, image: np.ndarray, estimate: LaneEstimate, fps: float | None, dropped: int = 0) -> None:
         """Onto `image`, in place (`dropped`: frames a live source dropped so far)."""
-        status = (estimate.measurement is None, estimate.source, estimate.departure, fps is None, dropped > 0)
+        status = (estimate.measurement is None, estimate.source, estimate.departure, estimate.confident, fps is None,
+                  dropped > 0)
         if self._text is None or status != self._status or self._age >= self.refresh_frames:
             self._text, self._status, self._age = render_hud_text(hud_lines(estimate, fps, dropped)), status, 0
         self._age += 1
@@ -288,7 +294,7 @@ class LaneAnnotator:
         else:
             image = frame.copy()
         if curves is not None:
-            draw_lane(image, *curves, config)
+            draw_lane(image, *curves, config, lane.confident)
         if config.minimap and inset is None:
             inset = self.draw_minimap(result)
         if config.hud:

@@ -228,11 +228,11 @@ def line_bases(mask: np.ndarray, scale: float, config: SearchConfig, lane_center
                lane_width_px: float | None = None) -> tuple[float, float]:
     """Histogram peaks of the lower mask: starting x (canvas px) of the left and right line.
 
-    With the lane's width known (the tracker lost its lines a moment ago), peaks that are not a
-    lane width apart (within `config.margin`) are not taken as they are: a patch, a rail or a car's
-    edge may outweigh the line on one side. The pair chosen then is the one a lane width apart
-    (within the margin) with the most pixels, unless it holds less than half as many as the
-    peaks do."""
+    With the lane's width known (canvas px, at the middle row of the histogram's part; the
+    tracker lost its lines a moment ago), peaks that are not a lane width apart (within
+    `config.margin`) are not taken as they are: a patch, a rail or a car's edge may outweigh the
+    line on one side. The pair chosen then is the one a lane width apart (within a quarter of
+    the margin) with the most pixels, unless it holds less than half as many as the peaks do."""
     height, width = mask.shape
     top = round(height * (1 - config.histogram_fraction))
     histogram = cv2.reduce(mask[top:], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
@@ -257,7 +257,7 @@ def _paired_bases(histogram: np.ndarray, bounds: tuple[int, int, int], peaks: tu
     if abs(right - left - span) <= tolerance:
         return peaks
     start, center, stop = bounds
-    reach = max(1, round(tolerance))
+    reach = max(1, round(tolerance / 4))
     # best right column within the tolerance of a lane width beyond each column
     nearby = cv2.dilate(histogram.astype(np.float32).reshape(1, -1), np.ones((1, 2 * reach + 1), np.uint8)).ravel()
     columns = np.arange(start, center)

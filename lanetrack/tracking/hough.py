@@ -133,7 +133,8 @@ class HoughDetector:
                         events.append(f"{side} line lost")
         left, right = (None if (kept := self._lines[s]) is None else np.array([0.0, *kept]) for s in SIDES)
         if left is None or right is None:
-            return LaneEstimate("none", left, right, None, 0.0, (measured["left"], measured["right"]), tuple(events))
+            return LaneEstimate("none", left, right, None, 0.0, (measured["left"], measured["right"]), tuple(events),
+                                confident=False)
         b = self.birdseye
         measurement = measure_lane(left, right, b.vehicle_point, b.canvas_size[1], b.xm_per_px, b.ym_per_px)
         source: Source = "hough" if all(measured.values()) else "predicted"
@@ -142,4 +143,5 @@ class HoughDetector:
         if not low <= measurement.lane_width_m <= high:
             confidence *= 0.5
         return LaneEstimate(source, left, right, measurement, confidence,
-                            (measured["left"], measured["right"]), tuple(events))
+                            (measured["left"], measured["right"]), tuple(events),
+                            confident=confidence >= self.tracking.min_confidence)

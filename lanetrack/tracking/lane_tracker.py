@@ -38,6 +38,10 @@ _STALE_FRAMES_COUNTED = 10  # frames since the staler line's measurement, counte
 # fit is not more likely the right line (a clean seam is still a seam), and the logistic
 # would extrapolate a weight fitted on the scenes' range.
 _QUALITY_COUNTED = 0.5
+# Lines that converge (a camera pitched unlike its preset) are a looser model than parallel ones,
+# which two wrong fits fit too: such a lane's confidence is scaled by the share of this many
+# frames it has been measured converging on (a preset's misfit persists, a chance pair does not).
+_CONVERGING_CONFIRM_FRAMES = 5
 SIDES: tuple[Side, Side] = ("left", "right")
 PARTNERS: tuple[tuple[Side, Side], ...] = (("left", "right"), ("right", "left"))  # each side and the other
 
@@ -103,16 +107,20 @@ class LaneTracker:
         self.lines = {side: Line(side, tracking, birdseye.vehicle_point, scale_m, pivot_y) for side in SIDES}
         self.lane_width_px: float | None = None
         self.heading_gap = 0.0  # d(width)/dy at the vehicle, canvas px per row (0: parallel lines)
+        self.converging_frames = 0  # frames measured converging since the lane last was parallel
         self.recent_width_px: float | None = None  # see _WIDTH_MEMORY_GAIN
+        self.trusted_width_px: float | None = None  # the recent width when both lines were last measured confidently
         self.lane_index = 0  # kept through a search restart: a lost lane is not a lane change
         self.departure: Side | None = None
+        self.held_back: Side | None = None  # a departure not warned of: the lane was uncertain
 
     def reset(self) -> None:
         for line in self.lines.values():
             line.reset()
-        self.lane_width_px = self.recent_width_px = None
+        self.lane_width_px = self.recent_width_px = self.trusted_width_px = None
         self.heading_gap = 0.0
-        self.departure = None
+        self.converging_frames = 0
+        self.departure = self.held_back = None
 
     def _search(self, mask: np.ndarray) -> SearchResult:
         b = self.birdseye
@@ -122,8 +130,11 @@ class LaneTracker:
         center_x = b.vehicle_point[0]
         if left.coeffs is not None and right.coeffs is not None:
             center_x = float(polyval((left.coeffs + right.coeffs) / 2, b.canvas_size[1]))
-        return sliding_window_search(mask, b.work_scale, self.search_config, b.canvas_size[1], center_x,
-                                     self.recent_width_px)
+        width_px = self.trusted_width_px
+        if width_px is not None:  # at the histogram part's middle row: converging lines' width changes
+            band_row = b.canvas_size[1] * (1 - self.search_config.histogram_fraction / 2)
+            width_px -= self.heading_gap * (b.vehicle_point[1] - band_row)
+        return sliding_window_search(mask, b.work_scale, self.search_config, b.canvas_size[1], center_x, width_px)
 
     def search(self, mask: np.ndarray) -> SearchResult:
         """Predict both lines to this frame, then search the mask (look-ahead when tracked)."""
@@ -186,11 +197,12 @@ class LaneTracker:
             self.lane_index -= 1
             events.append("lane change left")
 
-    def _departure(self, left: Line, right: Line, events: list[str]) -> float | None:
+    def _departure(self, left: Line, right: Line, events: list[str], confidence: float) -> float | None:
         """Update `self.departure` (the side a wheel is over, or will reach within
-        `departure_time_s` at the present lateral speed); an event when a warning starts.
-        Returns the time until a wheel reaches the line the vehicle moves toward (0 when over it;
-        None when not moving toward either)."""
+        `departure_time_s` at the present lateral speed); an event when a warning starts, or
+        when one is held back because the lane is less sure than `min_confidence` (a wrong lane
+        must not warn). Returns the time until a wheel reaches the line the vehicle moves toward
+        (0 when over it; None when not moving toward either)."""
         half_width = self.config.vehicle_width_m / 2
         left_m, right_m = left.base_m, right.base_m
         assert left_m is not None and right_m is not None  # both lines have filters
@@ -206,6 +218,13 @@ class LaneTracker:
             departure = toward
         else:
             departure = None
+        if departure is not None and confidence < self.config.min_confidence:
+            if departure != self.held_back:
+                events.append(f"departure {departure} held back: confidence {confidence:.2f} below"
+                              f" {self.config.min_confidence:g}")
+            self.held_back, departure = departure, None
+        elif departure is None:
+            self.held_back = None
         if departure is not None and departure != self.departure:
             reason = "wheel over the line" if gaps[departure] <= 0 else f"line in {time_s:.1f} s"
             events.append(f"departure warning {departure}: {reason}")
@@ -274,6 +293,7 @@ class LaneTracker:
             assert left_coeffs is not None and right_coeffs is not None  # both just measured
             self.lane_width_px = float(polyval(right_coeffs, row) - polyval(left_coeffs, row))
             self.heading_gap = 0.0 if parallel else _slope(right_coeffs - left_coeffs, row)
+            self.converging_frames = 0 if parallel else self.converging_frames + 1
             recent = self.lane_width_px if self.recent_width_px is None else self.recent_width_px
             self.recent_width_px = recent + _WIDTH_MEMORY_GAIN * (self.lane_width_px - recent)
         for side, other in PARTNERS:
@@ -303,18 +323,23 @@ class LaneTracker:
         for line in (left, right):
             line.remember()
         if left.coeffs is None or right.coeffs is None:
-            self.departure = None
+            self.departure = self.held_back = None
             return LaneEstimate("none", None, None, None, 0.0, (False, False), tuple(events),
-                                lane_index=self.lane_index)
+                                lane_index=self.lane_index, confident=False)
         source: Source = result.method if (accepted["left"] or accepted["right"]) else "predicted"
-        time_to_crossing_s = self._departure(left, right, events)
-        measurement = self._measure(left.coeffs, right.coeffs)
         z = _CONFIDENCE_WEIGHTS[0] + _CONFIDENCE_WEIGHTS[1:] @ self.confidence_features(accepted)
         confidence = float(1.0 / (1.0 + np.exp(-z)))
+        if self.heading_gap:
+            confidence *= min(self.converging_frames, _CONVERGING_CONFIRM_FRAMES) / _CONVERGING_CONFIRM_FRAMES
+        if accepted["left"] and accepted["right"] and confidence >= self.config.min_confidence:
+            self.trusted_width_px = self.recent_width_px  # a width to restart the search with, see `_search`
+        time_to_crossing_s = self._departure(left, right, events, confidence)
+        measurement = self._measure(left.coeffs, right.coeffs)
         return LaneEstimate(source, left.coeffs, right.coeffs, measurement, confidence,
                             (accepted["left"], accepted["right"]), tuple(events),
                             (tuple(left.history), tuple(right.history)),
-                            self.lane_index, self.departure, time_to_crossing_s)
+                            self.lane_index, self.departure, time_to_crossing_s,
+                            confidence >= self.config.min_confidence)
 
     def confidence_features(self, accepted: dict[str, bool]) -> np.ndarray:
         """What the confidence is computed from, each about 0..1: the weaker line's last fit
@@ -356,11 +381,12 @@ class LaneTracker:
     def _raw_estimate(self, result: SearchResult) -> LaneEstimate:
         """The per-frame detector's answer: fits as measured, no sanity checks."""
         if result.left is None or result.right is None:
-            return LaneEstimate("none", None, None, None, 0.0, (False, False))
+            return LaneEstimate("none", None, None, None, 0.0, (False, False), confident=False)
         measurement = self._measure(result.left.coeffs, result.right.coeffs)
         support = min(result.left.support_px, result.right.support_px) / self.config.well_supported_pixels
-        return LaneEstimate(result.method, result.left.coeffs, result.right.coeffs, measurement,
-                            float(min(1.0, support)), (True, True))
+        confidence = float(min(1.0, support))
+        return LaneEstimate(result.method, result.left.coeffs, result.right.coeffs, measurement, confidence,
+                            (True, True), confident=confidence >= self.config.min_confidence)
 
     def _measure(self, left: np.ndarray, right: np.ndarray) -> LaneMeasurement:
         b = self.birdseye

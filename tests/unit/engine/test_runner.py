@@ -208,7 +208,7 @@ def test_a_worker_that_cannot_start_is_a_clear_error(clip, tmp_path, own_blocks)
     pipeline = Pipeline(config, info)
     calibration.unlink()
     before = sys.getswitchinterval()
-    with pytest.raises(WorkerError, match="could not start: CalibrationError: .*camera.json"), \
+    with pytest.raises(WorkerError, match="could not start: CalibrationFileError: .*camera.json: cannot read"), \
             ParallelRunner(pipeline, threads=2):
         pass
     assert multiprocessing.active_children() == [] and own_blocks and _alive(own_blocks) == set()

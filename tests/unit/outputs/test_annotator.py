@@ -3,6 +3,8 @@ mini-map shows the search."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
@@ -24,6 +26,7 @@ from lanetrack.outputs.annotator import (
     describe_radius,
     draw_lane,
     fill_lane,
+    hud_lines,
     minimap,
     place_minimap,
 )
@@ -56,6 +59,23 @@ def test_lane_area_is_drawn_between_the_projected_boundaries(udacity_birdseye):
     assert g > b + 40 and g > r + 40  # green inside the lane
     assert tuple(frame[outside[1], max(outside[0], 0)]) == (90, 90, 90)
     assert tuple(frame[300, 640]) == (90, 90, 90)  # above the quad: untouched
+
+
+def test_an_uncertain_lane_is_an_outline(udacity_birdseye):
+    """Below the confidence the tracker trusts, the lane is its two boundaries, not the green
+    area, and the HUD says it is uncertain."""
+    frame = np.full((720, 1280, 3), 90, np.uint8)
+    left, right = boundary_curves(udacity_birdseye, LEFT, RIGHT, "input")
+    draw_lane(frame, left, right, OverlayConfig(), solid=False)
+    center_bottom = udacity_birdseye.canvas_to_input(np.array([[640.0, 700.0]]))[0].astype(int)
+    assert tuple(frame[center_bottom[1], center_bottom[0]]) == (90, 90, 90)  # no fill
+    on_left = np.round(left[len(left) // 2]).astype(int)
+    assert tuple(frame[on_left[1], on_left[0]]) != (90, 90, 90)  # the boundary is drawn
+    measurement = measure_lane(LEFT, RIGHT, udacity_birdseye.vehicle_point, 720, udacity_birdseye.xm_per_px,
+                               udacity_birdseye.ym_per_px)
+    unsure = LaneEstimate("look_ahead", LEFT, RIGHT, measurement, 0.2, (True, True), confident=False)
+    assert any("UNCERTAIN" in text for text, _ in hud_lines(unsure, None))
+    assert not any("UNCERTAIN" in text for text, _ in hud_lines(replace(unsure, confident=True), None))
 
 
 def test_boundaries_follow_the_lens(udacity_birdseye):

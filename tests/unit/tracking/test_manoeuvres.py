@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from lanetrack.config import CONFIG_DIR, load_config
+from lanetrack.config import CONFIG_DIR, LanetrackConfig, load_config
 from lanetrack.engine.pipeline import Pipeline
 from lanetrack.frame import Frame
 from lanetrack.io.video import VideoInfo
@@ -19,11 +19,11 @@ SETTLE_TARGET_FRAMES = 10
 MIN_WARNING_LEAD_S = 0.5
 
 
-def track(name: str, frames: int) -> tuple[list[dict], list[dict]]:
+def track(name: str, frames: int, config: LanetrackConfig = CONFIG) -> tuple[list[dict], list[dict]]:
     """Truth and telemetry of the first `frames` frames of a scenario, rendered and tracked in-process."""
     scene = scenario(name, size=SIZE)
-    renderer = renderer_for(scene, CONFIG)
-    pipeline = Pipeline(CONFIG, VideoInfo(*SIZE, scene.fps, frames))
+    renderer = renderer_for(scene, config)
+    pipeline = Pipeline(config, VideoInfo(*SIZE, scene.fps, frames))
     truth, telemetry = [], []
     for index in range(frames):
         rendered = renderer.frame(index)
@@ -68,3 +68,14 @@ def test_departure_warning_starts_before_the_wheel_crosses():
     assert departures.leads_s[0] is not None and departures.leads_s[0] >= MIN_WARNING_LEAD_S
     events = [event for record in telemetry for event in record["events"] if event.startswith("departure")]
     assert events and events[0].startswith("departure warning right")
+
+
+@pytest.mark.slow
+def test_an_uncertain_lane_warns_of_no_departure_and_says_why():
+    """The same drift with every lane counted uncertain (`min_confidence` 1): the wheel's crossing
+    is not warned of, and the telemetry says the warning was held back and why."""
+    strict = load_config(CONFIG_DIR / "udacity.toml", ["tracking.min_confidence=1.0"])
+    _, telemetry = track("drift", 95, strict)
+    events = [event for record in telemetry for event in record["events"] if event.startswith("departure")]
+    assert all(record["departure"] is None for record in telemetry)
+    assert events and all(" held back: confidence " in event for event in events), events
