@@ -36,13 +36,13 @@ def test_a_known_lane_width_starts_the_windows_on_the_line_not_on_a_wider_band()
     histogram; a lane width known from the frames before makes the windows start on the line."""
     band = draw_lane_mask(WORK_SHAPE, SCALE, [np.array([0.0, 0.0, 200.0])], width_px=40)
     mask = cv2.max(band, draw_lane_mask(WORK_SHAPE, SCALE, [LEFT, RIGHT], dashed=(0,)))
-    cfg = SearchConfig()
+    config = SearchConfig()
     bottom = float(np.polyval(LEFT, CANVAS_H)), float(np.polyval(RIGHT, CANVAS_H))
-    alone = line_bases(mask, SCALE, cfg, 640)
+    alone = line_bases(mask, SCALE, config, 640)
     assert abs(alone[0] - 200) < 25  # the band's peak
-    paired = line_bases(mask, SCALE, cfg, 640, lane_width_px=bottom[1] - bottom[0])
+    paired = line_bases(mask, SCALE, config, 640, lane_width_px=bottom[1] - bottom[0])
     assert abs(paired[0] - np.polyval(LEFT, 600)) < 40 and abs(paired[1] - np.polyval(RIGHT, 600)) < 40
-    assert line_bases(mask, SCALE, cfg, 640, lane_width_px=bottom[1] - 200) == alone  # they are a lane apart
+    assert line_bases(mask, SCALE, config, 640, lane_width_px=bottom[1] - 200) == alone  # they are a lane apart
 
 
 def test_look_ahead_follows_the_given_fits_and_ignores_far_pixels():
