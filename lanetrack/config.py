@@ -167,7 +167,7 @@ class PerspectiveConfig(StageConfig):
     )
     hood_row: float | None = Field(
         None, gt=0, description="first row of the car's hood or dashboard in the undistorted input at reference_size:"
-        " no lane is drawn or measured below it; unset: none in view")
+        " no lane is drawn below it; unset: none in view")
 
     @field_validator("src", "dst")
     @classmethod

@@ -151,7 +151,7 @@ def build_birdseye(camera: CameraModel, config: PerspectiveConfig) -> Birdseye:
     return Birdseye(
         camera, canvas_from_undistorted, config.size, work_size[0] / config.size[0],
         config.xm_per_px, ym, map1, map2, vehicle_point(camera, canvas_from_undistorted, config.xm_per_px, ym),
-        curve_rows(camera, canvas_from_undistorted, config.size[1], hood_row(config, camera.size)),
+        curve_rows(camera, canvas_from_undistorted, config.size[1]),
     )
 
 
@@ -160,16 +160,13 @@ def hood_row(config: PerspectiveConfig, input_size: tuple[int, int]) -> float | 
     return None if config.hood_row is None else config.hood_row * input_size[1] / config.reference_size[1]
 
 
-def curve_rows(camera: CameraModel, canvas_from_undistorted: np.ndarray, canvas_height: int,
-               hood: float | None = None) -> tuple[float, float]:
+def curve_rows(camera: CameraModel, canvas_from_undistorted: np.ndarray, canvas_height: int) -> tuple[float, float]:
     """Canvas rows over which lane curves are drawn and projected: from a little above the
     canvas top to the canvas row that is CURVE_BOTTOM_MARGIN below the undistorted image's
     bottom, so the projected curve covers the input's bottom corners without approaching the
-    row under the camera (which projects to infinity); with a hood in view (its first
-    undistorted row `hood`), to the hood's row: nothing is drawn on the hood."""
+    row under the camera (which projects to infinity)."""
     h = camera.size[1]
-    bottom_row = h * (1 + CURVE_BOTTOM_MARGIN) if hood is None else hood
-    below = np.array([[[camera.matrix[0, 2], bottom_row]]], np.float64)
+    below = np.array([[[camera.matrix[0, 2], h * (1 + CURVE_BOTTOM_MARGIN)]]], np.float64)
     bottom = float(cv2.perspectiveTransform(below, canvas_from_undistorted)[0, 0, 1])
     return -CURVE_TOP_MARGIN * canvas_height, bottom
 

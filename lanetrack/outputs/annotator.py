@@ -17,7 +17,7 @@ import numpy as np
 
 from lanetrack.config import LanetrackConfig, OverlayConfig
 from lanetrack.frame import LaneEstimate, SearchResult, Side, Window
-from lanetrack.geometry.birdseye import Birdseye, boundary_curves, curves_in_canvas
+from lanetrack.geometry.birdseye import Birdseye, boundary_curves, curves_in_canvas, hood_row
 
 if TYPE_CHECKING:
     from lanetrack.frame import FrameResult
@@ -91,6 +91,17 @@ def draw_lane(image: np.ndarray, left_pts: np.ndarray, right_pts: np.ndarray, co
     for points, color in ((left_pts, LEFT_COLOR), (right_pts, RIGHT_COLOR)):
         outline = np.round(stroke_outline(points, config.line_thickness) * SUBPIXEL_SCALE).astype(np.int32)
         cv2.fillPoly(image, [outline], color, cv2.LINE_AA, SUBPIXEL_BITS)
+
+
+def above_row(points: np.ndarray, row: float) -> np.ndarray:
+    """The part of a polyline (y increasing) above `row`, ended where it crosses the row."""
+    below = np.flatnonzero(points[:, 1] > row)
+    if not len(below) or below[0] == 0:
+        return points[:0] if len(below) else points
+    first = below[0]
+    (x0, y0), (x1, y1) = points[first - 1], points[first]
+    crossing = (x0 + (x1 - x0) * (row - y0) / (y1 - y0), row)
+    return np.vstack([points[:first], crossing])
 
 
 def stroke_outline(points: np.ndarray, thickness: float) -> np.ndarray:
@@ -269,6 +280,7 @@ class LaneAnnotator:
         undistorted = self.config.canvas == "undistorted"
         self._undistort_maps = birdseye.camera.undistort_maps() if undistorted else None
         self._canvas_mask = canvas_mask
+        self._hood_row = hood_row(config.perspective, birdseye.camera.size)  # nothing is drawn below it
 
     def reset(self) -> None:
         self.hud.reset()
@@ -294,7 +306,10 @@ class LaneAnnotator:
         else:
             image = frame.copy()
         if curves is not None:
-            draw_lane(image, *curves, config, lane.confident)
+            if self._hood_row is not None:
+                curves = above_row(curves[0], self._hood_row), above_row(curves[1], self._hood_row)
+            if min(len(points) for points in curves) >= 2:
+                draw_lane(image, *curves, config, lane.confident)
         if config.minimap and inset is None:
             inset = self.draw_minimap(result)
         if config.hud:

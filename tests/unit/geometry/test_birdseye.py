@@ -61,19 +61,3 @@ def test_y_scale_and_pose_are_derived_from_the_camera(pitch_deg):
     assert pose.pitch_deg == pytest.approx(pitch_deg, abs=0.01)
     assert pose.skew_deg == pytest.approx(0, abs=0.01)
 
-
-def test_no_lane_is_drawn_or_measured_below_the_hood():
-    """With `hood_row` set, the boundary polylines end at the hood's row (scaled with the input)
-    and the telemetry rows below it have no boundary."""
-    from lanetrack.geometry.birdseye import boundary_curves, quad_rows, x_at_rows
-
-    camera = CameraModel.ideal((640, 360))
-    line = np.array([0.0, 0.0, 0.0, 320.0])
-    open_road = build_birdseye(camera, PerspectiveConfig(ym_per_px=0.04))
-    hooded = build_birdseye(camera, PerspectiveConfig(ym_per_px=0.04, hood_row=660))
-    assert boundary_curves(open_road, line, line, "input")[0][:, 1].max() > 360
-    bottom = boundary_curves(hooded, line, line, "input")[0][:, 1].max()
-    assert bottom == pytest.approx(660 * 360 / 720, abs=1.0)
-    rows = quad_rows(PerspectiveConfig(), 360)
-    xs = x_at_rows(boundary_curves(hooded, line, line, "input")[0], rows)
-    assert all(x is None for x, row in zip(xs, rows) if row > 331) and xs[0] is not None

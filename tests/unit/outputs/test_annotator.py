@@ -78,6 +78,30 @@ def test_an_uncertain_lane_is_an_outline(udacity_birdseye):
     assert not any("UNCERTAIN" in text for text, _ in hud_lines(replace(unsure, confident=True), None))
 
 
+def test_nothing_is_drawn_below_the_hood():
+    """With `perspective.hood_row` set (by setup), the lane stops at the hood's row, scaled to
+    the input; the boundaries the telemetry samples still reach below it."""
+    from lanetrack.config import LanetrackConfig
+    from lanetrack.frame import FrameResult
+
+    camera = CameraModel.ideal((640, 360))
+    perspective = PerspectiveConfig(ym_per_px=0.04, hood_row=660)
+    birdseye = build_birdseye(camera, perspective)
+    curves = boundary_curves(birdseye, LEFT, RIGHT, "input")
+    assert curves[0][:, 1].max() > 340  # the telemetry's boundaries are not cut
+    measurement = measure_lane(LEFT, RIGHT, birdseye.vehicle_point, 720, birdseye.xm_per_px, birdseye.ym_per_px)
+    lane = LaneEstimate("look_ahead", LEFT, RIGHT, measurement, 1.0, (True, True))
+    frame = np.full((360, 640, 3), 90, np.uint8)
+    result = FrameResult(index=0, time_s=0.0, arrival_s=0.0, frame=frame, mask=np.zeros((360, 640), np.uint8),
+                         search=sliding_window_search(np.zeros((360, 640), np.uint8), 0.5, SearchConfig(), 720, 640),
+                         lane=lane, boundaries=curves, rows=np.array([300]), left_x=[None], right_x=[None],
+                         timings_ms={})
+    config = LanetrackConfig(perspective=perspective, overlay=OverlayConfig(hud=False, minimap=False))
+    drawn = LaneAnnotator(config, birdseye).annotate(frame, result)
+    changed_rows = np.flatnonzero(np.any(drawn != 90, axis=(1, 2)))
+    assert changed_rows.max() <= 660 * 360 / 720 + 4 and changed_rows.min() < 300
+
+
 def test_boundaries_follow_the_lens(udacity_birdseye):
     """A straight road line (the next lane's, toward the image corner) stays straight in the
     undistorted image and bends in the input image, as the barrel distortion bends it."""
