@@ -42,8 +42,8 @@ def add_parser(subparsers) -> None:
                         help="no MP4 and no drawing: telemetry (and Rerun) only")
     add_config_options(parser)
     add_detector_option(parser)
-    parser.add_argument("--telemetry", type=Path, default=None, metavar="FILE.jsonl",
-                        help="write one JSON object per frame")
+    parser.add_argument("--telemetry", type=Path, default=None, metavar="FILE",
+                        help="write one record per frame: JSON Lines, or Parquet when FILE ends in .parquet")
     parser.add_argument("--tusimple", type=Path, default=None, metavar="FILE.json",
                         help="also write predictions in the TuSimple lane benchmark format (one line per frame)")
     parser.add_argument("--no-tracking", action="store_true",

@@ -20,6 +20,7 @@ from typing import Any, Literal, Protocol, Self
 from lanetrack.frame import FrameResult
 from lanetrack.io.video import VideoInfo, VideoSink
 from lanetrack.outputs.telemetry import TelemetryWriter
+from lanetrack.outputs.telemetry_files import telemetry_writer
 from lanetrack.outputs.tusimple import tusimple_record
 
 Drawing = Literal["annotated", "minimap"]  # a result's `annotated` frame, its `minimap` view
@@ -52,7 +53,7 @@ class JsonLinesSink(Sink):
     """One JSON object per frame, `line(result)`, in a JSON Lines file."""
 
     def __init__(self, path: Path | str, *, overwrite: bool = False) -> None:
-        self._writer = TelemetryWriter(path, overwrite=overwrite)
+        self._writer: Any = TelemetryWriter(path, overwrite=overwrite)  # or a Parquet one (TelemetrySink)
 
     @property
     def final_path(self) -> Path | None:
@@ -73,7 +74,11 @@ class JsonLinesSink(Sink):
 
 
 class TelemetrySink(JsonLinesSink):
-    """The telemetry (`FrameRecord`, README "Telemetry format"), one object per frame."""
+    """The telemetry (`FrameRecord`, README "Telemetry format"), one object per frame: Parquet
+    for a `.parquet` file (`lanetrack.outputs.parquet`), else JSON Lines."""
+
+    def __init__(self, path: Path | str, *, overwrite: bool = False) -> None:
+        self._writer = telemetry_writer(path, overwrite=overwrite)
 
     def line(self, result: FrameResult) -> dict[str, Any]:
         return result.record.to_dict()
