@@ -22,7 +22,7 @@ from .errors import EXIT_ERROR
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .commands import batch, bench, calibrate, config_cmd, eval, live, process, setup, synth
+    from .commands import batch, bench, calibrate, config_cmd, eval, live, process, report, setup, synth
 
     parser = argparse.ArgumentParser(
         prog="lanetrack",
@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {version('lanetrack')}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for command in (process, batch, live, bench, setup, synth, eval, calibrate, config_cmd):
+    for command in (process, batch, report, live, bench, setup, synth, eval, calibrate, config_cmd):
         command.add_parser(subparsers)
     return parser
 

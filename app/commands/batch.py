@@ -14,6 +14,7 @@ from typing import Any
 from tqdm import tqdm
 
 from lanetrack.batch.inputs import expand_inputs
+from lanetrack.batch.outputs import write_batch_outputs
 from lanetrack.batch.pool import run_pool
 from lanetrack.batch.ray_runner import LOCAL, RaySetupError, check_address, import_ray, run_ray
 from lanetrack.batch.summary import claim_batch, run_figures, write_batch_summary
@@ -154,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         "preset": config.name, "video": not args.no_video,
     }
     json_path, csv_path = write_batch_summary(claim, rows, batch)
+    written = [json_path, csv_path, *write_batch_outputs(args.output, rows, batch)]  # telemetry.parquet, report.html
     print(f"{len(jobs)} videos: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
           + (f", {batch['not_finished']} not finished ({describe(interrupted)}: the same command finishes them)"
              if interrupted is not None else "")
@@ -162,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"lanetrack batch: warning: the preset {config.name!r} may not fit {misfits} of the {len(rows)} videos"
               f" (their fit_warnings in {csv_path}): make a preset for a camera from one of its videos with:"
               " lanetrack setup VIDEO -o my_camera.toml", file=sys.stderr)
-    print(f"wrote {json_path}, {csv_path}")
+    print("wrote " + ", ".join(map(str, written)))
     if interrupted is not None:
         return exit_status(interrupted)
     return EXIT_FAILED if counts["failed"] else 0

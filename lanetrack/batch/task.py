@@ -1,10 +1,10 @@
 """One video of a batch: where its outputs go, the task a worker runs for it, and its summary.
 
 Per video, in OUTDIR/<relative folder>/ (the relative path from lanetrack.batch.inputs):
-`<stem>_lanes.mp4` (unless the video is not wanted), `<stem>.jsonl` (telemetry) and
-`<stem>.summary.json`. Each output takes its name only when complete, and the summary JSON is
-written last: a video is finished when its summary says `done` for the same input file and
-settings and the outputs it lists exist. `run_task` is the one function a worker runs for a
+`<stem>_lanes.mp4` (unless the video is not wanted), `<stem>.jsonl` (telemetry),
+`<stem>.report.html` (its page) and `<stem>.summary.json`. Each output takes its name only
+when complete, and the summary JSON is written last: a video is finished when its summary says
+`done` for the same input file and settings and the outputs it lists exist. `run_task` is the one function a worker runs for a
 video (a `BatchJob`: the `VideoJob` of the video and where its summary goes), on the local pool
 and on Ray alike; it never raises for a bad video: the failure is a `failed` summary with a
 one-line reason."""
@@ -32,6 +32,7 @@ from lanetrack.engine.session import Session, VideoJob
 from lanetrack.frame import FrameRecord, FrameResult
 from lanetrack.io.files import partial_path, write_text_output
 from lanetrack.io.video import VideoInfo
+from lanetrack.outputs.report.video import write_video_report
 from lanetrack.outputs.sinks import Progress, Sink
 from lanetrack.setup.camera_setup import fit_warnings
 from lanetrack.sources.files import video_frames
@@ -189,6 +190,7 @@ def run_task(job: BatchJob, progress: ProgressReport | None = None) -> dict[str,
         ran, info, summary["warning"] = _track(job, [stats, reporter])
         # why the preset may not fit this video (what `process` warns of), each with the way out
         summary["fit_warnings"] = fit_warnings(job.config, info.size, ran.frames, ran.measured, job.input) or None
+        write_video_report(job.telemetry, video=job.video, title=job.name, threads=WORKER_THREADS)  # NAME.report.html
     except Exception as error:  # noqa: BLE001 - any failure of one video is that video's row, not the batch's
         summary.update(status="failed", error=one_line(error))
         ran = None

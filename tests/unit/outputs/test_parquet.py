@@ -9,7 +9,7 @@ import pytest
 from lanetrack_cli.cli import main
 
 from lanetrack.config import SAMPLE_VIDEO
-from lanetrack.engine.loop import track
+from lanetrack.engine.session import track
 from lanetrack.frame import RECORD_FIELDS
 from lanetrack.io.files import OutputExistsError
 from lanetrack.outputs import parquet
