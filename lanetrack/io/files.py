@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from lanetrack.errors import LanetrackError
+from lanetrack.io.signals import finalizing
 
 WRITE_BEHIND_POLL_S = 0.05  # how soon a write-behind thread notices that its owner closed it
 # items a write-behind thread may lag its producer: enough to ride out an encoder's or a viewer's
@@ -162,6 +163,19 @@ class OutputFile:
         finally:
             self.release()
         return self.final_path
+
+    def close(self, close: Callable[[], None], exc_type: type[BaseException] | None, produced: int) -> Path | None:
+        """`close()` the writer of `tmp` (its last buffered bytes), then `finish`, safe from a
+        second signal: a failed close keeps nothing, and raises when the run itself was clean."""
+        with finalizing():
+            try:
+                close()
+            except OSError as error:  # the last buffered bytes did not fit
+                self.finish(type(error), 0)
+                if exc_type is None:
+                    raise write_error(self.path, error) from None
+                return None
+            return self.finish(exc_type, produced)
 
     def release(self) -> None:
         """Give up the claim (safe to call twice): the lock file goes, the lock with it."""

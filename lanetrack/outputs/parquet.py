@@ -17,6 +17,7 @@ run; after Ctrl+C the row groups written so far are closed into a readable `NAME
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any, Self
 
@@ -25,7 +26,6 @@ import pyarrow.parquet as pq
 
 from lanetrack.frame import RECORD_FIELDS, STAGES
 from lanetrack.io.files import OutputFile, write_error
-from lanetrack.io.signals import finalizing
 from lanetrack.outputs.telemetry_files import read_telemetry
 
 ROW_GROUP_FRAMES = 4096  # frames buffered before a row group is written: bounds memory on long runs
@@ -93,25 +93,26 @@ class ParquetTelemetryWriter:
             self._flush()
 
     def _flush(self) -> None:
+        try:
+            self._write_pending()
+        except OSError as exc:
+            raise write_error(self.path, exc) from None
+
+    def _write_pending(self) -> None:
         if self._pending:
-            try:
-                self._writer.write_table(records_table(self._pending))
-            except OSError as exc:
-                raise write_error(self.path, exc) from None
+            self._writer.write_table(records_table(self._pending))
             self._pending = []
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        with finalizing():
-            try:
-                if exc_type is None or issubclass(exc_type, KeyboardInterrupt):  # keep what was produced
-                    self._flush()
-                self._writer.close()  # the footer: without it nothing is readable
-            except OSError as error:
-                self._output.finish(type(error), 0)
-                if exc_type is None:
-                    raise write_error(self.path, error) from None
-                return
-            self.final_path = self._output.finish(exc_type, self.records_written)
+        keep = exc_type is None or issubclass(exc_type, KeyboardInterrupt)  # keep what was produced
+        self.final_path = self._output.close(partial(self._close, keep), exc_type, self.records_written)
+
+    def _close(self, keep: bool) -> None:
+        try:
+            if keep:
+                self._write_pending()
+        finally:
+            self._writer.close()  # the footer: without it nothing is readable
 
 
 def read_parquet(path: Path | str) -> list[dict[str, Any]]:

@@ -14,7 +14,6 @@ from typing import Any, Self, TextIO
 
 from lanetrack.frame import dumps
 from lanetrack.io.files import OutputFile, write_error
-from lanetrack.io.signals import finalizing
 
 
 class TelemetryWriter:
@@ -44,15 +43,7 @@ class TelemetryWriter:
         self.records_written += 1
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        with finalizing():
-            try:
-                self._file.close()
-            except OSError as error:  # the last buffered lines did not fit
-                self._output.finish(type(error), 0)
-                if exc_type is None:
-                    raise write_error(self.path, error) from None
-                return
-            self.final_path = self._output.finish(exc_type, self.records_written)
+        self.final_path = self._output.close(self._file.close, exc_type, self.records_written)
 
 
 def read_records(path: Path | str) -> list[dict[str, Any]]:
