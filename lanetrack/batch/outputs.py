@@ -23,8 +23,8 @@ def write_batch_outputs(outdir: Path, rows: Sequence[dict[str, Any]], batch: dic
     """Write OUTDIR's telemetry dataset (when any video has telemetry) and its report; the files written."""
     from lanetrack.outputs.parquet import write_batch_dataset  # pyarrow only when a batch ends
 
-    outdir = Path(os.path.abspath(outdir))
-    videos = [(video_name(row, outdir), telemetry) for row in rows
+    absolute = Path(os.path.abspath(outdir))  # the rows' telemetry paths are absolute
+    videos = [(video_name(row, absolute), telemetry) for row in rows
               if row["status"] != "failed" and (telemetry := telemetry_of(row)) is not None]
     dataset = write_batch_dataset(outdir / BATCH_TELEMETRY, videos)
     return [*([dataset] if dataset is not None else []), write_batch_report(outdir, rows, batch)]
