@@ -14,6 +14,7 @@ import argparse
 import logging
 import sys
 from importlib.metadata import version
+from typing import NoReturn
 
 from lanetrack.errors import LanetrackError
 from lanetrack.io.signals import describe, exit_status, stop_on_signals
@@ -21,10 +22,18 @@ from lanetrack.io.signals import describe, exit_status, stop_on_signals
 from .errors import EXIT_ERROR
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser, its usage errors one line (`lanetrack process: error: ...`) instead of
+    the usage block and then the error; each subcommand's parser is one too."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .commands import batch, bench, calibrate, config_cmd, eval, live, process, report, setup, synth
 
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="lanetrack",
         description="Real-time dashcam lane tracking: annotated MP4, telemetry and a live Rerun view.",
     )

@@ -9,24 +9,25 @@ from pathlib import Path
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine.session import VideoJob
 from lanetrack.io.files import check_target, write_text_output
+from lanetrack.io.video import probe
 from lanetrack.tools.bench import DEFAULT_FRAMES, DEFAULT_REPEAT, ProcessRunner, format_table, run_bench
 
-from ..errors import UserError
 from . import process
 from .common import (
     add_config_options,
     add_input_argument,
     add_threads_option,
     config_from_args,
+    positive_int,
 )
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="headless benchmark: per-stage ms, FPS, memory, machine")
     add_input_argument(parser)
-    parser.add_argument("--frames", type=int, default=DEFAULT_FRAMES,
+    parser.add_argument("--frames", type=positive_int, default=DEFAULT_FRAMES,
                         help=f"decode the first N frames into memory (default {DEFAULT_FRAMES})")
-    parser.add_argument("--repeat", type=int, default=DEFAULT_REPEAT,
+    parser.add_argument("--repeat", type=positive_int, default=DEFAULT_REPEAT,
                         help=f"run the pipeline over them K times (default {DEFAULT_REPEAT})")
     add_threads_option(parser)
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results as JSON")
@@ -53,10 +54,8 @@ def process_runner(args: argparse.Namespace, config: LanetrackConfig) -> Process
 
 
 def run(args: argparse.Namespace) -> int:
-    for option, value in (("--frames", args.frames), ("--repeat", args.repeat)):
-        if value < 1:
-            raise UserError(f"{option} must be at least 1, got {value}")
     config = config_from_args(args)
+    probe(args.input)  # a missing or unreadable input fails before the banner, not after it
     if args.json:
         check_target(args.json, overwrite=True)  # before minutes of benchmarking, not after
     print(f"benchmarking {args.input}: up to {args.frames} frames x {args.repeat} repeats"

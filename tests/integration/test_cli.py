@@ -136,6 +136,22 @@ def test_version(capsys):
     assert capsys.readouterr().out == f"lanetrack {version('lanetrack')}\n"
 
 
+@pytest.mark.parametrize("argv", [["process", "--frames", "-3"], ["process", "--threads", "0"], ["synth", "nosuch"],
+                                  ["setup", str(SAMPLE)], ["bench", "--repeat", "0"], ["nosuch"]])
+def test_a_usage_error_is_one_line(argv, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    prog = " ".join(["lanetrack", *argv[:1]]) if argv != ["nosuch"] else "lanetrack"
+    assert exit_.value.code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"{prog}: error: ") and err.endswith(f"(see {prog} --help)\n"), err
+
+
+def test_bench_checks_its_input_before_it_starts(tmp_path, capsys):
+    assert main(["bench", str(tmp_path / "nope.mp4")]) == 1
+    assert capsys.readouterr().err == f"lanetrack bench: error: input not found: {tmp_path / 'nope.mp4'}\n"
+
+
 def test_calibrate_needs_images(tmp_path, capsys):
     assert main(["calibrate", str(tmp_path / "nothing"), "-o", str(tmp_path / "cam.json")]) == 1
     assert "no images found" in capsys.readouterr().err

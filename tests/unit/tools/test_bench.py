@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pytest
 from lanetrack_cli.commands import bench as bench_command
-from lanetrack_cli.errors import UserError
 
 from lanetrack.engine.runner import ParallelRunner, usable_cores
 from lanetrack.errors import LanetrackError
@@ -180,10 +179,10 @@ def test_process_runs_with_the_bench_frames_and_config(clip, tmp_path) -> None:
 
 
 @pytest.mark.parametrize("option", ["--frames", "--repeat"])
-def test_counts_below_one_are_user_errors(clip, option) -> None:
-    args = _args(str(clip), option, "0")
-    with pytest.raises(UserError, match=f"{option} must be at least 1"):
-        args.run(args)
+def test_counts_below_one_are_usage_errors(clip, option, capsys) -> None:
+    with pytest.raises(SystemExit):
+        _args(str(clip), option, "0")
+    assert f"argument {option}: must be a whole number of at least 1" in capsys.readouterr().err
 
 
 def test_missing_input_is_a_user_error(tmp_path) -> None:
