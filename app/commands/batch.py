@@ -22,6 +22,7 @@ from lanetrack.batch.task import BatchJob, FramesDone, RunnerEvent, finished_sum
 from lanetrack.engine.runner import usable_cores
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.io.video import VideoError, probe
+from lanetrack.text import counted
 
 from .common import add_config_options, config_from_args, positive_int
 
@@ -75,7 +76,7 @@ def _line(row: dict[str, Any]) -> str:
         return f"failed  {row['output']}: {row['error']}"
     warning = f"; warning: {row['warning']}" if row.get("warning") else ""
     warning += "".join(f"; warning: {fit}" for fit in row.get("fit_warnings") or ())
-    return (f"done    {row['output']}: {row['frames']} frames ({row['measured_frames']} measured,"
+    return (f"done    {row['output']}: {counted(row['frames'], 'frame')} ({row['measured_frames']} measured,"
             f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS{warning}")
 
 
@@ -122,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     todo = [i for i in range(len(jobs)) if i not in previous]
     say = (lambda text: None) if args.quiet else (lambda text: tqdm.write(text, file=sys.stderr))
     if previous:
-        say(f"skipping {len(previous)} of {len(jobs)} videos: complete in {args.output} (--force redoes them)")
+        say(f"skipping {len(previous)} of {counted(len(jobs), 'video')}: complete in {args.output} (--force redoes them)")
     workers = args.workers if args.workers is not None or args.ray not in (None, LOCAL) else usable_cores()
     started_at, started = datetime.now(UTC), time.perf_counter()
     results: dict[int, dict[str, Any]] = {}
@@ -156,12 +157,12 @@ def run(args: argparse.Namespace) -> int:
     }
     json_path, csv_path = write_batch_summary(claim, rows, batch)
     written = [json_path, csv_path, *write_batch_outputs(args.output, rows, batch)]  # telemetry.parquet, report.html
-    print(f"{len(jobs)} videos: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
+    print(f"{counted(len(jobs), 'video')}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
           + (f", {batch['not_finished']} not finished ({describe(interrupted)}: the same command finishes them)"
              if interrupted is not None else "")
-          + (f"; {figures['frames']} frames in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
+          + (f"; {counted(figures['frames'], 'frame')} in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
     if misfits:
-        print(f"lanetrack batch: warning: the preset {config.name!r} may not fit {misfits} of the {len(rows)} videos"
+        print(f"lanetrack batch: warning: the preset {config.name!r} may not fit {misfits} of the {counted(len(rows), 'video')}"
               f" (their fit_warnings in {csv_path}): make a preset for a camera from one of its videos with:"
               " lanetrack setup VIDEO -o my_camera.toml", file=sys.stderr)
     print("wrote " + ", ".join(map(str, written)))

@@ -10,6 +10,7 @@ from lanetrack.engine.session import Session
 from lanetrack.io.files import check_distinct
 from lanetrack.sources.ffmpeg_input import is_realtime
 from lanetrack.sources.files import paced
+from lanetrack.text import counted
 
 from ..errors import EXIT_ERROR, UserError
 from .common import add_config_options, add_detector_option, config_from_args, fit_warnings_of, positive_int
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     summary = session.run(None if args.fast or realtime else paced(session.frames, info.fps))
     if realtime:
         print(summary.describe_realtime())
-    print(f"{summary.frames} frames streamed in {summary.elapsed_s:.1f} s ({summary.fps:.1f} FPS)"
+    print(f"{counted(summary.frames, 'frame')} streamed in {summary.elapsed_s:.1f} s ({summary.fps:.1f} FPS)"
           + (f", recorded to {sink.final_path}" if sink.final_path else ""))
     for warning in fit_warnings_of(args, config, info.size, summary.frames, summary.measured):
         print(f"lanetrack live: warning: {warning}", file=sys.stderr)

@@ -15,6 +15,7 @@ from lanetrack.io.files import check_distinct
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.outputs.sinks import Progress, TuSimpleSink
 from lanetrack.sources.ffmpeg_input import is_realtime, source_name
+from lanetrack.text import counted
 
 from ..errors import EXIT_ERROR, UserError
 from .common import (
@@ -102,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:
         # the sinks have seen the interrupt: each kept what it had under a .partial name
         kept = session.files()
-        held = f"{video.frames_written} frames kept in" if video else "kept"
+        held = f"{counted(video.frames_written, 'frame')} kept in" if video else "kept"
         where = f"{held} {', '.join(map(str, kept))}" if kept else "nothing written"
         print(f"lanetrack process: {describe(exc)}: {where}", file=sys.stderr)
         return exit_status(exc)

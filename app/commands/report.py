@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"video not found: {args.video}")
     video = args.video or annotated_video(args.telemetry)
     output = args.output or report_path(args.telemetry)
-    check_distinct({"-o": output}, {"the telemetry": args.telemetry, "--video": video})
+    check_distinct({"-o": output}, {"the telemetry": args.telemetry, "the video (--video)": video})
     try:
         written = write_video_report(args.telemetry, output, video=video)
     except ValueError as exc:  # not telemetry, or none of it

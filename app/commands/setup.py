@@ -30,6 +30,7 @@ from lanetrack.setup.camera_setup import (
 from lanetrack.setup.road_geometry import RoadGeometryError
 from lanetrack.sources.ffmpeg_input import SourceKind, SourceOptions, source_kind
 from lanetrack.sources.live import LiveSource
+from lanetrack.text import counted
 
 from ..errors import UserError
 from .source_options import INPUT_HELP, add_live_options, input_file, input_label, source_options
@@ -103,7 +104,7 @@ def _live_frames(spec: str, options: SourceOptions, duration_s: float,
         why = source.lost or "the source ended"
         if len(kept) < MIN_LIVE_SAMPLES:
             raise UserError(f"{label}: {why} after {len(kept)} of the {SAMPLE_FRAMES} frames to sample")
-        print(f"lanetrack setup: warning: {label}: {why}: set up from the {len(kept)} frames sampled before",
+        print(f"lanetrack setup: warning: {label}: {why}: set up from the {counted(len(kept), 'frame')} sampled before",
               file=sys.stderr)
     return kept, source.info.size, seen
 
@@ -134,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     if preview.suffix.lower() != ".png":
         raise UserError(f"--preview {preview}: the preview is a .png file")
     check_distinct({"-o": args.output, "--preview": preview},
-                   {"VIDEO": input_file(args.input), "--calibration": args.calibration})
+                   {"the input": input_file(args.input), "the calibration (--calibration)": args.calibration})
     camera = None if args.calibration is None else CameraModel.load(args.calibration)
     outputs = [OutputFile(args.output, overwrite=args.overwrite), OutputFile(preview, overwrite=args.overwrite)]
     try:
@@ -152,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     for output in outputs:
         output.finish(None, 1)
     w, h = result.size
-    print(f"{input_label(args.input)}: {w}x{h}, {result.frames} frames sampled of {seen}, {seconds:.1f} s")
+    print(f"{input_label(args.input)}: {w}x{h}, {counted(result.frames, 'frame')} sampled of {seen}, {seconds:.1f} s")
     for line in describe(result):
         print(f"  {line}")
     print(f"wrote {args.output}, {preview}")

@@ -12,6 +12,7 @@ from lanetrack.io.files import check_distinct, check_target, write_text_output
 from lanetrack.synth.renderer import render_clip
 from lanetrack.synth.rig import CAMERAS, PRESET_CAMERA
 from lanetrack.synth.scenarios import SAMPLE_SCENARIO, SCENARIOS, scenario
+from lanetrack.text import counted
 
 from ..errors import UserError
 from .common import add_config_options, config_from_args
@@ -69,5 +70,5 @@ def run(args: argparse.Namespace) -> int:
         write_text_output(calibration, lens, overwrite=args.overwrite)
     rate = summary.frames / scene.fps / summary.seconds
     written = ", ".join(str(p) for p in (summary.video, summary.truth, calibration) if p is not None)
-    print(f"wrote {written}: {summary.frames} frames in {summary.seconds:.1f} s ({rate:.2f}x real time)")
+    print(f"wrote {written}: {counted(summary.frames, 'frame')} in {summary.seconds:.1f} s ({rate:.2f}x real time)")
     return 0

@@ -24,6 +24,7 @@ from lanetrack.frame import Frame, FrameResult
 from lanetrack.io.signals import finalizing
 from lanetrack.outputs.annotator import LaneAnnotator
 from lanetrack.outputs.sinks import ANNOTATED, Drawing, Sink, drawing_needed
+from lanetrack.text import counted
 
 FPS_SMOOTHING = 0.1  # weight of the newest frame in the pace
 
@@ -62,15 +63,15 @@ class RunSummary:
 
     def describe(self) -> str:
         """The one-line summary the commands print."""
-        return (f"{self.frames} frames, lanes found on {self.detected}"
+        return (f"{counted(self.frames, 'frame')}, lanes found on {self.detected}"
                 f" ({100 * self.detected / max(self.frames, 1):.1f}%), {self.fps:.1f} FPS end-to-end,"
                 f" {self.work_ms_per_frame:.1f} ms of pipeline work a frame"
                 f" (lane measured on {self.measured}, predicted on {self.predicted}, none on {self.none});"
-                f" {self.departure_warnings} departure warnings, {self.lane_changes} lane changes")
+                f" {counted(self.departure_warnings, 'departure warning')}, {counted(self.lane_changes, 'lane change')}")
 
     def describe_realtime(self) -> str:
         """The line a real-time run prints first: what was dropped, and the latency."""
-        line = f"{self.frames} frames processed, {self.dropped} dropped"
+        line = f"{counted(self.frames, 'frame')} processed, {self.dropped} dropped"
         if self.latency_ms is not None:
             line += ", latency p50 {:.1f} ms, p95 {:.1f} ms, max {:.1f} ms".format(*self.latency_ms)
         return line

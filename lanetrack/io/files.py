@@ -74,7 +74,8 @@ def _read_only(folder: Path) -> bool:
 
 def check_distinct(outputs: Mapping[str, Path | None], inputs: Mapping[str, Path | None]) -> None:
     """Refuse a run whose outputs overwrite one of its inputs or each other (two writers would
-    share one temporary file). Keys name the options, e.g. `{"-o": ..., "--telemetry": ...}`."""
+    share one temporary file). Keys name the options, e.g. `{"-o": ..., "--telemetry": ...}`; the
+    inputs' keys say what each is ("the input", "the calibration (--calibration)")."""
     seen: dict[Path, str] = {}
     sources = {Path(path).resolve(): name for name, path in inputs.items() if path is not None}
     for name, path in outputs.items():
@@ -82,7 +83,7 @@ def check_distinct(outputs: Mapping[str, Path | None], inputs: Mapping[str, Path
             continue
         resolved = Path(path).resolve()
         if resolved in sources:
-            raise OutputError(f"{name} {path} is the input ({sources[resolved]}): choose another file")
+            raise OutputError(f"{name} {path} is {sources[resolved]}: choose another file")
         if resolved in seen:
             raise OutputError(f"{name} and {seen[resolved]} are the same file ({path}): give each its own")
         seen[resolved] = name

@@ -37,6 +37,7 @@ from lanetrack.frame import STAGES, FrameResult
 from lanetrack.io.video import VideoError, VideoInfo, VideoSink, read_frames
 from lanetrack.outputs.sinks import ANNOTATED
 from lanetrack.sources.files import frames_in_memory
+from lanetrack.text import counted
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
 DEFAULT_REPEAT = 5
@@ -429,9 +430,9 @@ def format_table(result: BenchResult) -> str:
     libraries = ", ".join(f"{name} {version or 'missing'}" for name, version in m.libraries.items())
     lines = [
         f"lanetrack bench: {result.input} ({result.width}x{result.height}, config {result.config})",
-        (f"  {result.frames} frames in shared memory x {result.repeat} repeats, one runner reset before each"
-         f" (setup {result.setup_ms:.0f} ms with its workers, not timed)"),
-        f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {m.opencv_threads} threads",
+        (f"  {counted(result.frames, 'frame')} in shared memory x {counted(result.repeat, 'repeat')}, one runner"
+         f" reset before each (setup {result.setup_ms:.0f} ms with its workers, not timed)"),
+        f"machine: {m.cpu}; {m.usable_cores}/{m.cores} cores usable, OpenCV {counted(m.opencv_threads, 'thread')}",
         f"  python {m.python}, opencv {m.opencv}, ffmpeg {m.ffmpeg}, {libraries}",
         (f"  speed: a quality-{JPEG_REFERENCE_QUALITY} JPEG of the first frame took {m.jpeg_ms_before:.2f} ms before the"
          f" repeats, {m.jpeg_ms_after:.2f} ms after"
@@ -446,7 +447,7 @@ def format_table(result: BenchResult) -> str:
     growth = "n/a" if mem.growth_mb is None else f"{mem.growth_mb:+.1f}"
     lines += [
         "",
-        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {result.threads} cores;"
+        (f"processing FPS {result.fps:.1f} (median of {per_repeat}) on {counted(result.threads, 'core')};"
          f" one frame at a time {result.latency_fps:.1f}"),
         (f"CPU {result.cpu_ms:.2f} ms a frame over {wall_ms:.2f} ms of wall time"
          f" ({result.cpu_ms / wall_ms:.2f} cores busy)"),
@@ -456,8 +457,8 @@ def format_table(result: BenchResult) -> str:
     if (e2e := result.end_to_end) is not None:
         lines += [
             "",
-            (f"end to end, {e2e.frames} frames, {e2e.codec} {e2e.preset} crf {e2e.crf},"
-             f" median of {e2e.rounds} rounds:"),
+            (f"end to end, {counted(e2e.frames, 'frame')}, {e2e.codec} {e2e.preset} crf {e2e.crf},"
+             f" median of {counted(e2e.rounds, 'round')}:"),
             f"  decode only       {e2e.decode_fps:8.1f} FPS",
             f"  copy (no work)    {e2e.copy_fps:8.1f} FPS",
             f"  process           {e2e.process_fps:8.1f} FPS = {e2e.process_vs_copy:.2f}x copy",
@@ -465,7 +466,7 @@ def format_table(result: BenchResult) -> str:
     if (cost := result.rerun) is not None:
         lines += [
             "",
-            f"rerun logging, {cost.frames} frames saved to .rrd (write-behind thread CPU per frame):",
+            f"rerun logging, {counted(cost.frames, 'frame')} saved to .rrd (write-behind thread CPU per frame):",
             (f"  median {cost.cpu_median_ms:.2f} ms, p95 {cost.cpu_p95_ms:.2f}, mean {cost.cpu_mean_ms:.2f};"
              f" recording {cost.kib_per_frame:.1f} KiB/frame"),
         ]

@@ -19,6 +19,7 @@ import numpy as np
 from lanetrack.geometry.birdseye import TELEMETRY_ROW_STEP
 from lanetrack.geometry.measure import MAX_RADIUS_M
 from lanetrack.outputs.tusimple import LANES, lane_points
+from lanetrack.text import counted
 
 NEAR_FIELD_ROWS = 120
 TUSIMPLE_PIXEL_THRESHOLD = 20.0
@@ -384,6 +385,11 @@ def _fmt(value: float | None, digits: int = 3) -> str:
     return "n/a" if value is None else f"{value:.{digits}g}"
 
 
+def _listed(values: Iterable[object]) -> str:
+    """Values as a list for people: `3, 5, none` (`none` for a missing one), or `none` for no values."""
+    return ", ".join("none" if value is None else str(value) for value in values) or "none"
+
+
 def format_report(report: EvalReport) -> str:
     """A readable table of the report."""
     lines = [f"frames                      {report.frames}",
@@ -410,15 +416,16 @@ def format_report(report: EvalReport) -> str:
     changes = report.lane_changes
     if changes is not None:
         lines.append(f"lane changes                {changes.reported}/{changes.truth} reported, delays"
-                     f" {changes.delays_frames} frames, {changes.spurious} spurious, settled after"
-                     f" {changes.settle_frames} frames")
+                     f" {_listed(changes.delays_frames)} frames, {changes.spurious} spurious, settled after"
+                     f" {_listed(changes.settle_frames)} frames")
     departures = report.departures
     bins = ", ".join(f"{b.low:.1f}-{b.high:.1f}: {b.share_right:.0%} of {b.frames}" for b in report.confidence or [])
     lines.append(f"confidence -> share right   {bins or 'n/a'}")
     if departures is not None:
-        leads = ", ".join("none" if lead is None else f"{lead:.2f}" for lead in departures.leads_s)
-        lines.append(f"departure warnings          {departures.onsets} wheel crossings, warned [{leads}] s"
-                     f" before, {departures.false_warnings} false")
+        leads = _listed(None if lead is None else f"{lead:.2f}" for lead in departures.leads_s)
+        warned = f", warned {leads} s before" if departures.leads_s else ""
+        lines.append(f"departure warnings          {counted(departures.onsets, 'wheel crossing')}{warned},"
+                     f" {departures.false_warnings} false")
     failures = report.failures()
     lines.append("targets                     " + ("all met" if not failures else "MISSED: " + "; ".join(failures)))
     return "\n".join(lines)

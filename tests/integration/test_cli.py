@@ -152,6 +152,15 @@ def test_bench_checks_its_input_before_it_starts(tmp_path, capsys):
     assert capsys.readouterr().err == f"lanetrack bench: error: input not found: {tmp_path / 'nope.mp4'}\n"
 
 
+def test_one_of_a_thing_is_worded_in_the_singular(tmp_path, capsys):
+    assert main(["process", "--frames", "1", "--no-video", "--telemetry", str(tmp_path / "t.jsonl")]) == 0
+    summary = capsys.readouterr().out
+    assert "1 frame, lanes found on 1 (100.0%)" in summary
+    assert "0 departure warnings, 0 lane changes" in summary
+    assert main(["process", "-o", str(SAMPLE), "--overwrite"]) == 1
+    assert f"-o {SAMPLE} is the input: choose another file" in capsys.readouterr().err
+
+
 def test_calibrate_needs_images(tmp_path, capsys):
     assert main(["calibrate", str(tmp_path / "nothing"), "-o", str(tmp_path / "cam.json")]) == 1
     assert "no images found" in capsys.readouterr().err

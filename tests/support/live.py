@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from itertools import pairwise
 
-REALTIME_LINE = re.compile(r"^(\d+) frames processed, (\d+) dropped, latency p50 ([\d.]+) ms,"
+REALTIME_LINE = re.compile(r"^(\d+) frames? processed, (\d+) dropped, latency p50 ([\d.]+) ms,"
                            r" p95 ([\d.]+) ms, max ([\d.]+) ms$", re.M)
 
 

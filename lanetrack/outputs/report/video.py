@@ -19,6 +19,7 @@ import numpy as np
 from lanetrack.outputs.report.page import Column, Cell, document, escape, figures_list, table, write_page
 from lanetrack.outputs.report.thumbnails import spread, thumbnails
 from lanetrack.outputs.telemetry_files import read_telemetry
+from lanetrack.text import counted
 
 REPORT_SUFFIX = ".report.html"
 # events worth a row in the page's table (the rest, e.g. a rejected measurement, are routine)
@@ -125,7 +126,7 @@ def render(records: Sequence[dict[str, Any]], *, title: str, video: Path | None 
             body.append(f"<p>… and {len(notable) - MAX_EVENT_ROWS} more (all are in the telemetry)</p>")
     else:
         body.append("<p>No departure warning, lane change or lost lane.</p>")
-    subtitle = f"lanetrack report, {len(records)} frames" + (f", video {video.name}" if video else ", no annotated video")
+    subtitle = f"lanetrack report, {counted(len(records), 'frame')}" + (f", video {video.name}" if video else ", no annotated video")
     return document(title, subtitle, "".join(body))
 
 

@@ -57,7 +57,8 @@ def test_truth_as_telemetry_scores_perfectly():
     assert report.curvature_error_1pm.p95 == 0 and report.offset_error_m.p95 == 0
     assert report.radius_rel_error.median == 0 and report.curvature_sign_agreement == 1.0
     assert report.offset_jitter_m == 0 and report.failures() == []
-    assert "all met" in format_report(report)
+    text = format_report(report)
+    assert "all met" in text and "0 wheel crossings, 0 false" in text and "[" not in text
 
 
 def test_perturbed_telemetry_scores_worse_by_the_right_amount():
