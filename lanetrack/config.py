@@ -257,7 +257,10 @@ class OverlayConfig(StageConfig):
     lane_color: tuple[Byte, Byte, Byte] = Field((0, 200, 0), description="lane area fill (B, G, R)")
     alpha: float = Field(0.35, ge=0, le=1, description="opacity of the lane fill")
     line_thickness: int = Field(6, ge=1, description="px of the drawn boundaries")
-    hud: bool = Field(True, description="draw the numbers (radius, offset, width, confidence, FPS)")
+    hud: bool = Field(True, description="draw the numbers (radius, offset, width, confidence; the frames a live"
+                                         " source dropped)")
+    hud_fps: bool = Field(False, description="also draw the machine's momentary processing FPS (it varies run to"
+                                             " run, so the MP4's bytes do too; without it they are the same)")
     hud_refresh_frames: int = Field(5, ge=1, description="the HUD's numbers are redrawn every N frames"
                                     " (status changes show at once)")
     minimap: bool = Field(True, description="draw the bird's-eye mini-map (mask, search windows or band, fits)")

@@ -53,6 +53,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--crf", type=int, default=None, help="x264 quality, 0-51 (default from config)")
     parser.add_argument("--frames", type=positive_int, default=None, metavar="N",
                         help="process only the first N frames")
+    parser.add_argument("--hud-fps", action="store_true",
+                        help="draw the machine's momentary processing FPS in the HUD (off: two runs of the same"
+                             " input and settings give the same MP4, byte for byte)")
     parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_threads_option(parser, default=PROCESS_THREADS, why=": the encoder keeps the cores busy")
@@ -62,6 +65,8 @@ def add_parser(subparsers) -> None:
 
 def effective_config(args: argparse.Namespace) -> LanetrackConfig:
     flags = {"--no-tracking": "tracking.enabled=false"} if args.no_tracking else {}
+    if args.hud_fps:
+        flags["--hud-fps"] = "overlay.hud_fps=true"
     if args.preset:
         flags[f"--preset {args.preset}"] = f"output.preset={args.preset}"
     if args.crf is not None:

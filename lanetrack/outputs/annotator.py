@@ -127,13 +127,14 @@ def hud_lines(estimate: LaneEstimate, fps: float | None, dropped: int = 0) -> li
         lines.append((status, STATUS_COLORS.get(estimate.source, WHITE)))
     if estimate.departure is not None:
         lines.append((f"LANE DEPARTURE {estimate.departure.upper()}", WARNING_COLOR))
-    if fps is not None:
-        lines.append((f"{fps:.0f} FPS" + (f"  {dropped} dropped" if dropped else ""), WHITE))
+    pace = [*([f"{fps:.0f} FPS"] if fps is not None else []), *([f"{dropped} dropped"] if dropped else [])]
+    if pace:
+        lines.append(("  ".join(pace), WHITE))
     return lines
 
 
 class Hud:
-    """Radius, offset, confidence/source, FPS (and the frames dropped) at the top left, on a darkened panel so the
+    """Radius, offset, confidence/source, the FPS when asked for and the frames dropped at the top left, on a darkened panel so the
     text reads on any background (cheaper than outlining every glyph).
 
     The numbers are redrawn every `refresh_frames` frames, and at once when the status (lane
@@ -281,6 +282,7 @@ class LaneAnnotator:
         does not carry them yet (the run loop draws before it finishes the result)."""
         config, lane, curves = self.config, result.lane, result.boundaries
         fps, dropped = (result.fps, result.dropped) if pace is None else pace
+        fps = fps if config.hud_fps else None  # the machine's figure: the same inputs give the same frames
         if self._undistort_maps is not None:
             image = cv2.remap(frame, *self._undistort_maps, cv2.INTER_LINEAR)
             if lane.left is not None and lane.right is not None:  # detected: `curves` are known

@@ -152,6 +152,13 @@ def test_bench_checks_its_input_before_it_starts(tmp_path, capsys):
     assert capsys.readouterr().err == f"lanetrack bench: error: input not found: {tmp_path / 'nope.mp4'}\n"
 
 
+def test_two_runs_of_the_same_input_and_settings_give_the_same_mp4_bytes(tmp_path):
+    outputs = [tmp_path / "first.mp4", tmp_path / "second.mp4"]
+    for output in outputs:
+        assert main(["process", "--frames", "15", "-o", str(output), "--quiet"]) == 0
+    assert outputs[0].read_bytes() == outputs[1].read_bytes()
+
+
 def test_one_of_a_thing_is_worded_in_the_singular(tmp_path, capsys):
     assert main(["process", "--frames", "1", "--no-video", "--telemetry", str(tmp_path / "t.jsonl")]) == 0
     summary = capsys.readouterr().out

@@ -3,6 +3,8 @@ mini-map shows the search."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
@@ -125,6 +127,19 @@ def test_hud_shows_dropped_frames_at_once_on_the_fps_line():
 
     assert line_end(drawn[2]) > line_end(drawn[1]) + 100  # "25 FPS" became "25 FPS  3 dropped"
     assert np.array_equal(drawn[2][:100], drawn[1][:100])
+
+
+def test_the_hud_draws_the_machine_fps_only_when_asked(udacity_images, udacity_config):
+    frame = cv2.imread(str(udacity_images[0]))
+    pipeline = Pipeline(udacity_config, VideoInfo(1280, 720, 25.0))
+    [result] = results(frames_in_memory([frame], 25.0), pipeline, needs=frozenset())
+    drawn = [LaneAnnotator(udacity_config, pipeline.birdseye).annotate(frame, replace(result, fps=fps))
+             for fps in (25.0, 90.0)]
+    assert np.array_equal(*drawn)  # the default: no machine figure, the same frame at any pace
+    with_fps = load_config("udacity", ["overlay.hud_fps=true"])
+    drawn = [LaneAnnotator(with_fps, pipeline.birdseye).annotate(frame, replace(result, fps=fps))
+             for fps in (25.0, 90.0)]
+    assert not np.array_equal(*drawn)
 
 
 def test_minimap_shows_windows_and_fits():
