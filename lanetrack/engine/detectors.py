@@ -101,6 +101,14 @@ def detector_for(config: LanetrackConfig, birdseye: Birdseye, info: VideoInfo) -
     return DETECTORS[config.detector].build(config, birdseye, info)
 
 
+def warm_up_detector(config: LanetrackConfig, detector: Detector, info: VideoInfo) -> None:
+    """Pay the one-time costs of `config`'s detector in this process (`warm_up`) and those of its
+    first calls (their buffers) on a black frame of the video's size, so the video's first frame
+    does not: `prepare` has no state, so the results are the same."""
+    warm_up(config)
+    detector.prepare(np.zeros((info.height, info.width, 3), np.uint8))
+
+
 def warm_up(config: LanetrackConfig) -> None:
     """Pay the configured detector's one-time costs of a process now rather than on its first
     frame (a real-time source's frames start to arrive as it opens, and would wait for them)."""

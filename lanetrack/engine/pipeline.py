@@ -16,7 +16,7 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine.detectors import Prepared, detector_for
+from lanetrack.engine.detectors import Prepared, detector_for, warm_up_detector
 from lanetrack.frame import Frame, FrameResult
 from lanetrack.geometry.birdseye import boundary_curves, build_birdseye, x_at_rows
 from lanetrack.geometry.camera import camera_for
@@ -27,7 +27,8 @@ class Pipeline:
     """Runs the stages on the frames of one video, in order (call `reset()` to start a video
     again). `results(frames)` is the whole sequential run; `prepare` and `detect` are its two
     halves, for a runner that prepares frames elsewhere. The detector is the one `config.detector`
-    names (`lanetrack.engine.detectors`); `birdseye`, `rows` and `mask_size` are its."""
+    names (`lanetrack.engine.detectors`), warmed up when built; `birdseye`, `rows` and `mask_size`
+    are its."""
 
     def __init__(self, config: LanetrackConfig, info: VideoInfo) -> None:
         self.config, self.info = config, info
@@ -36,6 +37,7 @@ class Pipeline:
         self.birdseye, self.rows = self.detector.birdseye, self.detector.rows
         self.mask_size = self.detector.mask_size
         self.frame_shape = (info.height, info.width, 3)  # what every input frame must be
+        warm_up_detector(config, self.detector, info)  # before any clock starts: frame 0 pays no start-up
 
     def reset(self) -> None:
         self.detector.reset()

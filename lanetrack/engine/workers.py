@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine.detectors import Prepared, detector_for
+from lanetrack.engine.detectors import Prepared, detector_for, warm_up_detector
 from lanetrack.errors import LanetrackError
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import camera_for
@@ -142,6 +142,7 @@ def _serve(conn: Connection, config: LanetrackConfig, info: VideoInfo, ring: tup
     attached: dict[str, shared_memory.SharedMemory] = {}
     try:
         detector = detector_for(config, build_birdseye(camera_for(config, info.size), config.perspective), info)
+        warm_up_detector(config, detector, info)  # before "ready": the first frames it prepares pay no start-up
         ring_frames, mask_slots = (_attach(attached, *block) for block in (ring, masks))
         shared = None
         conn.send(("ready", None))
