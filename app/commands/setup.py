@@ -28,7 +28,7 @@ from lanetrack.setup.camera_setup import (
     sample_indices,
 )
 from lanetrack.setup.road_geometry import RoadGeometryError
-from lanetrack.sources.ffmpeg_input import SourceKind, SourceOptions, source_kind
+from lanetrack.sources.ffmpeg_input import SourceKind, SourceOptions, resolve_stdin, source_kind
 from lanetrack.sources.live import LiveSource
 from lanetrack.text import counted
 
@@ -54,7 +54,7 @@ def _positive(unit: str):
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "setup", help="write a preset for a new camera from its own video (quad, scales, preview)")
-    parser.add_argument("input", help=f"a video of the camera driving on a marked road: {INPUT_HELP} (a live"
+    parser.add_argument("input", type=resolve_stdin, help=f"a video of the camera driving on a marked road: {INPUT_HELP} (a live"
                                       f" source is sampled for --duration seconds while it drives)")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="PRESET.toml", help="preset to write")
     parser.add_argument("--calibration", type=Path, default=None, metavar="CAMERA.json",

@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from lanetrack.config import SAMPLE_VIDEO
-from lanetrack.sources.ffmpeg_input import SourceKind, SourceOptions, display_name, source_kind
+from lanetrack.sources.ffmpeg_input import SourceKind, SourceOptions, display_name, resolve_stdin, source_kind
 
 
 def _at_least(kind: type[int | float], name: str, minimum: float):
@@ -34,7 +34,8 @@ INPUT_HELP = ("video file (any format ffmpeg reads), stream URL (rtsp://, rtmp:/
 
 
 def add_source_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("input", nargs="?", default=str(SAMPLE_VIDEO), help=f"{INPUT_HELP} (default: the embedded sample)")
+    parser.add_argument("input", nargs="?", type=resolve_stdin, default=str(SAMPLE_VIDEO),
+                        help=f"{INPUT_HELP} (default: the embedded sample)")
     add_live_options(parser)
 
 
@@ -45,7 +46,8 @@ def add_live_options(parser: argparse.ArgumentParser, *, realtime_option: bool =
     if realtime_option:
         live.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
                           help="keep up with the source by dropping frames the pipeline has no time for (default:"
-                               " on for streams, cameras and stdin; on a file it paces the file at its frame rate)")
+                               " on for streams and cameras; off for files and stdin, so give it for a live pipe;"
+                               " on a file it paces the file at its frame rate)")
     else:
         parser.set_defaults(realtime=None)
     default = SourceOptions()

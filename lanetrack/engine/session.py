@@ -35,7 +35,7 @@ from lanetrack.outputs.sinks import (
     TelemetrySink,
     drawing_needed,
 )
-from lanetrack.sources.ffmpeg_input import SourceOptions, StreamError, is_realtime
+from lanetrack.sources.ffmpeg_input import SourceOptions, StreamError, is_realtime, resolve_stdin
 from lanetrack.sources.live import EventHandler, Frames, open_source
 
 
@@ -43,7 +43,8 @@ def open_input(spec: str, config: LanetrackConfig, options: SourceOptions | None
                limit: int | None = None, on_event: EventHandler | None = None) -> tuple[VideoInfo, Frames]:
     """`open_source` for a run of `config`'s pipeline. A real-time source's frames start to arrive
     as it opens, so the detector's one-time costs are paid before (`warm_up`), not by its first
-    frames while the others wait."""
+    frames while the others wait. `-` redirected from a file is that file (`resolve_stdin`)."""
+    spec = resolve_stdin(spec)
     if is_realtime(spec, options or SourceOptions()):
         warm_up(config)
     return open_source(spec, options, limit=limit, on_event=on_event)

@@ -3,11 +3,15 @@ is opened with, ffmpeg's input arguments, and what ffmpeg lists of a camera's fo
 URL schemes it reads.
 
 A spec is `-` (stdin), `scheme://...` (a URL), `/dev/...` (a V4L2 camera) or a file's path.
+Stdin redirected from a regular file (`< video.mp4`) is that file (`resolve_stdin`): read as a
+file, every frame, seekable.
 """
 
 from __future__ import annotations
 
+import os
 import re
+import stat
 import subprocess
 from enum import Enum
 from functools import cache
@@ -54,8 +58,25 @@ def source_kind(spec: str) -> SourceKind:
 
 
 def is_realtime(spec: str, options: SourceOptions) -> bool:
-    """Whether `spec` is read in real time: as asked, else for anything but a file."""
-    return options.realtime if options.realtime is not None else source_kind(spec) is not SourceKind.FILE
+    """Whether `spec` is read in real time: as asked, else for a stream URL or a camera (a file
+    or a pipe into stdin is read frame by frame, every frame)."""
+    return options.realtime if options.realtime is not None else source_kind(spec) in (SourceKind.URL, SourceKind.DEVICE)
+
+
+def resolve_stdin(spec: str) -> str:
+    """`spec`, or for `-` whose stdin is redirected from a regular file, that file's path (so it
+    is read as the file it is: every frame, and an MP4 with its index at the end, which a pipe
+    cannot give). A pipe, a terminal, or a file whose path is gone stays `-`."""
+    if spec != STDIN:
+        return spec
+    try:
+        opened = os.fstat(0)
+        path = os.readlink("/proc/self/fd/0")  # Linux names an open file's path there
+        named = os.stat(path)
+    except OSError:
+        return spec
+    same = (named.st_dev, named.st_ino) == (opened.st_dev, opened.st_ino)
+    return path if stat.S_ISREG(opened.st_mode) and same else spec
 
 
 def source_name(spec: str) -> str:
@@ -82,8 +103,8 @@ class SourceOptions(BaseModel):
 
     realtime: bool | None = Field(
         None, description="keep only the newest frames and drop the rest when the pipeline is slower than the"
-                          " source; None: on for URLs, cameras and stdin, off for files (a file in real time"
-                          " is paced at its frame rate)")
+                          " source; None: on for URLs and cameras, off for files and stdin (a file in real"
+                          " time is paced at its frame rate; a live pipe into stdin needs it on)")
     keep_frames: int = Field(8, ge=1, description="most frames the real-time reader holds for the pipeline"
                                                   " (after a stream's start burst)")
     burst_wait_s: float = Field(0.1, ge=0, description="longest a frame waits for the pipeline in a stream's start"

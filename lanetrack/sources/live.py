@@ -71,6 +71,10 @@ _OPEN_ERROR = re.compile(r"Error opening input(?: files)?: (.+)")
 _GENERIC_ERRORS = ("Conversion failed", "Error opening", "Error parsing options")  # say nothing of why
 # ffmpeg's v4l2 demuxer: the camera lacks the asked format; the descriptor is no V4L2 device
 _NO_SUCH_FORMAT = "Cannot find a proper format"
+# ffmpeg's MP4 demuxer on a pipe that reached the index (moov) after the media it cannot seek back to
+_PARTIAL_MP4 = ": partial file"
+PIPED_MP4 = ("an MP4 with its index at the end cannot be read from a pipe: pass the file's path"
+             " (or `< FILE`), or remux it with ffmpeg -i IN -c copy -movflags +faststart OUT")
 _NOT_A_CAMERA = "Inappropriate ioctl for device"
 # "Stream #0:0: Video: rawvideo (YUY2 / 0x32595559), yuyv422, 640x360, ..." or "Video: mjpeg (Baseline), yuvj420p(pc, ...)"
 _INPUT_STREAM = re.compile(r"Stream #0:\d+.*?: Video: (?P<codec>\w+)(?: \([^)]*\))*, (?P<pixels>\w+)")
@@ -96,7 +100,7 @@ class _Session:
 
     def __init__(self, spec: str, kind: SourceKind, input_args: list[str], timeout_s: float,
                  size: tuple[int, int] | None = None) -> None:
-        self.name = display_name(spec)
+        self.name, self.kind = display_name(spec), kind
         # on reconnect, frames keep the size the run started with
         scale = ["-s", "{}x{}".format(*size)] if size else []
         command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostats", "-loglevel", "level+info",
@@ -126,6 +130,8 @@ class _Session:
             return "no video stream"
         if any(_NO_SUCH_FORMAT in line for line in lines):  # more than the "Invalid argument" after it
             return _NO_SUCH_FORMAT
+        if self.kind is SourceKind.STDIN and any(_PARTIAL_MP4 in line for line in lines):
+            return PIPED_MP4
         for line in reversed(lines):
             if found := _OPEN_ERROR.search(line):
                 return found.group(1)

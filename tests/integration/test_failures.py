@@ -169,6 +169,30 @@ def test_odd_sized_video_is_padded_for_the_encoder_and_telemetry_keeps_input_pix
     assert 0 < min(xs) and max(xs) < 641
 
 
+def test_stdin_from_a_file_or_a_pipe_reads_every_frame(tmp_path, small_clip):
+    # an MP4 has its index at the end, as ffmpeg writes one by default
+    faststart = tmp_path / "faststart.mp4"
+    ffmpeg("-i", str(small_clip), "-c", "copy", "-movflags", "+faststart", str(faststart))
+    command = [sys.executable, "-m", "lanetrack_cli", "process", "-", "--no-video", "--telemetry"]
+
+    def frames_of(telemetry: Path) -> list[int]:
+        return [json.loads(line)["frame"] for line in telemetry.read_text().splitlines()]
+
+    with small_clip.open("rb") as redirected:  # `< small.mp4`: read as the file, index at the end or not
+        run = subprocess.run([*command, str(tmp_path / "file.jsonl")], stdin=redirected, cwd=PROJECT_ROOT,
+                             capture_output=True, text=True, timeout=300, check=False)
+    assert run.returncode == 0 and frames_of(tmp_path / "file.jsonl") == list(range(40)), run.stderr
+    piped = subprocess.run([*command, str(tmp_path / "pipe.jsonl")], input=faststart.read_bytes(), cwd=PROJECT_ROOT,
+                           capture_output=True, timeout=300, check=False)
+    assert piped.returncode == 0 and frames_of(tmp_path / "pipe.jsonl") == list(range(40))  # not real time
+    at_end = tmp_path / "at_end.mp4"  # large enough that ffmpeg cannot hold it all while it looks for the index
+    ffmpeg("-i", str(SAMPLE), "-c", "copy", str(at_end))
+    unreadable = subprocess.run([*command, str(tmp_path / "moov.jsonl")], input=at_end.read_bytes(),
+                                cwd=PROJECT_ROOT, capture_output=True, timeout=300, check=False)
+    err = unreadable.stderr.decode()
+    assert unreadable.returncode == 1 and err.count("\n") == 1 and "-movflags +faststart" in err, err
+
+
 def test_audio_only_and_truncated_inputs_say_what_is_wrong(tmp_path):
     audio = tmp_path / "audio.m4a"
     ffmpeg("-f", "lavfi", "-i", "sine=duration=0.5", str(audio))

@@ -15,6 +15,7 @@ from lanetrack.sources.live import (
     SourceOptions,
     StreamError,
     ffmpeg_input_args,
+    is_realtime,
     source_kind,
 )
 from tests.support.streams import free_port
@@ -27,6 +28,13 @@ def test_kinds_of_source():
     assert source_kind("rtsp://cam.local/stream") is SourceKind.URL
     assert source_kind("/dev/video0") is SourceKind.DEVICE
     assert source_kind("clips/drive.mp4") is SourceKind.FILE
+
+
+def test_real_time_by_default_for_streams_and_cameras_only():
+    default, asked = SourceOptions(), SourceOptions(realtime=True)
+    assert [is_realtime(spec, default) for spec in ("rtsp://cam/1", "/dev/video0", "-", "drive.mp4")] == [
+        True, True, False, False]  # a pipe into stdin gives every frame unless it is live (--realtime)
+    assert is_realtime("-", asked) and not is_realtime("rtsp://cam/1", SourceOptions(realtime=False))
 
 
 def test_camera_options_are_handed_to_ffmpeg():
