@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from functools import partial
 from collections.abc import Callable, Generator
 from concurrent.futures import ThreadPoolExecutor
 from datetime import UTC, datetime
@@ -73,10 +74,10 @@ def _expected_frames(jobs: list[BatchJob], limit: int | None) -> list[int]:
 
 def _line(row: dict[str, Any]) -> str:
     if row["status"] == "failed":
-        return f"failed  {row['output']}: {row['error']}"
+        return f"failed  {row['name']}: {row['error']}"
     warning = f"; warning: {row['warning']}" if row.get("warning") else ""
     warning += "".join(f"; warning: {fit}" for fit in row.get("fit_warnings") or ())
-    return (f"done    {row['output']}: {counted(row['frames'], 'frame')} ({row['measured_frames']} measured,"
+    return (f"done    {row['name']}: {counted(row['frames'], 'frame')} ({row['measured_frames']} measured,"
             f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS{warning}")
 
 
@@ -93,6 +94,7 @@ def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | Non
     )
     results: dict[int, dict[str, Any]] = {}
     bar = tqdm(total=sum(expected), unit="frame", desc="batch", disable=args.quiet or None, file=sys.stderr)
+    tell = partial(tqdm.write, file=sys.stderr)
     try:
         with bar:
             for event in events:
@@ -103,7 +105,8 @@ def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | Non
                 results[index] = row
                 bar.total += (row.get("frames") or 0) - expected[index]  # the container's count is an estimate
                 bar.refresh()
-                say(_line(row))
+                # a failure's reason shows with --quiet too: the summary would only count it
+                (say if row["status"] != "failed" else tell)(_line(row))
     except KeyboardInterrupt as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.io.signals)
         return results, stop
     finally:

@@ -18,7 +18,7 @@ from lanetrack.io.files import OutputFile, write_error, write_text_output
 
 SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
 CSV_COLUMNS = (
-    "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
+    "input", "name", "output", "telemetry", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
     "duration_s", "offset_abs_mean_m", "offset_abs_p95_m", "lane_width_median_m", "curvature_min_1pm",
     "curvature_max_1pm", "events_total", "events", "fps", "preset",
     "fit_warnings",

@@ -181,7 +181,7 @@ def run_task(job: BatchJob, progress: ProgressReport | None = None) -> dict[str,
     KeyboardInterrupt (the batch stopping) propagates, leaving partial outputs `.partial`."""
     started, started_at, cpu_started = time.perf_counter(), time.time(), _cpu_s()
     stats, reporter = VideoStats(), Progress(progress, interval_s=PROGRESS_INTERVAL_S)
-    summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None,
+    summary: dict[str, Any] = {**_names(job), "status": "done", "error": None,
                                "warning": None, "fit_warnings": None, "frames": None, "measured_frames": None,
                                "predicted_frames": None, "none_frames": None}
     fingerprint = None
@@ -192,7 +192,7 @@ def run_task(job: BatchJob, progress: ProgressReport | None = None) -> dict[str,
         summary["fit_warnings"] = fit_warnings(job.config, info.size, ran.frames, ran.measured, job.input) or None
         write_video_report(job.telemetry, video=job.video, title=job.name, threads=WORKER_THREADS)  # NAME.report.html
     except Exception as error:  # noqa: BLE001 - any failure of one video is that video's row, not the batch's
-        summary.update(status="failed", error=one_line(error))
+        summary.update(status="failed", error=one_line(error), output=None, telemetry=None)  # none kept
         ran = None
     reporter.flush()
     wall_s = time.perf_counter() - started
@@ -240,8 +240,14 @@ RunnerEvent = FramesDone | VideoDone
 
 def failed_summary(job: BatchJob, reason: str) -> dict[str, Any]:
     """The row of a video whose task did not return (its worker died)."""
-    return {"input": str(job.input), "output": job.name, "status": "failed", "error": reason,
-            "preset": job.config.name}
+    return {**_names(job), "status": "failed", "error": reason, "preset": job.config.name}
+
+
+def _names(job: BatchJob) -> dict[str, str | None]:
+    """A row's first columns: the input, its relative `name`, and the files written for it (the
+    annotated MP4 `output`, None without one, and the `telemetry`)."""
+    return {"input": str(job.input), "name": job.name, "output": None if job.video is None else str(job.video),
+            "telemetry": str(job.telemetry)}
 
 
 def one_core() -> None:

@@ -63,7 +63,7 @@ def _batch(*args: object) -> int:
 
 
 def _rows(outdir: Path) -> dict[str, dict]:
-    return {row["output"]: row for row in json.loads((outdir / "summary.json").read_text())["videos"]}
+    return {row["name"]: row for row in json.loads((outdir / "summary.json").read_text())["videos"]}
 
 
 def _without_timings(path: Path) -> list[dict]:
@@ -124,7 +124,7 @@ def local_batch(videos, tmp_path_factory) -> tuple[Path, int, str]:
 
 
 @pytest.mark.slow
-def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
+def test_failures_are_rows_and_good_outputs_complete(videos, local_batch, capsys):
     outdir, status, err = local_batch
     assert status == 1
     rows = _rows(outdir)
@@ -141,20 +141,24 @@ def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
         assert len(records) == row["frames"]
         assert row["measured_frames"] == sum(r["source"] in ("sliding_window", "look_ahead") for r in records)
         assert json.loads(Path(f"{stem}.summary.json").read_text())["status"] == "done"
+        assert (row["output"], row["telemetry"]) == (f"{stem}_lanes.mp4", f"{stem}.jsonl")  # the files written
     for name in failed:  # a failed video has its summary and no other output
         stem = outdir / Path(name).with_suffix("")
         assert json.loads(Path(f"{stem}.summary.json").read_text())["status"] == "failed"
         assert not Path(f"{stem}_lanes.mp4").exists() and not Path(f"{stem}.jsonl").exists()
+        assert rows[name]["output"] is None and rows[name]["telemetry"] is None
     batch = json.loads((outdir / "summary.json").read_text())["batch"]
     assert (batch["done"], batch["failed"], batch["frames"]) == (3, 3, sum(rows[name]["frames"] for name in GOOD))
     assert batch["cpu_s_per_video_hour"] > 0 and batch["processing_fps"] > 0
     csv_lines = (outdir / "summary.csv").read_text().splitlines()
-    assert csv_lines[0].startswith("input,output,status,error,warning,frames,measured_frames")
+    assert csv_lines[0].startswith("input,name,output,telemetry,status,error,warning,frames,measured_frames")
     assert len(csv_lines) == 1 + len(rows)
     assert "failed  bad/square.mp4: video is 96x96" in err and "done    fleet/car1/front.mp4" in err
 
-    # run again: the done ones are skipped, the failed ones tried again
-    assert _batch(videos, "-o", outdir) == 1
+    # run again, quiet: the done ones are skipped, the failed ones tried again, and said why
+    assert _batch(videos, "-o", outdir, "--quiet") == 1
+    err = capsys.readouterr().err
+    assert "failed  bad/square.mp4: video is 96x96" in err and "done " not in err and "skipping" not in err
     statuses = {name: row["status"] for name, row in _rows(outdir).items()}
     assert statuses == {**dict.fromkeys(GOOD, "skipped"), **dict.fromkeys(failed, "failed")}
 
@@ -191,7 +195,7 @@ def test_a_preset_that_may_not_fit_is_said_per_video_and_at_the_end(videos, udac
         summary = json.loads((outdir / Path(name).with_suffix(".summary.json")).read_text())
         assert summary["fit_warnings"] == rows[name]["fit_warnings"]
     with (outdir / "summary.csv").open() as table:
-        cells = {row["output"]: row["fit_warnings"] for row in csv.DictReader(table)}
+        cells = {row["name"]: row["fit_warnings"] for row in csv.DictReader(table)}
     assert cells == {"real.mp4": "", "blank.mp4": rows["blank.mp4"]["fit_warnings"][0], "small.mp4": scaled}
     assert "done    real.mp4: 8 frames" in err and "done    blank.mp4: 8 frames (0 measured" in err
     [real_line] = [line for line in err.splitlines() if line.startswith("done    real.mp4")]

@@ -44,13 +44,13 @@ def batch_rows(outdir: Path, count: int) -> list[dict]:
         name = f"car{index % 7}/drive{index:03d}"
         telemetry = outdir / f"{name}.jsonl"
         if index % 10 == 3:
-            rows.append({"input": f"/videos/{name}.mp4", "output": f"{name}.mp4", "status": "failed",
+            rows.append({"input": f"/videos/{name}.mp4", "name": f"{name}.mp4", "status": "failed",
                          "error": "cannot read video: moov atom not found"})
             continue
         (outdir / f"{name}.report.html").parent.mkdir(parents=True, exist_ok=True)
         (outdir / f"{name}.report.html").write_text("<!DOCTYPE html><title>video</title>")
         rows.append({
-            "input": f"/videos/{name}.mp4", "output": f"{name}.mp4", "status": "skipped" if index % 10 == 5 else "done",
+            "input": f"/videos/{name}.mp4", "name": f"{name}.mp4", "status": "skipped" if index % 10 == 5 else "done",
             "error": None, "warning": None, "fit_warnings": ["lanes measured on 40% of the frames"] if index % 9 == 0 else None,
             "frames": 1500, "measured_frames": 1500 - 11 * index, "predicted_frames": 11 * index, "none_frames": 0,
             "duration_s": 60.0, "offset_abs_p95_m": 0.2 + index / 200, "lane_width_median_m": 3.5 + index / 500,

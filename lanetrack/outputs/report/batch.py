@@ -55,7 +55,7 @@ def video_name(row: dict[str, Any], outdir: Path) -> str:
     telemetry = telemetry_of(row)
     if telemetry is not None and telemetry.is_relative_to(outdir):
         return telemetry.relative_to(outdir).with_suffix("").as_posix()
-    return Path(str(row.get("output") or row.get("input"))).with_suffix("").as_posix()  # a worker that died
+    return Path(str(row.get("name") or row.get("input"))).with_suffix("").as_posix()  # a worker that died
 
 
 def _video_cell(row: dict[str, Any], outdir: Path) -> Cell:
