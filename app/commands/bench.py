@@ -29,7 +29,9 @@ def add_parser(subparsers) -> None:
                         help=f"decode the first N frames into memory (default {DEFAULT_FRAMES})")
     parser.add_argument("--repeat", type=positive_int, default=DEFAULT_REPEAT,
                         help=f"run the pipeline over them K times (default {DEFAULT_REPEAT})")
-    add_threads_option(parser)
+    # what `process` runs on: on a loaded 2-core machine the parallel runner was slower than one
+    # core in every run, so the default figure is the one a user gets; --threads N measures N
+    add_threads_option(parser, default=process.PROCESS_THREADS, why=", as process")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results as JSON")
     add_config_options(parser)
     parser.add_argument("--end-to-end", action="store_true",
@@ -46,7 +48,7 @@ def process_runner(args: argparse.Namespace, config: LanetrackConfig) -> Process
 
     def run_process(output: Path) -> None:
         job = VideoJob(args.input, config, video=output, frames=args.frames, overwrite=True)
-        session = job.open(threads=args.threads or process.PROCESS_THREADS, runner=True)
+        session = job.open(threads=args.threads, runner=True)
         session.add(job.video_sink(session.info))
         session.run()
 

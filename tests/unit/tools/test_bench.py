@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from lanetrack_cli.commands import bench as bench_command
+from lanetrack_cli.commands import process as process_command
 
 from lanetrack.engine.runner import ParallelRunner, usable_cores
 from lanetrack.errors import LanetrackError
@@ -176,6 +177,12 @@ def test_process_runs_with_the_bench_frames_and_config(clip, tmp_path) -> None:
     assert probe(output).frame_count == 2
     bench_command.process_runner(_args(str(clip), "--frames", "2"), SYNTHETIC_CONFIG)(tmp_path / "crf23.mp4")
     assert output.stat().st_size < (tmp_path / "crf23.mp4").stat().st_size  # crf 51: the coarsest
+
+
+def test_the_default_runs_on_the_cores_process_runs_on(clip, tmp_path) -> None:
+    args = _args(str(clip), "--frames", "2", "--repeat", "1", "--json", str(tmp_path / "b.json"))
+    assert args.run(args) == 0
+    assert json.loads((tmp_path / "b.json").read_text(encoding="utf-8"))["threads"] == process_command.PROCESS_THREADS
 
 
 @pytest.mark.parametrize("option", ["--frames", "--repeat"])
