@@ -1,7 +1,7 @@
 """lanetrack: real-time dashcam lane tracking (README, "Python API").
 
     import lanetrack
-    for result in lanetrack.track("video.mp4", config="configs/udacity.toml"):
+    for result in lanetrack.track(lanetrack.SAMPLE_VIDEO, config="udacity"):
         print(result.index, result.record.offset_m, result.record.radius_m)
 
 The names below load on first use, so that a prepare worker process (which imports
@@ -14,7 +14,7 @@ from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from lanetrack.config import LanetrackConfig, load_config
+    from lanetrack.config import SAMPLE_VIDEO, LanetrackConfig, load_config
     from lanetrack.engine.loop import RunSummary, results, run
     from lanetrack.engine.pipeline import Pipeline
     from lanetrack.engine.runner import ParallelRunner
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from lanetrack.sources.live import open_source
 
 _WHERE = {
-    "LanetrackConfig": "config", "load_config": "config",
+    "LanetrackConfig": "config", "load_config": "config", "SAMPLE_VIDEO": "config",
     "SourceOptions": "sources.ffmpeg_input", "StreamError": "sources.ffmpeg_input", "open_source": "sources.live",
     "track": "engine.session", "Session": "engine.session", "VideoJob": "engine.session",
     "LanetrackError": "errors", "run": "engine.loop", "results": "engine.loop", "RunSummary": "engine.loop",
@@ -42,7 +42,7 @@ _WHERE = {
     "FrameRecord": "frame",
 }
 __all__ = [
-    "AnnotatedVideoSink", "Frame", "FrameRecord", "FrameResult", "LaneAnnotator", "LanetrackConfig",
+    "SAMPLE_VIDEO", "AnnotatedVideoSink", "Frame", "FrameRecord", "FrameResult", "LaneAnnotator", "LanetrackConfig",
     "LanetrackError", "ParallelRunner", "Pipeline", "RerunSink", "RunSummary", "Session", "Sink", "SourceOptions",
     "StreamError", "TelemetrySink", "TuSimpleSink", "VideoJob", "frames_in_memory", "load_config", "open_source",
     "results", "run", "track", "video_frames",

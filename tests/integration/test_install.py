@@ -1,4 +1,5 @@
-"""The built wheel, installed outside the checkout, runs the CLI on its own presets and sample."""
+"""The built wheel, installed outside the checkout, runs the CLI and the README's Python API
+examples on its own presets and sample."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.support.paths import PROJECT_ROOT
+from tests.support.readme import python_examples
 
 pytestmark = pytest.mark.slow  # a wheel build and an install: about 30 s
 
@@ -66,5 +68,8 @@ def test_installed_wheel_runs_outside_the_checkout(wheel, tmp_path):
     shown = run(lanetrack, "config", "show", "--config", "udacity", cwd=tmp_path)
     assert shown.returncode == 0 and 'name = "udacity"' in shown.stdout
     assert f"{venv}/lib" in shown.stdout  # the calibration is the installed preset's
+    for example in python_examples(PROJECT_ROOT / "README.md", "## Python API"):  # the API from the wheel
+        ran = run(python, "-c", example, cwd=tmp_path)
+        assert ran.returncode == 0 and ran.stdout, ran.stderr
     no_app = run(python, "-c", "import app", cwd=tmp_path)
     assert no_app.returncode == 1 and "No module named 'app'" in no_app.stderr
