@@ -32,6 +32,15 @@ NEAR_BAND = 0.4  # boundaries are taken from segments below this fraction of the
 DEFAULT_DASH_PERIOD_M = 12.0  # 3 m dash + 9 m gap (10 ft + 30 ft on US highways is 12.2 m)
 DST_PERSPECTIVE = PerspectiveConfig()  # dst rectangle, canvas size and work scale of the default preset
 PREVIEW_HEIGHT = 540
+INLIER_COLOR, OUTLIER_COLOR = (0, 255, 0), (0, 0, 200)  # BGR, the preview's segments
+HORIZON_COLOR, HOOD_COLOR, QUAD_COLOR = (255, 255, 0), (255, 0, 255), (0, 255, 255)
+LEGEND = (  # what the preview's colours mean, in its strip below the pictures
+    (INLIER_COLOR, "lane-line segments"), (OUTLIER_COLOR, "other segments"),
+    (HORIZON_COLOR, "horizon and vanishing point"), (HOOD_COLOR, "top of the hood"),
+    (QUAD_COLOR, "quad: what the bird's-eye view (right) shows"),
+    (None, "right: on a straight road the lane must run straight up, its width the same top to bottom"),
+)
+LEGEND_FONT, LEGEND_SCALE, LEGEND_LINE_PX = cv2.FONT_HERSHEY_SIMPLEX, 0.5, 24
 MIN_MEASURED_SHARE = 0.5  # below this share of measured frames a run warns that its preset may not fit
 
 
@@ -53,7 +62,7 @@ class SetupResult:
     ym_source: str  # how ym_per_px was found, in words
     ym_per_px: float
     confidence: float
-    preview_index: int  # the sampled frame with most lane segments
+    preview_index: int  # the sampled frame shown: a straight stretch with many lane segments
     preview_frame: np.ndarray  # that frame, undistorted
     preview_segments: np.ndarray
     preview_inliers: np.ndarray
@@ -140,12 +149,22 @@ def measure_setup(frames: list[np.ndarray], camera: CameraModel, *, lane_width_m
         perspective = perspective.model_copy(update={"ym_per_px": round(ym_per_px, 6)})
     # a dashed boundary is missed on some frames without making the geometry less sure
     confidence = (vanishing.consistent / len(frames)) * (sum(boundaries.frames) / (2 * len(frames)))
-    best = int(np.argmax([0 if f is None else f[1].sum() for f in per_frame]))
+    best = straightest_frame(per_frame, vanishing.x)
     shown = per_frame[best]
     inliers = shown[1] if shown is not None else np.zeros(len(segments[best]), bool)
     return SetupResult(size, len(frames), vanishing, fallback, pitch, yaw, float(matrix[0, 0]), focal_assumed,
                        hood, boundaries, perspective, ym_source, ym_per_px, round(confidence, 3),
                        best, frames[best], segments[best], inliers)
+
+
+def straightest_frame(per_frame: list[tuple[np.ndarray, np.ndarray] | None], vanishing_x: float) -> int:
+    """The sampled frame the preview shows: of those with at least half the most lane segments,
+    the one whose own vanishing point is nearest the video's across (a curve moves it sideways),
+    so the preview's check, the lane running straight up, can be made on it."""
+    counts = [0 if found is None else int(found[1].sum()) for found in per_frame]
+    across = {i: abs(float(found[0][0]) - vanishing_x) for i, found in enumerate(per_frame)
+              if found is not None and 2 * counts[i] >= max(counts)}
+    return min(across, key=across.__getitem__) if across else int(np.argmax(counts))
 
 
 def _reason(error: rg.RoadGeometryError) -> str:
@@ -244,24 +263,48 @@ def preset_toml(result: SetupResult, name: str, calibration: str | None, lane_wi
 def preview_image(result: SetupResult, birdseye_frame: np.ndarray) -> np.ndarray:
     """The preview: the undistorted frame with its segments (lane-line inliers green), the horizon
     (cyan), the vanishing point, the hood row (magenta) and the quad (yellow), beside
-    `birdseye_frame`, the same frame through the new preset, both PREVIEW_HEIGHT tall."""
+    `birdseye_frame`, the same frame through the new preset, both PREVIEW_HEIGHT tall, and the
+    legend of those colours below them."""
     image = result.preview_frame.copy()
     w, h = result.size
     thickness = max(1, round(h / 360))
     for segment, inlier in zip(result.preview_segments.astype(int), result.preview_inliers):
-        cv2.line(image, tuple(segment[:2]), tuple(segment[2:]), (0, 255, 0) if inlier else (0, 0, 200),
+        cv2.line(image, tuple(segment[:2]), tuple(segment[2:]), INLIER_COLOR if inlier else OUTLIER_COLOR,
                  thickness + inlier, cv2.LINE_AA)
     vp = result.vanishing
-    cv2.line(image, (0, round(vp.y)), (w - 1, round(vp.y)), (255, 255, 0), thickness, cv2.LINE_AA)
-    cv2.circle(image, (round(vp.x), round(vp.y)), 4 * thickness, (255, 255, 0), thickness, cv2.LINE_AA)
+    cv2.line(image, (0, round(vp.y)), (w - 1, round(vp.y)), HORIZON_COLOR, thickness, cv2.LINE_AA)
+    cv2.circle(image, (round(vp.x), round(vp.y)), 4 * thickness, HORIZON_COLOR, thickness, cv2.LINE_AA)
     if result.hood_top < h:
-        cv2.line(image, (0, result.hood_top), (w - 1, result.hood_top), (255, 0, 255), thickness, cv2.LINE_AA)
+        cv2.line(image, (0, result.hood_top), (w - 1, result.hood_top), HOOD_COLOR, thickness, cv2.LINE_AA)
     quad = np.round(np.array(result.perspective.src)).astype(np.int32)
-    cv2.polylines(image, [quad], True, (0, 255, 255), thickness + 1, cv2.LINE_AA)
+    cv2.polylines(image, [quad], True, QUAD_COLOR, thickness + 1, cv2.LINE_AA)
     left = cv2.resize(image, (round(w * PREVIEW_HEIGHT / h), PREVIEW_HEIGHT), interpolation=cv2.INTER_AREA)
     bh, bw = birdseye_frame.shape[:2]
     right = cv2.resize(birdseye_frame, (round(bw * PREVIEW_HEIGHT / bh), PREVIEW_HEIGHT))
-    return np.hstack([left, right])
+    pictures = np.hstack([left, right])
+    return np.vstack([pictures, legend_strip(pictures.shape[1])])
+
+
+def legend_strip(width: int) -> np.ndarray:
+    """The preview's legend, `width` wide: a swatch and the meaning of each colour, wrapped into
+    as many lines as it needs, light on dark grey."""
+    margin, swatch = 12, 18
+    placed, x, line = [], margin, 0
+    for color, label in LEGEND:
+        (text_w, _), _ = cv2.getTextSize(label, LEGEND_FONT, LEGEND_SCALE, 1)
+        item_w = text_w + (swatch + 6 if color is not None else 0)
+        if x > margin and x + item_w > width - margin:
+            x, line = margin, line + 1
+        placed.append((x, line, color, label))
+        x += item_w + 2 * margin
+    strip = np.full(((line + 1) * LEGEND_LINE_PX + margin, width, 3), 40, np.uint8)
+    for x, line, color, label in placed:
+        base = margin // 2 + (line + 1) * LEGEND_LINE_PX - 7
+        if color is not None:
+            cv2.rectangle(strip, (x, base - swatch + 4), (x + swatch, base + 4), color, cv2.FILLED)
+            x += swatch + 6
+        cv2.putText(strip, label, (x, base), LEGEND_FONT, LEGEND_SCALE, (235, 235, 235), 1, cv2.LINE_AA)
+    return strip
 
 
 def describe(result: SetupResult) -> list[str]:
