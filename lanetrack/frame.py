@@ -176,7 +176,7 @@ def _finite(value: float | None, decimals: int = TELEMETRY_DECIMALS) -> float | 
 
 @dataclass(frozen=True)
 class FrameRecord:
-    """One frame's telemetry, the fields of the README's table in its order: built from a
+    """One frame's telemetry, the fields of docs/telemetry.md's table in its order: built from a
     `FrameResult` by `frame_record` (the one place), written by `to_dict` / `to_json`. Unknown
     values are None (never NaN); values are rounded as they are written."""
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from lanetrack.engine.session import track
 from lanetrack.io.files import check_target, write_text_output
-from lanetrack.outputs.telemetry import read_records
+from lanetrack.outputs.telemetry_files import read_telemetry
 from lanetrack.tools.evaluate import common_frames, evaluate, format_report, frame_mismatch
 
 from ..errors import UserError
@@ -33,7 +33,7 @@ def _records(path: Path) -> list[dict]:
     if not path.is_file():
         raise UserError(f"file not found: {path}")
     try:
-        return read_records(path)
+        return read_telemetry(path)  # JSON Lines or Parquet
     except ValueError as exc:
         raise UserError(str(exc)) from None
 

@@ -3,7 +3,7 @@ drawing: the process layer of `lanetrack.engine.runner`.
 
 Prepare is stateless and about 60% of a frame's work. On threads, every return from one of its
 OpenCV calls waited for the GIL while the tracker ran Python, and two threads gave 1.55-1.7x one
-thread; a worker process has its own interpreter (README, "Benchmark", has the measurements).
+thread; a worker process has its own interpreter (docs/performance.md has the measurements).
 Frames reach a worker through shared memory: a frame of a `SharedFrames` block by its index, any
 other frame copied into a slot of the workers' own ring. Masks come back through shared slots.
 A worker builds the video's detector (`lanetrack.engine.detectors`) and runs only its `prepare`.

@@ -74,7 +74,7 @@ class JsonLinesSink(Sink):
 
 
 class TelemetrySink(JsonLinesSink):
-    """The telemetry (`FrameRecord`, README "Telemetry format"), one object per frame: Parquet
+    """The telemetry (`FrameRecord`, docs/telemetry.md), one object per frame: Parquet
     for a `.parquet` file (`lanetrack.outputs.parquet`), else JSON Lines."""
 
     def __init__(self, path: Path | str, *, overwrite: bool = False) -> None:

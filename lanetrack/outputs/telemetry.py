@@ -2,7 +2,7 @@
 Lines), nulls where a value is unknown.
 
 The record format is shared with the synthetic ground truth, so `lanetrack eval` can compare
-the two directly. See the README for the field list and conventions.
+the two directly. See docs/telemetry.md for the field list and conventions.
 """
 
 from __future__ import annotations

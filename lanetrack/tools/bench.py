@@ -425,7 +425,7 @@ def _mb(value: float | None) -> str:
 
 
 def format_table(result: BenchResult) -> str:
-    """The human-readable report (the README's "how to read `lanetrack bench`" explains it)."""
+    """The human-readable report (docs/performance.md, "Reading `lanetrack bench`", explains it)."""
     m, mem = result.machine, result.memory
     libraries = ", ".join(f"{name} {version or 'missing'}" for name, version in m.libraries.items())
     lines = [

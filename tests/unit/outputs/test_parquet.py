@@ -8,7 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 from lanetrack_cli.cli import main
 
-from lanetrack.config import SAMPLE_VIDEO
+from lanetrack.config import SAMPLE_TRUTH, SAMPLE_VIDEO
 from lanetrack.engine.session import track
 from lanetrack.frame import RECORD_FIELDS
 from lanetrack.io.files import OutputExistsError
@@ -55,6 +55,13 @@ def test_process_picks_parquet_by_the_extension(tmp_path):
     target = tmp_path / "run.parquet"
     assert main(["process", str(SAMPLE_VIDEO), "--no-video", "--frames", "3", "--quiet", "--telemetry", str(target)]) == 0
     assert pq.read_table(target).column("frame").to_pylist() == [0, 1, 2]
+
+
+def test_eval_scores_parquet_telemetry(tmp_path, capsys):
+    target = tmp_path / "run.parquet"
+    assert main(["process", "--no-video", "--frames", "5", "--quiet", "--telemetry", str(target)]) == 0
+    assert main(["eval", "--truth", str(SAMPLE_TRUTH), "--telemetry", str(target), "--common-frames"]) == 0
+    assert "frames                      5" in capsys.readouterr().out
 
 
 def _record(frame: int) -> dict:
