@@ -27,6 +27,7 @@ HUD_SCALE = 0.8
 HUD_LINE_PX = 34
 HUD_MARGIN = 16
 HUD_PANEL_WIDTH = 520
+HUD_FULL_SIZE_WIDTH_PX = 1280  # frames at least this wide get the HUD at full size; narrower, in proportion
 STRAIGHT_RADIUS_M = 5000  # the HUD (and the Rerun radius plot's range) calls anything above this straight
 HUD_PANEL_DIM = 0.45  # the panel behind the HUD keeps this much of the frame's brightness
 SUBPIXEL_BITS = 4  # antialiased outlines are filled at 1/16 px
@@ -156,7 +157,8 @@ class Hud:
         """Onto `image`, in place (`dropped`: frames a live source dropped so far)."""
         status = (estimate.measurement is None, estimate.source, estimate.departure, fps is None, dropped > 0)
         if self._text is None or status != self._status or self._age >= self.refresh_frames:
-            self._text, self._status, self._age = render_hud_text(hud_lines(estimate, fps, dropped)), status, 0
+            scale = min(1.0, image.shape[1] / HUD_FULL_SIZE_WIDTH_PX)
+            self._text, self._status, self._age = render_hud_text(hud_lines(estimate, fps, dropped), scale), status, 0
         self._age += 1
         rows, cols = self._text.shape[:2]
         panel = image[HUD_MARGIN // 2 : HUD_MARGIN // 2 + rows, HUD_MARGIN // 2 : HUD_MARGIN // 2 + cols]
@@ -164,12 +166,14 @@ class Hud:
         cv2.max(panel, self._text[: panel.shape[0], : panel.shape[1]], panel)
 
 
-def render_hud_text(lines: list[tuple[str, tuple[int, int, int]]]) -> np.ndarray:
-    """The HUD's lines drawn on black, the panel's size (laid over the darkened panel with max)."""
-    text = np.zeros((HUD_MARGIN // 2 + HUD_LINE_PX * len(lines), HUD_PANEL_WIDTH - HUD_MARGIN // 2, 3), np.uint8)
+def render_hud_text(lines: list[tuple[str, tuple[int, int, int]]], scale: float = 1.0) -> np.ndarray:
+    """The HUD's lines drawn on black, the panel's size (laid over the darkened panel with max),
+    `scale` times the full size (a narrow frame's HUD keeps its share of the width)."""
+    line_px, margin = round(HUD_LINE_PX * scale), HUD_MARGIN // 2
+    text = np.zeros((margin + line_px * len(lines), round(HUD_PANEL_WIDTH * scale) - margin, 3), np.uint8)
     for index, (line, color) in enumerate(lines):
-        origin = (HUD_MARGIN // 2, HUD_MARGIN // 2 + HUD_LINE_PX * (index + 1) - 8)
-        cv2.putText(text, line, origin, FONT, HUD_SCALE, color, 2, cv2.LINE_AA)
+        origin = (margin, margin + line_px * (index + 1) - round(8 * scale))
+        cv2.putText(text, line, origin, FONT, HUD_SCALE * scale, color, 2 if scale > 0.6 else 1, cv2.LINE_AA)
     return text
 
 

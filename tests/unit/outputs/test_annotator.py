@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import cv2
 import numpy as np
+import pytest
 
 from lanetrack.config import SAMPLE_VIDEO, OverlayConfig, PerspectiveConfig, SearchConfig, load_config
 from lanetrack.engine.loop import results
@@ -100,6 +101,16 @@ def test_hud_is_text_on_a_darkened_panel():
     dimmed = np.all(panel == round(200 * HUD_PANEL_DIM), axis=2)
     assert dimmed.mean() > 0.6 and dimmed[10, 510]  # the background, a corner without text
     assert np.all(image[200:] == 200) and np.all(image[:, 600:] == 200)
+
+
+def test_the_hud_keeps_its_share_of_a_narrow_frame():
+    widths = {}
+    for width, height in ((1280, 720), (960, 540), (640, 360)):
+        image = np.full((height, width, 3), 200, np.uint8)
+        Hud(refresh_frames=1).draw(image, measured(320.0), None)
+        widths[width] = int(np.nonzero(np.any(image != 200, axis=(0, 2)))[0].max()) / width
+    assert widths[1280] == pytest.approx(widths[960], abs=0.01) == pytest.approx(widths[640], abs=0.01)
+    assert widths[960] < 0.42  # it covered 54% of a 960x540 frame
 
 
 def test_hud_numbers_refresh_every_n_frames_and_status_at_once():
