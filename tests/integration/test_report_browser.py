@@ -16,6 +16,7 @@ from lanetrack.outputs.report.video import write_video_report
 from lanetrack.outputs.telemetry import read_records
 from tests.support.browser import load
 from tests.support.paths import PROJECT_ROOT, TEST_DATA_DIR
+from tests.support.readme import python_examples
 from tests.support.reports import batch_rows, event_telemetry
 
 pytestmark = pytest.mark.slow  # starts a browser or a batch's worker processes
@@ -71,7 +72,7 @@ def test_a_batch_writes_its_dataset_and_pages(tmp_path):
         (inputs / name).parent.mkdir(parents=True)
         (inputs / name).symlink_to(SAMPLE_VIDEO)
     (inputs / "bad.mp4").write_bytes(b"not a video")
-    outdir = tmp_path / "out"
+    outdir = tmp_path / "out" / "drives"  # where the README's query looks
     result = subprocess.run([sys.executable, "-m", "lanetrack_cli", "batch", str(inputs), "-o", str(outdir),
                              "--workers", "2", "--frames", "20", "--quiet"],
                             cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=600, check=False)
@@ -81,6 +82,10 @@ def test_a_batch_writes_its_dataset_and_pages(tmp_path):
                            " GROUP BY video ORDER BY video").fetchall()
     assert per_video == [(name, 20, sum(r["departure"] is not None for r in read_records(outdir / f"{name}.jsonl")))
                          for name in ("car1/front", "car2/front")]
+    [query] = python_examples(PROJECT_ROOT / "README.md", "## What comes out")  # the README's, as written
+    shown = subprocess.run([sys.executable, "-c", query], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                           check=True).stdout
+    assert "car1/front" in shown and "car2/front" in shown and "warned" in shown
     page = (outdir / "report.html").read_text(encoding="utf-8")
     assert 'href="car1/front.report.html"' in page and "bad" in page
     video_page = (outdir / "car1" / "front.report.html").read_text(encoding="utf-8")
