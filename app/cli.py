@@ -1,7 +1,10 @@
 """`lanetrack` command: one subcommand per module in app/commands (installed as lanetrack_cli).
 
 The subcommands (and the library behind them) are imported when the parser is built, not with
-this module: a prepare worker process imports the main module again, and needs none of it.
+this module: a prepare worker process imports the main module again, and needs none of it. A
+command line naming a command builds that command's parser alone, so a light command (`report`,
+`config`) does not pay the imports of the others (the tracker's filterpy and SciPy: seconds on
+a loaded machine); anything else (`--help`, `--version`, a mistyped name) builds them all.
 
 Signal policy (every command): SIGINT, SIGTERM and SIGHUP stop the run the same way, from the
 first line of `main` on (imports included): the sinks keep what they wrote as `NAME.partial.*`,
@@ -13,6 +16,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from importlib import import_module
 from importlib.metadata import version
 from typing import NoReturn
 
@@ -30,17 +34,21 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .commands import batch, bench, calibrate, config_cmd, eval, live, process, report, setup, synth
+# the commands in the order `--help` lists them -> their modules in app/commands
+COMMANDS = {name: name for name in ("process", "batch", "report", "live", "bench", "setup", "synth", "eval",
+                                    "calibrate")} | {"config": "config_cmd"}
 
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or of `command` alone when it names one."""
     parser = Parser(
         prog="lanetrack",
         description="Real-time dashcam lane tracking: annotated MP4, telemetry and a live Rerun view.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {version('lanetrack')}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for command in (process, batch, report, live, bench, setup, synth, eval, calibrate, config_cmd):
-        command.add_parser(subparsers)
+    for name in [command] if command in COMMANDS else COMMANDS:
+        import_module(f"{__package__}.commands.{COMMANDS[name]}").add_parser(subparsers)
     return parser
 
 
@@ -48,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     with stop_on_signals():
         name = "lanetrack"
         try:
-            args = build_parser().parse_args(argv)
+            argv = sys.argv[1:] if argv is None else argv
+            args = build_parser(argv[0] if argv else None).parse_args(argv)
             name = f"lanetrack {args.command}"
             return _run(args, name)
         except KeyboardInterrupt as exc:  # start-up, or a command without its own summary

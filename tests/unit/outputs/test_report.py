@@ -5,6 +5,8 @@ Parquet, small for long videos and big batches, and `lanetrack report` errors ar
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -96,3 +98,13 @@ def test_report_command_writes_beside_the_telemetry_and_errors_are_one_line(tele
         assert main(argv) == 1
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
+
+
+def test_the_report_command_does_not_import_the_tracker(telemetry, tmp_path):
+    # the command line builds the named command's parser alone: the tracker's filterpy and
+    # SciPy took seconds of a report's start-up on a loaded machine
+    code = ("import sys; from lanetrack_cli.cli import main; "
+            f"main(['report', {str(telemetry)!r}, '-o', {str(tmp_path / 'page.html')!r}]); "
+            "print(sorted({'filterpy', 'scipy', 'lanetrack.engine.session'} & set(sys.modules)))")
+    ran = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert ran.stdout.splitlines()[-1] == "[]" and (tmp_path / "page.html").is_file()
