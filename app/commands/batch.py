@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from functools import partial
 from collections.abc import Callable, Generator
 from concurrent.futures import ThreadPoolExecutor
 from datetime import UTC, datetime
@@ -14,6 +15,7 @@ from typing import Any
 from tqdm import tqdm
 
 from lanetrack.batch.inputs import expand_inputs
+from lanetrack.batch.outputs import write_batch_outputs
 from lanetrack.batch.pool import run_pool
 from lanetrack.batch.ray_runner import LOCAL, RaySetupError, check_address, import_ray, run_ray
 from lanetrack.batch.summary import claim_batch, run_figures, write_batch_summary
@@ -21,6 +23,7 @@ from lanetrack.batch.task import BatchJob, FramesDone, RunnerEvent, finished_sum
 from lanetrack.engine.runner import usable_cores
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.io.video import VideoError, probe
+from lanetrack.text import counted
 
 from .common import add_config_options, config_from_args, positive_int
 
@@ -71,10 +74,10 @@ def _expected_frames(jobs: list[BatchJob], limit: int | None) -> list[int]:
 
 def _line(row: dict[str, Any]) -> str:
     if row["status"] == "failed":
-        return f"failed  {row['output']}: {row['error']}"
+        return f"failed  {row['name']}: {row['error']}"
     warning = f"; warning: {row['warning']}" if row.get("warning") else ""
     warning += "".join(f"; warning: {fit}" for fit in row.get("fit_warnings") or ())
-    return (f"done    {row['output']}: {row['frames']} frames ({row['measured_frames']} measured,"
+    return (f"done    {row['name']}: {counted(row['frames'], 'frame')} ({row['measured_frames']} measured,"
             f" {row['predicted_frames']} predicted, {row['none_frames']} none), {row['fps']:.1f} FPS{warning}")
 
 
@@ -91,6 +94,7 @@ def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | Non
     )
     results: dict[int, dict[str, Any]] = {}
     bar = tqdm(total=sum(expected), unit="frame", desc="batch", disable=args.quiet or None, file=sys.stderr)
+    tell = partial(tqdm.write, file=sys.stderr)
     try:
         with bar:
             for event in events:
@@ -101,7 +105,8 @@ def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | Non
                 results[index] = row
                 bar.total += (row.get("frames") or 0) - expected[index]  # the container's count is an estimate
                 bar.refresh()
-                say(_line(row))
+                # a failure's reason shows with --quiet too: the summary would only count it
+                (say if row["status"] != "failed" else tell)(_line(row))
     except KeyboardInterrupt as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.io.signals)
         return results, stop
     finally:
@@ -121,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     todo = [i for i in range(len(jobs)) if i not in previous]
     say = (lambda text: None) if args.quiet else (lambda text: tqdm.write(text, file=sys.stderr))
     if previous:
-        say(f"skipping {len(previous)} of {len(jobs)} videos: complete in {args.output} (--force redoes them)")
+        say(f"skipping {len(previous)} of {counted(len(jobs), 'video')}: complete in {args.output} (--force redoes them)")
     workers = args.workers if args.workers is not None or args.ray not in (None, LOCAL) else usable_cores()
     started_at, started = datetime.now(UTC), time.perf_counter()
     results: dict[int, dict[str, Any]] = {}
@@ -154,15 +159,16 @@ def run(args: argparse.Namespace) -> int:
         "preset": config.name, "video": not args.no_video,
     }
     json_path, csv_path = write_batch_summary(claim, rows, batch)
-    print(f"{len(jobs)} videos: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
+    written = [json_path, csv_path, *write_batch_outputs(args.output, rows, batch)]  # telemetry.parquet, report.html
+    print(f"{counted(len(jobs), 'video')}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
           + (f", {batch['not_finished']} not finished ({describe(interrupted)}: the same command finishes them)"
              if interrupted is not None else "")
-          + (f"; {figures['frames']} frames in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
+          + (f"; {counted(figures['frames'], 'frame')} in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
     if misfits:
-        print(f"lanetrack batch: warning: the preset {config.name!r} may not fit {misfits} of the {len(rows)} videos"
+        print(f"lanetrack batch: warning: the preset {config.name!r} may not fit {misfits} of the {counted(len(rows), 'video')}"
               f" (their fit_warnings in {csv_path}): make a preset for a camera from one of its videos with:"
               " lanetrack setup VIDEO -o my_camera.toml", file=sys.stderr)
-    print(f"wrote {json_path}, {csv_path}")
+    print("wrote " + ", ".join(map(str, written)))
     if interrupted is not None:
         return exit_status(interrupted)
     return EXIT_FAILED if counts["failed"] else 0

@@ -15,6 +15,7 @@ from lanetrack.io.files import check_distinct
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.outputs.sinks import Progress, TuSimpleSink
 from lanetrack.sources.ffmpeg_input import is_realtime, source_name
+from lanetrack.text import counted
 
 from ..errors import EXIT_ERROR, UserError
 from .common import (
@@ -42,8 +43,8 @@ def add_parser(subparsers) -> None:
                         help="no MP4 and no drawing: telemetry (and Rerun) only")
     add_config_options(parser)
     add_detector_option(parser)
-    parser.add_argument("--telemetry", type=Path, default=None, metavar="FILE.jsonl",
-                        help="write one JSON object per frame")
+    parser.add_argument("--telemetry", type=Path, default=None, metavar="FILE",
+                        help="write one record per frame: JSON Lines, or Parquet when FILE ends in .parquet")
     parser.add_argument("--tusimple", type=Path, default=None, metavar="FILE.json",
                         help="also write predictions in the TuSimple lane benchmark format (one line per frame)")
     parser.add_argument("--no-tracking", action="store_true",
@@ -52,6 +53,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--crf", type=int, default=None, help="x264 quality, 0-51 (default from config)")
     parser.add_argument("--frames", type=positive_int, default=None, metavar="N",
                         help="process only the first N frames")
+    parser.add_argument("--hud-fps", action="store_true",
+                        help="draw the machine's momentary processing FPS in the HUD (off: two runs of the same"
+                             " input and settings give the same MP4, byte for byte)")
     parser.add_argument("--overwrite", action="store_true", help="replace existing output files")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_threads_option(parser, default=PROCESS_THREADS, why=": the encoder keeps the cores busy")
@@ -61,6 +65,8 @@ def add_parser(subparsers) -> None:
 
 def effective_config(args: argparse.Namespace) -> LanetrackConfig:
     flags = {"--no-tracking": "tracking.enabled=false"} if args.no_tracking else {}
+    if args.hud_fps:
+        flags["--hud-fps"] = "overlay.hud_fps=true"
     if args.preset:
         flags[f"--preset {args.preset}"] = f"output.preset={args.preset}"
     if args.crf is not None:
@@ -102,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:
         # the sinks have seen the interrupt: each kept what it had under a .partial name
         kept = session.files()
-        held = f"{video.frames_written} frames kept in" if video else "kept"
+        held = f"{counted(video.frames_written, 'frame')} kept in" if video else "kept"
         where = f"{held} {', '.join(map(str, kept))}" if kept else "nothing written"
         print(f"lanetrack process: {describe(exc)}: {where}", file=sys.stderr)
         return exit_status(exc)

@@ -3,7 +3,7 @@ drawing: the process layer of `lanetrack.engine.runner`.
 
 Prepare is stateless and about 60% of a frame's work. On threads, every return from one of its
 OpenCV calls waited for the GIL while the tracker ran Python, and two threads gave 1.55-1.7x one
-thread; a worker process has its own interpreter (README, "Benchmark", has the measurements).
+thread; a worker process has its own interpreter (docs/performance.md has the measurements).
 Frames reach a worker through shared memory: a frame of a `SharedFrames` block by its index, any
 other frame copied into a slot of the workers' own ring. Masks come back through shared slots.
 A worker builds the video's detector (`lanetrack.engine.detectors`) and runs only its `prepare`.
@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine.detectors import Prepared, detector_for
+from lanetrack.engine.detectors import Prepared, detector_for, warm_up_detector
 from lanetrack.errors import LanetrackError
 from lanetrack.geometry.birdseye import build_birdseye
 from lanetrack.geometry.camera import camera_for
@@ -142,6 +142,7 @@ def _serve(conn: Connection, config: LanetrackConfig, info: VideoInfo, ring: tup
     attached: dict[str, shared_memory.SharedMemory] = {}
     try:
         detector = detector_for(config, build_birdseye(camera_for(config, info.size), config.perspective), info)
+        warm_up_detector(config, detector, info)  # before "ready": the first frames it prepares pay no start-up
         ring_frames, mask_slots = (_attach(attached, *block) for block in (ring, masks))
         shared = None
         conn.send(("ready", None))

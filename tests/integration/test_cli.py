@@ -136,6 +136,38 @@ def test_version(capsys):
     assert capsys.readouterr().out == f"lanetrack {version('lanetrack')}\n"
 
 
+@pytest.mark.parametrize("argv", [["process", "--frames", "-3"], ["process", "--threads", "0"], ["synth", "nosuch"],
+                                  ["setup", str(SAMPLE)], ["bench", "--repeat", "0"], ["nosuch"]])
+def test_a_usage_error_is_one_line(argv, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    prog = " ".join(["lanetrack", *argv[:1]]) if argv != ["nosuch"] else "lanetrack"
+    assert exit_.value.code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"{prog}: error: ") and err.endswith(f"(see {prog} --help)\n"), err
+
+
+def test_bench_checks_its_input_before_it_starts(tmp_path, capsys):
+    assert main(["bench", str(tmp_path / "nope.mp4")]) == 1
+    assert capsys.readouterr().err == f"lanetrack bench: error: input not found: {tmp_path / 'nope.mp4'}\n"
+
+
+def test_two_runs_of_the_same_input_and_settings_give_the_same_mp4_bytes(tmp_path):
+    outputs = [tmp_path / "first.mp4", tmp_path / "second.mp4"]
+    for output in outputs:
+        assert main(["process", "--frames", "15", "-o", str(output), "--quiet"]) == 0
+    assert outputs[0].read_bytes() == outputs[1].read_bytes()
+
+
+def test_one_of_a_thing_is_worded_in_the_singular(tmp_path, capsys):
+    assert main(["process", "--frames", "1", "--no-video", "--telemetry", str(tmp_path / "t.jsonl")]) == 0
+    summary = capsys.readouterr().out
+    assert "1 frame, lanes found on 1 (100.0%)" in summary
+    assert "0 departure warnings, 0 lane changes" in summary
+    assert main(["process", "-o", str(SAMPLE), "--overwrite"]) == 1
+    assert f"-o {SAMPLE} is the input: choose another file" in capsys.readouterr().err
+
+
 def test_calibrate_needs_images(tmp_path, capsys):
     assert main(["calibrate", str(tmp_path / "nothing"), "-o", str(tmp_path / "cam.json")]) == 1
     assert "no images found" in capsys.readouterr().err

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import cv2
 import numpy as np
+import pytest
 
 from lanetrack.config import SAMPLE_VIDEO, OverlayConfig, PerspectiveConfig, SearchConfig, load_config
 from lanetrack.engine.loop import results
@@ -144,6 +145,16 @@ def test_hud_is_text_on_a_darkened_panel():
     assert np.all(image[200:] == 200) and np.all(image[:, 600:] == 200)
 
 
+def test_the_hud_keeps_its_share_of_a_narrow_frame():
+    widths = {}
+    for width, height in ((1280, 720), (960, 540), (640, 360)):
+        image = np.full((height, width, 3), 200, np.uint8)
+        Hud(refresh_frames=1).draw(image, measured(320.0), None)
+        widths[width] = int(np.nonzero(np.any(image != 200, axis=(0, 2)))[0].max()) / width
+    assert widths[1280] == pytest.approx(widths[960], abs=0.01) == pytest.approx(widths[640], abs=0.01)
+    assert widths[960] < 0.42  # it covered 54% of a 960x540 frame
+
+
 def test_hud_numbers_refresh_every_n_frames_and_status_at_once():
     hud, drawn = Hud(refresh_frames=3), []
     for frame_index, left_c in enumerate((320.0, 300.0, 280.0, 260.0)):
@@ -169,6 +180,19 @@ def test_hud_shows_dropped_frames_at_once_on_the_fps_line():
 
     assert line_end(drawn[2]) > line_end(drawn[1]) + 100  # "25 FPS" became "25 FPS  3 dropped"
     assert np.array_equal(drawn[2][:100], drawn[1][:100])
+
+
+def test_the_hud_draws_the_machine_fps_only_when_asked(udacity_images, udacity_config):
+    frame = cv2.imread(str(udacity_images[0]))
+    pipeline = Pipeline(udacity_config, VideoInfo(1280, 720, 25.0))
+    [result] = results(frames_in_memory([frame], 25.0), pipeline, needs=frozenset())
+    drawn = [LaneAnnotator(udacity_config, pipeline.birdseye).annotate(frame, replace(result, fps=fps))
+             for fps in (25.0, 90.0)]
+    assert np.array_equal(*drawn)  # the default: no machine figure, the same frame at any pace
+    with_fps = load_config("udacity", ["overlay.hud_fps=true"])
+    drawn = [LaneAnnotator(with_fps, pipeline.birdseye).annotate(frame, replace(result, fps=fps))
+             for fps in (25.0, 90.0)]
+    assert not np.array_equal(*drawn)
 
 
 def test_minimap_shows_windows_and_fits():

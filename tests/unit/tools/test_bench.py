@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from lanetrack_cli.commands import bench as bench_command
-from lanetrack_cli.errors import UserError
+from lanetrack_cli.commands import process as process_command
 
 from lanetrack.engine.runner import ParallelRunner, usable_cores
 from lanetrack.errors import LanetrackError
@@ -179,11 +179,17 @@ def test_process_runs_with_the_bench_frames_and_config(clip, tmp_path) -> None:
     assert output.stat().st_size < (tmp_path / "crf23.mp4").stat().st_size  # crf 51: the coarsest
 
 
+def test_the_default_runs_on_the_cores_process_runs_on(clip, tmp_path) -> None:
+    args = _args(str(clip), "--frames", "2", "--repeat", "1", "--json", str(tmp_path / "b.json"))
+    assert args.run(args) == 0
+    assert json.loads((tmp_path / "b.json").read_text(encoding="utf-8"))["threads"] == process_command.PROCESS_THREADS
+
+
 @pytest.mark.parametrize("option", ["--frames", "--repeat"])
-def test_counts_below_one_are_user_errors(clip, option) -> None:
-    args = _args(str(clip), option, "0")
-    with pytest.raises(UserError, match=f"{option} must be at least 1"):
-        args.run(args)
+def test_counts_below_one_are_usage_errors(clip, option, capsys) -> None:
+    with pytest.raises(SystemExit):
+        _args(str(clip), option, "0")
+    assert f"argument {option}: must be a whole number of at least 1" in capsys.readouterr().err
 
 
 def test_missing_input_is_a_user_error(tmp_path) -> None:
