@@ -15,9 +15,9 @@ from tqdm import tqdm
 
 from lanetrack.batch.inputs import expand_inputs
 from lanetrack.batch.pool import run_pool
-from lanetrack.batch.ray_runner import LOCAL, RaySetupError, check_address, import_ray, run_ray
+from lanetrack.batch.ray_runner import LOCAL, RayLost, RaySetupError, check_address, import_ray, run_ray
 from lanetrack.batch.summary import claim_batch, run_figures, write_batch_summary
-from lanetrack.batch.task import BatchJob, FramesDone, RunnerEvent, finished_summary, plan_jobs
+from lanetrack.batch.task import BatchJob, FramesDone, RunnerEvent, failed_summary, finished_summary, plan_jobs
 from lanetrack.engine.runner import usable_cores
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.io.video import VideoError, probe
@@ -79,9 +79,9 @@ def _line(row: dict[str, Any]) -> str:
 
 
 def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | None,
-              say: Callable[[str], None]) -> tuple[dict[int, dict[str, Any]], KeyboardInterrupt | None]:
+              say: Callable[[str], None]) -> tuple[dict[int, dict[str, Any]], KeyboardInterrupt | RayLost | None]:
     """Run `jobs` on the chosen runner under one progress bar: their summaries by index, and
-    the stop signal that interrupted the batch, if one did."""
+    what ended the batch early, if anything did: a stop signal, or Ray lost."""
     expected = _expected_frames(jobs, args.frames)
     # longest first: the last videos to finish are short ones, so no core idles long at the end
     order = sorted(range(len(jobs)), key=lambda i: -expected[i])
@@ -102,7 +102,7 @@ def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | Non
                 bar.total += (row.get("frames") or 0) - expected[index]  # the container's count is an estimate
                 bar.refresh()
                 say(_line(row))
-    except KeyboardInterrupt as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.io.signals)
+    except (KeyboardInterrupt, RayLost) as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.io.signals)
         return results, stop
     finally:
         events.close()  # stops the workers (after an interrupt, the running videos keep .partial outputs)
@@ -125,14 +125,15 @@ def run(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None or args.ray not in (None, LOCAL) else usable_cores()
     started_at, started = datetime.now(UTC), time.perf_counter()
     results: dict[int, dict[str, Any]] = {}
-    interrupted = None
+    interrupted, lost = None, None
     if todo:
         try:
-            done, interrupted = _run_jobs(args, [jobs[i] for i in todo], workers, say)
+            done, ended = _run_jobs(args, [jobs[i] for i in todo], workers, say)
         except RaySetupError:
             claim.release()
             raise
         results = {todo[index]: row for index, row in done.items()}
+        interrupted, lost = (ended, None) if isinstance(ended, KeyboardInterrupt) else (None, ended)
     wall_s = time.perf_counter() - started
     rows = []
     for index, job in enumerate(jobs):
@@ -140,8 +141,10 @@ def run(args: argparse.Namespace) -> int:
             rows.append(results[index])
         elif index in previous:
             rows.append({**previous[index], "status": "skipped"})
-        elif interrupted and (late := finished_summary(job)) is not None:  # it finished while the batch stopped
+        elif (interrupted or lost) and (late := finished_summary(job)) is not None:  # it finished as the batch ended
             rows.append(late)
+        elif lost:  # a row for every input, so that the summary says what --resume will redo
+            rows.append(failed_summary(job, str(lost)))
     counts = {status: sum(row["status"] == status for row in rows) for status in ("done", "failed", "skipped")}
     figures = run_figures(list(results.values()), wall_s)
     misfits = sum(bool(row.get("fit_warnings")) for row in rows)  # videos the preset may not fit
@@ -163,6 +166,9 @@ def run(args: argparse.Namespace) -> int:
               f" (their fit_warnings in {csv_path}): make a preset for a camera from one of its videos with:"
               " lanetrack setup VIDEO -o my_camera.toml", file=sys.stderr)
     print(f"wrote {json_path}, {csv_path}")
+    if lost is not None:
+        print(f"lanetrack batch: error: {lost}: {len(jobs) - counts['done'] - counts['skipped']} videos not done"
+              " (the same command finishes them)", file=sys.stderr)
     if interrupted is not None:
         return exit_status(interrupted)
     return EXIT_FAILED if counts["failed"] else 0

@@ -205,11 +205,9 @@ def test_a_preset_that_may_not_fit_is_said_per_video_and_at_the_end(videos, udac
 @pytest.mark.slow
 def test_ray_runs_the_same_task(videos, local_batch, tmp_path):
     ray = pytest.importorskip("ray")
-    from lanetrack.batch.ray_runner import init_keeping_stop_handlers
-
     local, on_ray = local_batch[0] / "fleet", tmp_path / "ray"
     fleet = videos / "fleet"
-    init_keeping_stop_handlers(ray, num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
     try:
         assert _batch(fleet, "-o", on_ray, "--no-video", "--ray") == 0
     finally:
