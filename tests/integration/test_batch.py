@@ -1,16 +1,14 @@
 """`lanetrack batch`: input expansion and layout, the local pool and a real local Ray on small
-generated videos, failures isolated to their rows, resume after SIGTERM."""
+generated videos, failures isolated to their rows (stops and faults: test_batch_faults)."""
 
 from __future__ import annotations
 
 import csv
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import imageio_ffmpeg
@@ -21,22 +19,13 @@ from lanetrack_cli.cli import main
 from lanetrack.batch.inputs import BatchInputError, expand_inputs
 from lanetrack.batch.summary import claim_batch
 from lanetrack.batch.task import VideoStats, event_kind
-from lanetrack.config import load_config
 from lanetrack.frame import RECORD_FIELDS, FrameRecord
 from lanetrack.io.video import FrameReader, VideoInfo, VideoSink, probe
 from lanetrack.outputs.telemetry import read_records
-from lanetrack.synth.renderer import render_clip
-from lanetrack.synth.scenarios import scenario
+from tests.support.batches import render_small, summary_rows
 from tests.support.paths import PROJECT_ROOT
 
-SIZE = (160, 90)  # the Udacity preset scaled down: the batch machinery, not the tracker, is under test
 GOOD = ("fleet/car1/front.mp4", "fleet/car2/front.mp4", "fleet/car2/rear.mp4")
-
-
-def _render(path: Path, seed: int, duration_s: float = 0.5) -> None:
-    scene = scenario("easy_straight", size=SIZE, duration_s=duration_s, seed=seed)
-    render_clip(scene, load_config(), path, path.with_suffix(".truth.jsonl"))
-    path.with_suffix(".truth.jsonl").unlink()
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +34,7 @@ def videos(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("inputs")
     for seed, name in enumerate(GOOD):
         (root / name).parent.mkdir(parents=True, exist_ok=True)
-        _render(root / name, seed)
+        render_small(root / name, seed)
     bad = root / "bad"
     bad.mkdir()
     (bad / "corrupt.mp4").write_bytes(np.random.default_rng(0).integers(0, 256, 20_000, np.uint8).tobytes())
@@ -60,10 +49,6 @@ def videos(tmp_path_factory) -> Path:
 
 def _batch(*args: object) -> int:
     return main(["batch", *map(str, args)])
-
-
-def _rows(outdir: Path) -> dict[str, dict]:
-    return {row["output"]: row for row in json.loads((outdir / "summary.json").read_text())["videos"]}
 
 
 def _without_timings(path: Path) -> list[dict]:
@@ -127,7 +112,7 @@ def local_batch(videos, tmp_path_factory) -> tuple[Path, int, str]:
 def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
     outdir, status, err = local_batch
     assert status == 1
-    rows = _rows(outdir)
+    rows = summary_rows(outdir)
     assert {name for name, row in rows.items() if row["status"] == "done"} == set(GOOD)
     failed = {name: row["error"] for name, row in rows.items() if row["status"] == "failed"}
     assert set(failed) == {"bad/corrupt.mp4", "bad/zero.mp4", "bad/square.mp4"}
@@ -155,7 +140,7 @@ def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
 
     # run again: the done ones are skipped, the failed ones tried again
     assert _batch(videos, "-o", outdir) == 1
-    statuses = {name: row["status"] for name, row in _rows(outdir).items()}
+    statuses = {name: row["status"] for name, row in summary_rows(outdir).items()}
     assert statuses == {**dict.fromkeys(GOOD, "skipped"), **dict.fromkeys(failed, "failed")}
 
 
@@ -179,7 +164,7 @@ def test_a_preset_that_may_not_fit_is_said_per_video_and_at_the_end(videos, udac
     outdir = tmp_path / "out"
     assert _batch(inputs, "-o", outdir, "--no-video", "--frames", "8") == 0
     err = capsys.readouterr().err
-    rows = _rows(outdir)
+    rows = summary_rows(outdir)
     assert rows["real.mp4"]["fit_warnings"] is None
     assert rows["blank.mp4"]["fit_warnings"] == [
         "lanes measured on only 0 of 8 frames (0%): the preset 'udacity' may not fit this camera; make a preset"
@@ -244,66 +229,6 @@ def test_a_ray_address_nothing_listens_at_is_one_line(videos, tmp_path):
     assert done.stderr == (f"lanetrack batch: error: cannot reach Ray at 127.0.0.1:{port}: nothing listens at"
                            f" 127.0.0.1:{port} (connection refused)\n")
     assert not list((tmp_path / "out").glob("**/*.jsonl"))
-
-
-def _sigterm_after_the_first_video(command: list[str], outdir: Path) -> tuple[str, str]:
-    """Run the batch `command`, SIGTERM it once clip0 is finished; its stdout and stderr, after
-    checking that it exited as a SIGTERM says (143)."""
-    batch = subprocess.Popen(command, cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (outdir / "clip0.summary.json").exists() and batch.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    os.kill(batch.pid, signal.SIGTERM)
-    out, err = batch.communicate(timeout=60)
-    assert batch.returncode == 143, err
-    return out, err
-
-
-@pytest.mark.slow
-def test_sigterm_stops_a_ray_batch_as_it_stops_the_pool(tmp_path):
-    pytest.importorskip("ray")
-    inputs, outdir = tmp_path / "in", tmp_path / "out"
-    inputs.mkdir()
-    names = [f"clip{i}" for i in range(3)]
-    for seed, name in enumerate(names):
-        _render(inputs / f"{name}.mp4", seed, duration_s=4.0)
-    command = [sys.executable, "-m", "lanetrack_cli", "batch", str(inputs), "-o", str(outdir), "--ray", "--workers", "1",
-               "--no-video", "--quiet"]
-    out, err = _sigterm_after_the_first_video(command, outdir)
-    assert "stopped by SIGTERM" in out and "SIGTERM received" not in err  # Ray's own handler did not run
-    rows = _rows(outdir)
-    assert rows and all(row["status"] == "done" for row in rows.values())
-    assert set(rows) < {f"{name}.mp4" for name in names}
-
-
-@pytest.mark.slow
-def test_resume_after_sigterm(tmp_path):
-    inputs, outdir = tmp_path / "in", tmp_path / "out"
-    inputs.mkdir()
-    names = [f"clip{i}" for i in range(3)]
-    for seed, name in enumerate(names):
-        _render(inputs / f"{name}.mp4", seed, duration_s=1.6)
-    command = [sys.executable, "-m", "lanetrack_cli", "batch", str(inputs), "-o", str(outdir), "--workers", "1", "--quiet"]
-    out, err = _sigterm_after_the_first_video(command, outdir)
-    first = _rows(outdir)
-    assert "stopped by SIGTERM" in out and first and set(first) < {f"{name}.mp4" for name in names}
-    assert all(row["status"] == "done" for row in first.values())
-    unfinished = [name for name in names if f"{name}.mp4" not in first]
-    # A video is finished when its summary (written last) says so: one stopped before that has no
-    # summary, whatever of its other outputs had already taken their names; the resume redoes it.
-    for name in unfinished:
-        assert not (outdir / f"{name}.summary.json").exists()
-
-    again = subprocess.run(command, check=False, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=120)
-    assert again.returncode == 0, again.stderr
-    rows = _rows(outdir)
-    assert {name: row["status"] for name, row in rows.items()} == {
-        **{f"{name}.mp4": "skipped" for name in names if name not in unfinished},
-        **{f"{name}.mp4": "done" for name in unfinished},
-    }
-    assert not list(outdir.glob("*.partial.*")) and not list(outdir.glob(".*"))
-    for name in names:
-        assert len(read_records(outdir / f"{name}.jsonl")) == probe(inputs / f"{name}.mp4").frame_count == 40
 
 
 def test_a_second_batch_on_the_same_folder_is_refused(videos, tmp_path, capsys):
