@@ -167,8 +167,8 @@ def run(args: argparse.Namespace) -> int:
               " lanetrack setup VIDEO -o my_camera.toml", file=sys.stderr)
     print(f"wrote {json_path}, {csv_path}")
     if lost is not None:
-        print(f"lanetrack batch: error: {lost}: {len(jobs) - counts['done'] - counts['skipped']} videos not done"
-              " (the same command finishes them)", file=sys.stderr)
+        print(f"lanetrack batch: error: {lost}: {len(jobs) - counts['done'] - counts['skipped']} of {len(jobs)} videos"
+              " not done (the same command finishes them)", file=sys.stderr)
     if interrupted is not None:
         return exit_status(interrupted)
     return EXIT_FAILED if counts["failed"] else 0

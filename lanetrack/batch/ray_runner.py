@@ -164,8 +164,8 @@ def run_ray(jobs: Sequence[BatchJob], address: str, workers: int | None) -> Gene
             conn.send(("stop",))
         # the driver cancels its tasks (each finishing its partial outputs) and shuts Ray down
         driver.join(STOP_TIMEOUT_S + CONNECT_TIMEOUT_S)
-        if driver.is_alive():
-            with contextlib.suppress(ProcessLookupError):  # its group, with the Ray processes it started
+        if driver.is_alive() or driver.exitcode != 0:  # hung, or died without shutting Ray down
+            with contextlib.suppress(ProcessLookupError):  # its group: what is left of the Ray processes it started
                 os.killpg(driver.pid, signal.SIGKILL)  # type: ignore[arg-type]  # started: it has a pid
             driver.join()
         conn.close()

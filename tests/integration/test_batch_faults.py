@@ -173,7 +173,8 @@ def test_the_ray_node_lost_writes_every_row_and_the_same_command_finishes(inputs
     assert done and done < set(CLIPS)
     assert all(row["status"] == "failed" and "Ray" in row["error"] for name, row in rows.items() if name not in done)
     assert len((outdir / "summary.csv").read_text().splitlines()) == 1 + len(CLIPS)
-    assert not [process for process in ray_processes if process.is_running() and process.status() != psutil.STATUS_ZOMBIE]
+    _, left = psutil.wait_procs(ray_processes, timeout=30)  # the batch's resource tracker ends just after it
+    assert not left
 
     again = subprocess.run(command, check=False, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
