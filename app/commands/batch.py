@@ -18,7 +18,7 @@ from lanetrack.batch.pool import run_pool
 from lanetrack.batch.ray_runner import LOCAL, RayLost, RaySetupError, check_address, import_ray, run_ray
 from lanetrack.batch.summary import claim_batch, run_figures, write_batch_summary
 from lanetrack.batch.task import BatchJob, FramesDone, RunnerEvent, failed_summary, finished_summary, plan_jobs
-from lanetrack.engine.runner import usable_cores
+from lanetrack.batch.worker_count import default_workers
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.io.video import VideoError, probe
 
@@ -39,8 +39,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUTDIR", help="output folder")
     add_config_options(parser)
     parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
-                        help="videos at a time, one core each (default: the usable cores; with --ray ADDRESS:"
-                             " as many as the cluster runs)")
+                        help="videos at a time (default: as many as the usable cores keep busy, a worker's"
+                             " decoder and encoder counted; with --ray ADDRESS: as many as the cluster runs)")
     parser.add_argument("--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS",
                         help="run the videos as Ray tasks: on a local Ray instance, or on the cluster at"
                              " ADDRESS ('auto', 'ray://HOST:10001'); needs pip install 'lanetrack[ray]'")
@@ -122,7 +122,8 @@ def run(args: argparse.Namespace) -> int:
     say = (lambda text: None) if args.quiet else (lambda text: tqdm.write(text, file=sys.stderr))
     if previous:
         say(f"skipping {len(previous)} of {len(jobs)} videos: complete in {args.output} (--force redoes them)")
-    workers = args.workers if args.workers is not None or args.ray not in (None, LOCAL) else usable_cores()
+    workers = (args.workers if args.workers is not None or args.ray not in (None, LOCAL)
+               else default_workers(video=not args.no_video))
     started_at, started = datetime.now(UTC), time.perf_counter()
     results: dict[int, dict[str, Any]] = {}
     interrupted, lost = None, None
