@@ -161,7 +161,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(jobs)} videos: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
           + (f", {batch['not_finished']} not finished ({describe(interrupted)}: the same command finishes them)"
              if interrupted is not None else "")
-          + (f"; {figures['frames']} frames in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
+          + (f"; {figures['frames']} frames in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else "")
+          + (f"; CPU {figures['cpu_ms_per_frame']} ms a frame, {figures['core_hours_per_video_hour']} core-hours"
+             " an hour of video" if figures["cpu_ms_per_frame"] else ""))
     if misfits:
         print(f"lanetrack batch: warning: the preset {config.name!r} may not fit {misfits} of the {len(rows)} videos"
               f" (their fit_warnings in {csv_path}): make a preset for a camera from one of its videos with:"

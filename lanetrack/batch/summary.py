@@ -20,7 +20,7 @@ SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
 CSV_COLUMNS = (
     "input", "output", "status", "error", "warning", "frames", "measured_frames", "predicted_frames", "none_frames",
     "duration_s", "offset_abs_mean_m", "offset_abs_p95_m", "lane_width_median_m", "curvature_min_1pm",
-    "curvature_max_1pm", "events_total", "events", "fps", "preset",
+    "curvature_max_1pm", "events_total", "events", "fps", "cpu_ms_per_frame", "core_hours_per_video_hour", "preset",
     "fit_warnings",
 )
 
@@ -28,17 +28,19 @@ CSV_COLUMNS = (
 def run_figures(rows: Sequence[dict[str, Any]], wall_s: float) -> dict[str, Any]:
     """The batch figures of the videos one run processed: frames, FPS over the whole run
     (`wall_s`) and from the first video's start to the last one's end (leaving out the start of
-    the workers or of Ray), and the CPU seconds (workers and their ffmpeg processes) per hour of
-    video, what a fleet costs."""
+    the workers or of Ray), and the CPU of the videos done (workers and their ffmpeg processes):
+    seconds, ms a frame, and core-hours per hour of video, what a fleet costs."""
     frames = sum(row.get("frames") or 0 for row in rows)
     spans = [(row["started_at"], row["finished_at"]) for row in rows if "started_at" in row]
     working_s = max(end for _, end in spans) - min(start for start, _ in spans) if spans else 0.0
     done = [row for row in rows if row["status"] == "done"]
     cpu_s, video_s = sum(row["cpu_s"] for row in done), sum(row["duration_s"] or 0 for row in done)
+    done_frames = sum(row["frames"] or 0 for row in done)
     return {
         "frames": frames, "fps": round(frames / wall_s, 1) if frames and wall_s else None,
         "processing_fps": round(frames / working_s, 1) if frames and working_s else None,
-        "cpu_s": round(cpu_s, 1), "cpu_s_per_video_hour": round(3600 * cpu_s / video_s) if video_s else None,
+        "cpu_s": round(cpu_s, 1), "cpu_ms_per_frame": round(1e3 * cpu_s / done_frames, 2) if done_frames else None,
+        "core_hours_per_video_hour": round(cpu_s / video_s, 3) if video_s else None,
     }
 
 

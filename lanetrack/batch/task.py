@@ -15,7 +15,6 @@ import hashlib
 import json
 import math
 import os
-import resource
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -28,6 +27,7 @@ import numpy as np
 from lanetrack.batch.inputs import VideoInput
 from lanetrack.config import LanetrackConfig
 from lanetrack.engine.loop import RunSummary
+from lanetrack.engine.runner import tree_cpu_s
 from lanetrack.engine.session import Session, VideoJob
 from lanetrack.frame import FrameRecord, FrameResult
 from lanetrack.io.files import partial_path, write_text_output
@@ -167,18 +167,11 @@ def one_line(error: BaseException) -> str:
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
-def _cpu_s() -> float:
-    """CPU seconds of this process (all threads) and of its finished children (the ffmpeg
-    decoder and encoder of the videos done so far)."""
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
-
-
 def run_task(job: BatchJob, progress: ProgressReport | None = None) -> dict[str, Any]:
     """Process one video into its outputs and return its summary (also written as
     `job.summary`, last). A bad video returns a `failed` summary with the reason; a
     KeyboardInterrupt (the batch stopping) propagates, leaving partial outputs `.partial`."""
-    started, started_at, cpu_started = time.perf_counter(), time.time(), _cpu_s()
+    started, started_at, cpu_started = time.perf_counter(), time.time(), tree_cpu_s()
     stats, reporter = VideoStats(), Progress(progress, interval_s=PROGRESS_INTERVAL_S)
     summary: dict[str, Any] = {"input": str(job.input), "output": job.name, "status": "done", "error": None,
                                "warning": None, "fit_warnings": None, "frames": None, "measured_frames": None,
@@ -198,10 +191,14 @@ def run_task(job: BatchJob, progress: ProgressReport | None = None) -> dict[str,
         summary.update(frames=ran.frames, measured_frames=ran.measured, predicted_frames=ran.predicted,
                        none_frames=ran.none)
     summary.update(stats.figures())
+    cpu_s = tree_cpu_s() - cpu_started  # the worker's threads and the video's ffmpeg decoder and encoder
     summary.update(
         duration_s=round(ran.frames / info.fps, 3) if ran is not None else None,
         fps=round(ran.fps, 1) if ran is not None else None,
-        wall_s=round(wall_s, 3), cpu_s=round(_cpu_s() - cpu_started, 3),
+        wall_s=round(wall_s, 3), cpu_s=round(cpu_s, 3),
+        cpu_ms_per_frame=round(1e3 * cpu_s / ran.frames, 2) if ran is not None and ran.frames else None,
+        # cores kept busy per video played in real time: what a fleet's hours of video cost
+        core_hours_per_video_hour=round(cpu_s * info.fps / ran.frames, 3) if ran is not None and ran.frames else None,
         started_at=round(started_at, 3), finished_at=round(time.time(), 3),
         preset=job.config.name, fingerprint=fingerprint,
         outputs={"video": str(job.video) if job.video is not None else None, "telemetry": str(job.telemetry)},

@@ -19,6 +19,7 @@ For as long as the runner is open (`with`) it sets, and restores after:
 from __future__ import annotations
 
 import os
+import resource
 import sys
 from collections import deque
 from collections.abc import Iterable, Iterator
@@ -36,6 +37,14 @@ from lanetrack.frame import Frame, FrameResult
 LOOK_AHEAD = 3  # frames prepared ahead of the one being detected (bounds memory and latency)
 QUEUED_PER_WORKER = 3  # frames waiting on each worker; the calling thread prepares any beyond
 GIL_SWITCH_INTERVAL_S = 0.0002
+
+
+def tree_cpu_s() -> float:
+    """User + system CPU seconds of this process (all threads) and of its children that have
+    ended and been waited for (ffmpeg decoders and encoders, worker processes): a run's whole
+    CPU is the difference of two readings, once its children are gone."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def usable_cores() -> int:

@@ -30,13 +30,14 @@ import imageio_ffmpeg
 import numpy as np
 
 from lanetrack.config import LanetrackConfig
-from lanetrack.engine.runner import usable_cores
+from lanetrack.engine.runner import tree_cpu_s, usable_cores
 from lanetrack.engine.session import Session
 from lanetrack.engine.workers import SharedFrames, proc_memory_mb
 from lanetrack.frame import STAGES, FrameResult
-from lanetrack.io.video import VideoError, VideoInfo, VideoSink, read_frames
+from lanetrack.io.video import VideoError, VideoInfo, VideoSink, probe, read_frames
 from lanetrack.outputs.sinks import ANNOTATED
 from lanetrack.sources.files import frames_in_memory
+from lanetrack.tools.yardsticks import Yardsticks, measure_yardsticks
 
 DEFAULT_FRAMES = 250  # the 7 s Udacity clip whole; ~0.7 GB of 1280x720 frames in memory
 DEFAULT_REPEAT = 5
@@ -123,6 +124,13 @@ class EndToEnd:
     copy_fps: float  # reader into encoder, no processing: the ceiling of `process`
     process_fps: float
     process_vs_copy: float  # median of per-round process_fps / copy_fps
+    # CPU ms a frame (user + system of every process: the ffmpeg decoder and encoder, the runner's
+    # workers), median over the rounds; and what `process` costs a fleet
+    decode_cpu_ms: float
+    copy_cpu_ms: float
+    process_cpu_ms: float
+    core_hours_per_video_hour: float  # of `process`: cores busy per video played in real time
+    ffmpeg: Yardsticks  # ffmpeg alone on one thread on the same frames, in the same rounds
 
 
 @dataclass(frozen=True)
@@ -358,28 +366,38 @@ def _copy(path: Path | str, target: Path, config: LanetrackConfig, limit: int | 
         frames.close()
 
 
-def _seconds(action: Callable[[], None]) -> float:
-    started = time.perf_counter()
+def _timed(action: Callable[[], None]) -> tuple[float, float]:
+    """Wall seconds and CPU seconds (this process and its children, once ended) of `action()`."""
+    started, cpu_started = time.perf_counter(), tree_cpu_s()
     action()
-    return time.perf_counter() - started
+    return time.perf_counter() - started, tree_cpu_s() - cpu_started
 
 
 def measure_end_to_end(path: Path | str, config: LanetrackConfig, *, frames: int, process: ProcessRunner,
                        rounds: int = END_TO_END_ROUNDS) -> EndToEnd:
-    """Time decode only, a no-processing copy and `process` on the same `frames` frames, interleaved."""
-    decode_fps, copy_fps, process_fps = [], [], []
+    """Time decode only, a no-processing copy and `process` on the same `frames` frames, and
+    ffmpeg alone on one thread, interleaved: FPS and CPU a frame of each."""
+    runs: dict[str, list[tuple[float, float]]] = {"decode": [], "copy": [], "process": []}
+    sticks = []
     with tempfile.TemporaryDirectory(prefix="lanetrack-bench-") as scratch:
         copy_target, process_target = Path(scratch, "copy.mp4"), Path(scratch, "process.mp4")
         for _ in range(rounds):
-            decode_fps.append(frames / _seconds(lambda: _decode_only(path, frames)))
-            copy_fps.append(frames / _seconds(lambda: _copy(path, copy_target, config, frames)))
-            process_fps.append(frames / _seconds(lambda: process(process_target)))
+            runs["decode"].append(_timed(lambda: _decode_only(path, frames)))
+            runs["copy"].append(_timed(lambda: _copy(path, copy_target, config, frames)))
+            runs["process"].append(_timed(lambda: process(process_target)))
+            sticks.append(measure_yardsticks(path, config, frames))
+    fps = {name: [frames / wall_s for wall_s, _ in timed] for name, timed in runs.items()}
+    cpu_ms = {name: statistics.median(1e3 * cpu_s / frames for _, cpu_s in timed) for name, timed in runs.items()}
     out = config.output
     return EndToEnd(
         frames=frames, rounds=rounds, codec=out.codec, preset=out.preset, crf=out.crf,
-        decode_fps=statistics.median(decode_fps), copy_fps=statistics.median(copy_fps),
-        process_fps=statistics.median(process_fps),
-        process_vs_copy=statistics.median(p / c for p, c in zip(process_fps, copy_fps)),
+        decode_fps=statistics.median(fps["decode"]), copy_fps=statistics.median(fps["copy"]),
+        process_fps=statistics.median(fps["process"]),
+        process_vs_copy=statistics.median(p / c for p, c in zip(fps["process"], fps["copy"])),
+        decode_cpu_ms=cpu_ms["decode"], copy_cpu_ms=cpu_ms["copy"], process_cpu_ms=cpu_ms["process"],
+        core_hours_per_video_hour=cpu_ms["process"] * probe(path).fps / 1e3,
+        ffmpeg=Yardsticks(frames=frames, decode_cpu_ms=statistics.median(s.decode_cpu_ms for s in sticks),
+                          transcode_cpu_ms=statistics.median(s.transcode_cpu_ms for s in sticks)),
     )
 
 
@@ -458,9 +476,12 @@ def format_table(result: BenchResult) -> str:
             "",
             (f"end to end, {e2e.frames} frames, {e2e.codec} {e2e.preset} crf {e2e.crf},"
              f" median of {e2e.rounds} rounds:"),
-            f"  decode only       {e2e.decode_fps:8.1f} FPS",
-            f"  copy (no work)    {e2e.copy_fps:8.1f} FPS",
-            f"  process           {e2e.process_fps:8.1f} FPS = {e2e.process_vs_copy:.2f}x copy",
+            f"  decode only       {e2e.decode_fps:8.1f} FPS, CPU {e2e.decode_cpu_ms:6.2f} ms a frame",
+            f"  copy (no work)    {e2e.copy_fps:8.1f} FPS, CPU {e2e.copy_cpu_ms:6.2f} ms a frame",
+            (f"  process           {e2e.process_fps:8.1f} FPS, CPU {e2e.process_cpu_ms:6.2f} ms a frame"
+             f" = {e2e.process_vs_copy:.2f}x copy's FPS; {e2e.core_hours_per_video_hour:.3f} core-hours an hour of video"),
+            (f"  ffmpeg alone, one thread: decode to BGR {e2e.ffmpeg.decode_cpu_ms:.2f} ms a frame, transcode"
+             f" {e2e.ffmpeg.transcode_cpu_ms:.2f} (process = {e2e.process_cpu_ms / e2e.ffmpeg.transcode_cpu_ms:.2f}x)"),
         ]
     if (cost := result.rerun) is not None:
         lines += [

@@ -132,7 +132,13 @@ def test_failures_are_rows_and_good_outputs_complete(videos, local_batch):
         assert not Path(f"{stem}_lanes.mp4").exists() and not Path(f"{stem}.jsonl").exists()
     batch = json.loads((outdir / "summary.json").read_text())["batch"]
     assert (batch["done"], batch["failed"], batch["frames"]) == (3, 3, sum(rows[name]["frames"] for name in GOOD))
-    assert batch["cpu_s_per_video_hour"] > 0 and batch["processing_fps"] > 0
+    assert batch["core_hours_per_video_hour"] > 0 and batch["processing_fps"] > 0
+    assert batch["cpu_ms_per_frame"] == pytest.approx(1e3 * sum(rows[name]["cpu_s"] for name in GOOD) / batch["frames"],
+                                                      abs=0.01)
+    for name in GOOD:  # per video: its CPU, the decoder and encoder included, over its frames and its playing time
+        row = rows[name]
+        assert row["cpu_ms_per_frame"] == pytest.approx(1e3 * row["cpu_s"] / row["frames"], rel=0.01)
+        assert row["core_hours_per_video_hour"] == pytest.approx(row["cpu_s"] / row["duration_s"], rel=0.01)
     csv_lines = (outdir / "summary.csv").read_text().splitlines()
     assert csv_lines[0].startswith("input,output,status,error,warning,frames,measured_frames")
     assert len(csv_lines) == 1 + len(rows)

@@ -162,11 +162,15 @@ def test_command_end_to_end_writes_json(clip, tmp_path, capsys) -> None:
     data = json.loads(target.read_text(encoding="utf-8"))
     e2e = data["end_to_end"]
     assert e2e["frames"] == data["frames"] == 3
-    for key in ("decode_fps", "copy_fps", "process_fps", "process_vs_copy"):
+    for key in ("decode_fps", "copy_fps", "process_fps", "process_vs_copy", "decode_cpu_ms", "copy_cpu_ms",
+                "process_cpu_ms", "core_hours_per_video_hour"):
         assert _positive(e2e[key])
+    # CPU of every process: ffmpeg decodes in its own, so even decoding alone costs this one CPU
+    assert e2e["copy_cpu_ms"] > e2e["ffmpeg"]["decode_cpu_ms"] > 0 and e2e["ffmpeg"]["transcode_cpu_ms"] > 0
+    assert e2e["core_hours_per_video_hour"] == pytest.approx(e2e["process_cpu_ms"] * probe(clip).fps / 1e3)
     assert (e2e["preset"], e2e["crf"]) == ("veryfast", 23)  # the Udacity preset's encoder settings
     out = capsys.readouterr().out
-    assert "x copy" in out and f"wrote {target}" in out
+    assert "x copy" in out and "core-hours an hour of video" in out and f"wrote {target}" in out
     assert "lanes found" not in out  # `process`'s own summary is not mixed into the table
 
 
