@@ -167,6 +167,9 @@ def test_the_ray_node_lost_writes_every_row_and_the_same_command_finishes(inputs
     _console_is_lanetrack_only(err)
     [error] = [line for line in err.splitlines() if line.startswith("lanetrack batch: error: ")]
     assert "Ray" in error and "the same command finishes them" in error
+    log = Path(error.split("Ray's log: ")[1].split(":")[0])  # kept for the user to read; not for the test
+    assert log.is_file()
+    log.unlink()
     rows = summary_rows(outdir)
     assert set(rows) == set(CLIPS)
     done = {name for name, row in rows.items() if row["status"] == "done"}
