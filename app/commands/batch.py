@@ -17,10 +17,10 @@ from tqdm import tqdm
 from lanetrack.batch.inputs import expand_inputs
 from lanetrack.batch.outputs import write_batch_outputs
 from lanetrack.batch.pool import run_pool
-from lanetrack.batch.ray_runner import LOCAL, RaySetupError, check_address, import_ray, run_ray
+from lanetrack.batch.ray_runner import LOCAL, RayLost, RaySetupError, check_address, import_ray, run_ray
 from lanetrack.batch.summary import claim_batch, run_figures, write_batch_summary
-from lanetrack.batch.task import BatchJob, FramesDone, RunnerEvent, finished_summary, plan_jobs
-from lanetrack.engine.runner import usable_cores
+from lanetrack.batch.task import BatchJob, FramesDone, RunnerEvent, failed_summary, finished_summary, plan_jobs
+from lanetrack.batch.worker_count import default_workers
 from lanetrack.io.signals import describe, exit_status
 from lanetrack.io.video import VideoError, probe
 from lanetrack.text import counted
@@ -42,8 +42,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUTDIR", help="output folder")
     add_config_options(parser)
     parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
-                        help="videos at a time, one core each (default: the usable cores; with --ray ADDRESS:"
-                             " as many as the cluster runs)")
+                        help="videos at a time (default: as many as the usable cores keep busy, a worker's"
+                             " decoder and encoder counted; with --ray ADDRESS: as many as the cluster runs)")
     parser.add_argument("--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS",
                         help="run the videos as Ray tasks: on a local Ray instance, or on the cluster at"
                              " ADDRESS ('auto', 'ray://HOST:10001'); needs pip install 'lanetrack[ray]'")
@@ -82,9 +82,9 @@ def _line(row: dict[str, Any]) -> str:
 
 
 def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | None,
-              say: Callable[[str], None]) -> tuple[dict[int, dict[str, Any]], KeyboardInterrupt | None]:
+              say: Callable[[str], None]) -> tuple[dict[int, dict[str, Any]], KeyboardInterrupt | RayLost | None]:
     """Run `jobs` on the chosen runner under one progress bar: their summaries by index, and
-    the stop signal that interrupted the batch, if one did."""
+    what ended the batch early, if anything did: a stop signal, or Ray lost."""
     expected = _expected_frames(jobs, args.frames)
     # longest first: the last videos to finish are short ones, so no core idles long at the end
     order = sorted(range(len(jobs)), key=lambda i: -expected[i])
@@ -107,7 +107,7 @@ def _run_jobs(args: argparse.Namespace, jobs: list[BatchJob], workers: int | Non
                 bar.refresh()
                 # a failure's reason shows with --quiet too: the summary would only count it
                 (say if row["status"] != "failed" else tell)(_line(row))
-    except KeyboardInterrupt as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.io.signals)
+    except (KeyboardInterrupt, RayLost) as stop:  # Ctrl+C, SIGTERM, SIGHUP (lanetrack.io.signals)
         return results, stop
     finally:
         events.close()  # stops the workers (after an interrupt, the running videos keep .partial outputs)
@@ -127,17 +127,19 @@ def run(args: argparse.Namespace) -> int:
     say = (lambda text: None) if args.quiet else (lambda text: tqdm.write(text, file=sys.stderr))
     if previous:
         say(f"skipping {len(previous)} of {counted(len(jobs), 'video')}: complete in {args.output} (--force redoes them)")
-    workers = args.workers if args.workers is not None or args.ray not in (None, LOCAL) else usable_cores()
+    workers = (args.workers if args.workers is not None or args.ray not in (None, LOCAL)
+               else default_workers(video=not args.no_video))
     started_at, started = datetime.now(UTC), time.perf_counter()
     results: dict[int, dict[str, Any]] = {}
-    interrupted = None
+    interrupted, lost = None, None
     if todo:
         try:
-            done, interrupted = _run_jobs(args, [jobs[i] for i in todo], workers, say)
+            done, ended = _run_jobs(args, [jobs[i] for i in todo], workers, say)
         except RaySetupError:
             claim.release()
             raise
         results = {todo[index]: row for index, row in done.items()}
+        interrupted, lost = (ended, None) if isinstance(ended, KeyboardInterrupt) else (None, ended)
     wall_s = time.perf_counter() - started
     rows = []
     for index, job in enumerate(jobs):
@@ -145,8 +147,10 @@ def run(args: argparse.Namespace) -> int:
             rows.append(results[index])
         elif index in previous:
             rows.append({**previous[index], "status": "skipped"})
-        elif interrupted and (late := finished_summary(job)) is not None:  # it finished while the batch stopped
+        elif (interrupted or lost) and (late := finished_summary(job)) is not None:  # it finished as the batch ended
             rows.append(late)
+        elif lost:  # a row for every input, so that the summary says what --resume will redo
+            rows.append(failed_summary(job, str(lost)))
     counts = {status: sum(row["status"] == status for row in rows) for status in ("done", "failed", "skipped")}
     figures = run_figures(list(results.values()), wall_s)
     misfits = sum(bool(row.get("fit_warnings")) for row in rows)  # videos the preset may not fit
@@ -163,12 +167,18 @@ def run(args: argparse.Namespace) -> int:
     print(f"{counted(len(jobs), 'video')}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped"
           + (f", {batch['not_finished']} not finished ({describe(interrupted)}: the same command finishes them)"
              if interrupted is not None else "")
-          + (f"; {counted(figures['frames'], 'frame')} in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else ""))
+          + (f"; {counted(figures['frames'], 'frame')} in {wall_s:.1f} s ({figures['fps']} FPS)" if figures["frames"] else "")
+          + (f"; CPU {figures['cpu_ms_per_frame']} ms a frame, {figures['core_hours_per_video_hour']} core-hours"
+             " an hour of video" if figures["cpu_ms_per_frame"] else ""))
     if misfits:
         print(f"lanetrack batch: warning: the preset {config.name!r} may not fit {misfits} of the {counted(len(rows), 'video')}"
               f" (their fit_warnings in {csv_path}): make a preset for a camera from one of its videos with:"
               " lanetrack setup VIDEO -o my_camera.toml", file=sys.stderr)
     print("wrote " + ", ".join(map(str, written)))
+    if lost is not None:
+        not_done = len(jobs) - counts['done'] - counts['skipped']
+        print(f"lanetrack batch: error: {lost}: {not_done} of {counted(len(jobs), 'video')}"
+              " not done (the same command finishes them)", file=sys.stderr)
     if interrupted is not None:
         return exit_status(interrupted)
     return EXIT_FAILED if counts["failed"] else 0

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from lanetrack.outputs.report.batch import telemetry_of, video_name, write_batch_report
+from lanetrack.outputs.telemetry_files import read_telemetry
 
 BATCH_TELEMETRY = "telemetry.parquet"
 
@@ -25,6 +26,7 @@ def write_batch_outputs(outdir: Path, rows: Sequence[dict[str, Any]], batch: dic
 
     absolute = Path(os.path.abspath(outdir))  # the rows' telemetry paths are absolute
     videos = [(video_name(row, absolute), telemetry) for row in rows
-              if row["status"] != "failed" and (telemetry := telemetry_of(row)) is not None]
-    dataset = write_batch_dataset(outdir / BATCH_TELEMETRY, videos)
+              if row["status"] != "failed" and (telemetry := telemetry_of(row)) is not None and telemetry.is_file()]
+    records = ((name, read_telemetry(telemetry)) for name, telemetry in videos)  # one video at a time
+    dataset = write_batch_dataset(outdir / BATCH_TELEMETRY, records) if videos else None
     return [*([dataset] if dataset is not None else []), write_batch_report(outdir, rows, batch)]

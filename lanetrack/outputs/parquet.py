@@ -26,7 +26,6 @@ import pyarrow.parquet as pq
 
 from lanetrack.frame import RECORD_FIELDS, STAGES
 from lanetrack.io.files import OutputFile, write_error
-from lanetrack.outputs.telemetry_files import read_telemetry
 
 ROW_GROUP_FRAMES = 4096  # frames buffered before a row group is written: bounds memory on long runs
 COMPRESSION = "zstd"
@@ -124,18 +123,15 @@ def read_parquet(path: Path | str) -> list[dict[str, Any]]:
     return table_records(table)
 
 
-def write_batch_dataset(path: Path, videos: Iterable[tuple[str, Path]]) -> Path | None:
-    """One Parquet file of every video's telemetry (`(name, telemetry file)` pairs; files that
-    are missing are left out), a row group per video; None when there is no telemetry at all."""
-    present = [(name, telemetry) for name, telemetry in videos if telemetry.is_file()]
-    if not present:
-        return None
+def write_batch_dataset(path: Path, videos: Iterable[tuple[str, Iterable[dict[str, Any]]]]) -> Path | None:
+    """One Parquet file of every video's telemetry (`(name, records)` pairs, read one video at a
+    time), a row group per video; where it is now (`OutputFile.finish`)."""
     output = OutputFile(path, overwrite=True)
     written = 0
     try:
         with pq.ParquetWriter(output.tmp, BATCH_SCHEMA, compression=COMPRESSION) as writer:
-            for name, telemetry in present:
-                writer.write_table(records_table(read_telemetry(telemetry), video=name))
+            for name, records in videos:
+                writer.write_table(records_table(list(records), video=name))
                 written += 1
     except BaseException as exc:
         output.finish(type(exc), written)

@@ -26,7 +26,6 @@ JOINT_WIDTH_M = 0.02
 ASPHALT_GRAY, CONCRETE_GRAY = 0.39, 0.66
 JOINT_DARKENING = 0.35
 SEAM_WIDTH_M, SEAM_DARKENING = 0.12, 0.45  # a tar-filled pavement seam
-SEAM_STEP_GRAY = 0.08  # the pavement right of the seam is lighter (another surfacing)
 SEAM_STRIP_GRAY = 0.14  # a strip of older, paler surfacing right of the seam (an edge on each side)
 SEAM_WANDER_PERIOD_M = 160.0  # a seam laid by hand is not parallel to lines painted by machine
 CRACK_WIDTH_M, CRACK_DARKENING = 0.05, 0.6  # a narrow crack, or a tar line sealing one

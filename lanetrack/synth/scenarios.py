@@ -9,8 +9,6 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from lanetrack.synth.paint import SEAM_STEP_GRAY
-
 # Curvature profile segments (meters).
 LEAD_STRAIGHT_M = (30.0, 70.0)
 TRANSITION_M = (30.0, 80.0)
@@ -59,7 +57,7 @@ class Scene(BaseModel):
     seam_wander_m: float = Field(
         0.0, ge=0, le=1.0, description="amplitude of the seam's sideways wander along the road")
     seam_step_gray: float = Field(
-        SEAM_STEP_GRAY, ge=-0.2, le=0.2, description="how much lighter the pavement right of the seam is (linear"
+        0.08, ge=-0.2, le=0.2, description="how much lighter the pavement right of the seam is (linear"
         " gray; negative: darker)")
     crack_m: float | None = Field(
         None, description="lateral position d of a narrow crack along the road (none if unset)")

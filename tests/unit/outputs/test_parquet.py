@@ -113,12 +113,10 @@ def test_a_batch_dataset_is_queried_with_duckdb(tmp_path):
             for frame in range(frames):
                 writer.write(_record(frame))
     dataset = write_batch_dataset(tmp_path / "telemetry.parquet", [
-        ("car1/front", tmp_path / "car1/front.parquet"), ("car2/front", tmp_path / "car2/front.parquet"),
-        ("gone", tmp_path / "missing.jsonl")])
+        (name, read_parquet(tmp_path / f"{name}.parquet")) for name in ("car1/front", "car2/front")])
     assert dataset == tmp_path / "telemetry.parquet"
     warned = duckdb.sql(f"SELECT video, count(*) AS frames FROM '{dataset}' WHERE departure IS NOT NULL"
                         " GROUP BY video ORDER BY video").fetchall()
     assert warned == [("car1/front", 3), ("car2/front", 1)]
     assert duckdb.sql(f"SELECT max(timings_ms.warp), sum(len(rows)) FROM '{dataset}'").fetchall() == [(1.0, 18)]
     assert records_table([_record(0)], video="v").column_names[0] == "video"
-    assert write_batch_dataset(tmp_path / "none.parquet", [("gone", tmp_path / "missing.jsonl")]) is None
