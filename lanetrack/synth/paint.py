@@ -42,6 +42,9 @@ HAZE = np.array([0.80, 0.76, 0.72], np.float32)
 HOOD = np.array([0.10, 0.10, 0.12], np.float32)
 HOOD_SHEEN = np.array([0.22, 0.20, 0.18], np.float32)  # the sky reflected near the hood's edge
 HOOD_SHEEN_PX = 12.0  # at 720 rows
+HEADLIGHT_HALF_ANGLE_RAD = 0.35  # the beam's light falls to 1/e this far either side of straight ahead
+DASHBOARD = np.array([0.03, 0.03, 0.035], np.float32)
+DASHBOARD_SIZE = (0.38, 0.22)  # fractions of the image's width and height, in the lower left
 ZENITH = np.array([0.78, 0.55, 0.35], np.float32)
 TREES = np.array([0.16, 0.26, 0.18], np.float32)
 TEXTURE_TILE_PX, TEXTURE_RES_M = 512, 0.02
@@ -111,3 +114,14 @@ def footprints(values: np.ndarray) -> np.ndarray:
     out[:-1] += rows
     out[-1] += rows[-1]
     return out
+
+
+def scene_light(scene: Scene, azimuth: np.ndarray, distance: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """Each pixel's share of daylight: the ambient light, plus on the road (`visible`, at
+    `distance` m, `azimuth` rad right of straight ahead) the headlights' cone, whose light falls
+    with the distance and the angle (a car on the road is lit as the road under it)."""
+    ambient, reach = scene.ambient_light, scene.headlight_range_m
+    if reach is None:
+        return np.full(distance.shape, ambient)
+    cone = np.exp(-((azimuth / HEADLIGHT_HALF_ANGLE_RAD) ** 2)) / (1 + (distance / reach) ** 2)
+    return ambient + (1 - ambient) * np.where(visible, cone, 0.0)

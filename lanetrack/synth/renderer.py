@@ -34,13 +34,13 @@ from lanetrack.geometry.measure import radius_from_curvature
 from lanetrack.io.video import VideoInfo, VideoSink
 from lanetrack.outputs.telemetry import TelemetryWriter
 from lanetrack.synth.paint import (
-    ASPHALT_GRAY, COARSE_RES_M, COARSE_TILE_PX, CONCRETE_GRAY, DASH_M, EDGE_SUBDIVISIONS, GAP_M, GLASS,
-    GRASS, GRAVEL, GRAVEL_M, HAZE, HOOD, HOOD_SHEEN, HOOD_SHEEN_PX, JOINT_DARKENING, JOINT_SPACING_M,
+    ASPHALT_GRAY, COARSE_RES_M, COARSE_TILE_PX, CONCRETE_GRAY, DASH_M, DASHBOARD, DASHBOARD_SIZE,
+    EDGE_SUBDIVISIONS, GAP_M, GLASS, GRASS, GRAVEL, GRAVEL_M, HAZE, HOOD, HOOD_SHEEN, HOOD_SHEEN_PX, JOINT_DARKENING, JOINT_SPACING_M,
     JOINT_WIDTH_M, LINE_WIDTH_M, NEAR_PLANE_M, NOISE_BANK_HEIGHTS, NOISE_OFFSETS, OPTICS_BLUR_SIGMA_PX,
     OVERPASS_DEPTH, OVERPASS_SHADOW_M, OVERPASS_SLANT, REFERENCE_WIDTH_PX, SHADOW_DEPTH, SHADOW_RES_M,
     SHADOW_TILE_PX, SHOULDER_M, TEXTURE_RES_M, TEXTURE_TILE_PX, TREES, TREE_ELEVATION_RAD,
-    VEHICLE_SHADOW_DEPTH, VIGNETTE, WHITE, YELLOW, ZENITH, coverage, footprints, surface_marks, value_noise,
-    wrap,
+    VEHICLE_SHADOW_DEPTH, VIGNETTE, WHITE, YELLOW, ZENITH, coverage, footprints, scene_light, surface_marks,
+    value_noise, wrap,
 )
 from lanetrack.synth.rig import CAMERAS, PRESET_CAMERA, Rig, preset_rig
 from lanetrack.synth.road import BEHIND_M, TABLE_STEP_M, Vehicle, build_road, curvature_knots
@@ -75,6 +75,7 @@ class Renderer:
         self.mount = rig.mount
         self.rows = rig.rows
         self._hood = self._hood_layer(rig.hood_top)
+        self._dashboard = self._dashboard_layer() if scene.dashboard else None
         rng = np.random.default_rng(scene.seed)
         length = scene.speed_mps * scene.duration_s * 1.1 + MAX_RANGE_M * 1.3 + 50
         self.road = build_road(*curvature_knots(scene, length, rng))
@@ -164,8 +165,18 @@ class Renderer:
         elevation = np.clip(self._elevation / 0.35, 0, 1)[..., None]
         self._sky = (HAZE * (1 - elevation) + ZENITH * elevation).astype(np.float32)
         r2 = ((xs - w / 2) / (w / 2)) ** 2 + ((ys - h / 2) / (h / 2)) ** 2
-        self._vignette = np.repeat((1 - VIGNETTE * r2 / 2).astype(np.float32)[..., None], 3, axis=2)
+        light = (1 - VIGNETTE * r2 / 2) * scene_light(self.scene, self._azimuth, distance, visible)
+        self._vignette = np.repeat(light.astype(np.float32)[..., None], 3, axis=2)
         self._noise = self._noise_bank(np.random.default_rng(self.scene.seed))
+
+    def _dashboard_layer(self) -> np.ndarray:
+        """The dashboard's pixels: a dark panel over the lower left, its top edge sloping up
+        toward the image's left edge (fixed in every frame; its color is DASHBOARD)."""
+        w, h = self.scene.size
+        mask = np.zeros((h, w), np.uint8)
+        top, right = round(h * (1 - DASHBOARD_SIZE[1])), round(w * DASHBOARD_SIZE[0])
+        cv2.fillPoly(mask, [np.array([[0, top - h // 20], [right, top + h // 20], [right, h], [0, h]], np.int32)], 255)
+        return mask > 0
 
     def _hood_layer(self, hood_top: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
         """The hood's pixels (mask) and colors: fixed in every frame, like a real hood."""
@@ -395,6 +406,9 @@ class Renderer:
             0.7 * math.sin(2 * math.pi * time_s / 7.0 + self._exposure_phase[0])
             + 0.3 * math.sin(2 * math.pi * time_s / 2.3 + self._exposure_phase[1]))
         frame = cv2.multiply(frame, self._vignette, scale=exposure, dtype=cv2.CV_8U)
+        if self._dashboard is not None:
+            frame[self._dashboard] = cv2.convertScaleAbs(DASHBOARD, alpha=255.0).ravel()
+            occluded[self._dashboard] = 255
         sigma = OPTICS_BLUR_SIGMA_PX * scene.size[0] / REFERENCE_WIDTH_PX
         frame = cv2.GaussianBlur(frame, (0, 0), sigma)
         if self._noise is not None:

@@ -67,6 +67,12 @@ class Scene(BaseModel):
         0.0, ge=0, le=1.0, description="amplitude of the crack's sideways wander along the road")
     overpass_spacing_m: float | None = Field(
         None, gt=0, description="distance between the oblique shadow bands of overpasses (none if unset)")
+    ambient_light: float = Field(
+        1.0, gt=0, le=1, description="daylight's share of the scene's light (1 day; a few hundredths at night)")
+    headlight_range_m: float | None = Field(
+        None, gt=0, description="distance at which the headlights' light on the road has fallen to half (none:"
+        " no headlights)")
+    dashboard: bool = Field(False, description="a dark dashboard over the image's lower left")
 
     @model_validator(mode="after")
     def _check(self) -> Scene:
@@ -128,6 +134,11 @@ SCENARIOS: dict[str, Scene] = {
     # road rising ahead): straight lines converge in the bird's-eye view, by over 1 m across it.
     "pitched_camera": Scene(seed=13, straight_probability=1.0, camera_pitch_offset_deg=-1.0, crack_m=1.6,
                             crack_wander_m=0.25, vehicles=1),
+    # Night: black sky, the road lit only by the headlights' cone, fading with distance, and a
+    # dark dashboard over the lower left of the image, hiding the left line near the car.
+    "night": Scene(seed=14, radius_range_m=(800, 3000), straight_probability=0.3, ambient_light=0.03,
+                   headlight_range_m=22.0, dashboard=True, brightness_variation=0.05, noise_sigma=3.0,
+                   vehicles=1),
 }
 SAMPLE_SCENARIO = "mixed"
 

@@ -235,3 +235,20 @@ def test_synth_command_with_a_camera_writes_its_calibration(tmp_path):
     assert len(read_records(tmp_path / "wide.truth.jsonl")) == 5
     assert main(["synth", "easy_straight", "--camera", "wide", "--size", "320x180", "--duration", "0.2",
                  "-o", str(video)]) == 1  # outputs exist: refused before rendering
+
+
+def test_night_is_lit_by_the_headlights_and_the_dashboard_hides_the_lines():
+    night = renderer_for(scenario("night", size=SMALL, **CLEAN), CONFIG).frame(0)
+    day = renderer_for(scenario("night", size=SMALL, ambient_light=1.0, headlight_range_m=None, dashboard=False,
+                                **CLEAN), CONFIG).frame(0)
+    gray = night.image.astype(np.float64).mean(axis=2)
+    assert gray[:60].max() < 12  # a black sky
+    # the road in front of the car, lit: brighter near than far, and darker than by day
+    near, far = gray[300:310, 400:440].mean(), gray[215:220, 330:350].mean()
+    assert near > 3 * far and near < day.image[300:310, 400:440].mean()
+    # the dashboard: dark, over the lower left, and the left line's truth is occluded there
+    assert gray[-20:, :100].max() < 12
+    rows = night.truth["rows"]
+    hidden = [x for row, x in zip(rows, night.truth["left_x"]) if row > SMALL[1] - 30]
+    seen = [x for row, x in zip(rows, day.truth["left_x"]) if row > SMALL[1] - 30]
+    assert hidden and all(x is None for x in hidden) and all(x is not None for x in seen)
