@@ -122,6 +122,12 @@ class ThresholdConfig(StageConfig):
     )
     max_line_width: int = Field(
         60, ge=3, description="canvas px; paint is narrower: wider yellow regions are blobs, wider pale bands other surfacing")
+    daylight_road_lightness: int = Field(
+        70, ge=1, le=255, description="HLS L of the bird's-eye image's median by day; in a darker frame the lightness"
+        " levels and gradient thresholds above scale down with its median (headlights, dusk)")
+    low_light_paint_ratio: float | None = Field(
+        3.0, gt=1, description="in a frame darker than by day, a stripe this many times as light as the road beside it"
+        " is paint even on a pale band (retroreflective paint under headlights, blurred wide); unset: off")
 
     @field_validator("hls_s", "hls_l", "lab_b", "sobel_x", "magnitude")
     @classmethod

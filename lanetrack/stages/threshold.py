@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 
 MASK_ON = 255
 RIDGE_ALONE_SMOOTHING_PX = 24  # canvas rows: worn paint persists along the line, speckle does not
+GAIN_STEPS = 16  # a dark frame's thresholds are scaled in steps of 1/16 of daylight's
 FULL_LAB_FRACTION = 0.3  # above this share of candidates, converting the whole image is cheaper
 # Generated exhaustively over all 2^24 colors with OpenCV's 8-bit BGR->LAB and BGR->HLS (the test
 # tests/unit/stages/test_threshold.py::test_yellow_saturation_floor_is_exact regenerates and checks it): a
@@ -134,7 +135,7 @@ class RoadStrips(NamedTuple):
 
 
 def ridge_pixels(lightness: np.ndarray, config: ThresholdConfig, scale: float,
-                 strips: RoadStrips | None = None) -> np.ndarray:
+                 strips: RoadStrips | None = None, gain: float = 1.0) -> np.ndarray:
     """Flat indices (ascending) of the pixels lighter by `ridge_contrast` than the road on BOTH
     sides (`RoadStrips`), except inside a pale band wider than paint. `strips` are the image's,
     if the caller has them.
@@ -151,6 +152,11 @@ def ridge_pixels(lightness: np.ndarray, config: ThresholdConfig, scale: float,
     as wide as `max_line_width` would keep: paint on a pale strip or in a sunlit gap between
     shadows does, the strip (even its edge beside a dark seam) does not.
 
+    In a frame `gain` (`light_gain`) times as light as by day, a pale strip is as much fainter
+    as the light, so the band's contrast scales by `gain`, and a pixel at least
+    `low_light_paint_ratio` times as light as its lighter road side stays even on a band:
+    headlit paint is blurred wide, but no surfacing is that much paler than the road.
+
     The band test runs on every other column of every fourth row (an eighth of the pixels; a
     run as long as a line is wide is still 7 or more samples, and a strip is long), and what it
     drops, it drops in blocks of 2 columns by 4 rows, and the blocks beside them.
@@ -162,7 +168,8 @@ def ridge_pixels(lightness: np.ndarray, config: ThresholdConfig, scale: float,
     lit = np.ascontiguousarray(lightness[::4, ::2])
     columns = lit.shape[1]
     left, right = coarse[:, :columns], coarse[:, reach : reach + columns]
-    band = cv2.compare(cv2.subtract(lit, cv2.min(left, right)), 2 * config.ridge_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
+    band_contrast = max(1, round(2 * config.ridge_contrast * gain))
+    band = cv2.compare(cv2.subtract(lit, cv2.min(left, right)), band_contrast, cv2.CMP_GE)  # type: ignore[call-overload]
     # the long runs: a horizontal opening (erode's default border does not erode: a run cut by
     # the image's edge counts as long from half the width, as in `narrow_runs`)
     kernel = _row_kernel(max(3, round(config.max_line_width * scale / 2) | 1))
@@ -176,7 +183,11 @@ def ridge_pixels(lightness: np.ndarray, config: ThresholdConfig, scale: float,
         road = cv2.max(left, right)
         on_band = cv2.compare(beside, cv2.addWeighted(lit, 1 - share, road, share, 0), cv2.CMP_GT)  # type: ignore[call-overload]
         # a block decided from its first column: the next one's too (a band's edge column)
-        drop = cv2.dilate(cv2.bitwise_and(long_runs, on_band), _row_kernel(3))
+        on_band = cv2.bitwise_and(long_runs, on_band)
+        if gain < 1 and config.low_light_paint_ratio is not None:
+            paint = cv2.compare(lit, cv2.convertScaleAbs(road, alpha=config.low_light_paint_ratio), cv2.CMP_GE)
+            on_band = cv2.bitwise_and(on_band, cv2.bitwise_not(paint))
+        drop = cv2.dilate(on_band, _row_kernel(3))
         if cv2.countNonZero(drop):  # clear each sample's block of 4 rows by 2 columns
             keep = cv2.resize(cv2.compare(drop, 0, cv2.CMP_EQ), (width, lit.shape[0]),  # type: ignore[call-overload]
                               interpolation=cv2.INTER_NEAREST)
@@ -237,10 +248,12 @@ def lane_mask(bgr: np.ndarray, config: ThresholdConfig, *, scale: float = 1.0) -
         raise ValueError(f"expected a BGR uint8 image, got shape {bgr.shape} dtype {bgr.dtype}")
     hls = cv2.cvtColor(bgr, cv2.COLOR_BGR2HLS)
     lightness, saturation = cv2.extractChannel(hls, 1), cv2.extractChannel(hls, 2)
+    gain = light_gain(lightness, config)
+    config = dimmed(config, gain)
     mask = np.zeros(bgr.shape[:2], np.uint8)
     mask.ravel()[narrow_runs(yellow_pixels(bgr, saturation, config), bgr.shape[1], config, scale)] = MASK_ON
     strips = RoadStrips.of(lightness, config, scale)
-    flat = ridge_pixels(lightness, config, scale, strips)
+    flat = ridge_pixels(lightness, config, scale, strips, gain)
     if not len(flat):
         return mask
     lit = lightness.ravel().take(flat)
@@ -255,6 +268,37 @@ def lane_mask(bgr: np.ndarray, config: ThresholdConfig, *, scale: float = 1.0) -
         keep |= smoothed.ravel().take(flat).astype(np.int16) - road.ravel().take(flat) >= config.ridge_alone_contrast
     mask.ravel()[np.compress(keep, flat)] = MASK_ON
     return mask
+
+
+def light_gain(lightness: np.ndarray, config: ThresholdConfig) -> float:
+    """How light the frame's road is against daylight: the median lightness of a sparse grid of
+    pixels (1 in 64: a frame's light changes over whole regions) over `daylight_road_lightness`,
+    at most 1 and in steps of 1 / GAIN_STEPS (so the dimmed configs are few and cached)."""
+    level = float(np.median(lightness[::8, ::8]))
+    return max(1, min(GAIN_STEPS, round(GAIN_STEPS * level / config.daylight_road_lightness))) / GAIN_STEPS
+
+
+@functools.lru_cache(maxsize=2 * GAIN_STEPS)
+def dimmed(config: ThresholdConfig, gain: float) -> ThresholdConfig:
+    """`config` for a frame `gain` times as light as by day: its lightness levels and gradient
+    thresholds scaled by `gain` (light reflected off the road scales with the light that falls
+    on it). The ridge contrast stays: it is the sensor noise's and the texture's floor, and
+    counting a ridge alone asks at least as much."""
+    if gain >= 1:
+        return config
+
+    def level(value: int) -> int:
+        return round(value * gain)
+
+    alone = config.ridge_alone_contrast
+    return config.model_copy(update={
+        "hls_l": (level(config.hls_l[0]), config.hls_l[1]),
+        "hls_s_min_lightness": level(config.hls_s_min_lightness),
+        "gradient_min_lightness": level(config.gradient_min_lightness),
+        "sobel_x": (level(config.sobel_x[0]), config.sobel_x[1]),
+        "magnitude": (level(config.magnitude[0]), config.magnitude[1]),
+        "ridge_alone_contrast": None if alone is None else max(config.ridge_contrast, level(alone)),
+    })
 
 
 def narrow_runs(flat: np.ndarray, image_width: int, config: ThresholdConfig, scale: float) -> np.ndarray:

@@ -11,6 +11,7 @@ from lanetrack.stages.threshold import (
     bright_mask,
     gradient_mask,
     lane_mask,
+    light_gain,
     narrow_runs,
     ridge_mask,
     yellow_mask,
@@ -74,6 +75,33 @@ def test_a_pale_strip_wider_than_paint_is_not_a_ridge_but_paint_on_it_is():
     assert ridge[:, 401:412].mean() > 0.95
     assert ridge[:, 518:523].mean() > 0.95  # its middle: beside the strip, its edges do not stand out
     assert not ridge[:, 470:512].any() and not ridge[:, 529:570].any()
+
+
+def night_road() -> np.ndarray:
+    """A bird's-eye road by night at the work scale (0.5): lit by headlights near the car (the
+    bottom rows, asphalt L 30) and barely far away (the top rows, L 12). A white line 0.2 m wide,
+    retroreflective and blurred by the long exposure to about 0.35 m, stands 3 times as light as
+    the road; a strip of pale surfacing 0.45 m wide is 1.5 times as light."""
+    rng = np.random.default_rng(5)
+    lightness = np.full((240, 640), 30.0)
+    lightness[:, 400:417] = 150
+    lightness[:, 200:239] = 45
+    lightness[:120] *= 0.4
+    lightness = cv2.GaussianBlur(lightness, (0, 0), 10) + rng.normal(0, 2, lightness.shape)
+    return cv2.cvtColor(np.clip(lightness, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+
+
+def test_thresholds_follow_the_frames_light():
+    road = night_road()
+    lightness = cv2.cvtColor(road, cv2.COLOR_BGR2HLS)[..., 1]
+    assert light_gain(lightness, ThresholdConfig()) == pytest.approx(20 / 70, abs=1 / 16)
+    assert light_gain(cv2.add(lightness, 80), ThresholdConfig()) == 1.0
+    mask = lane_mask(road, ThresholdConfig(), scale=0.5) > 0
+    assert mask[120:, 405:412].mean() > 0.8 and mask[:120, 405:412].mean() > 0.8  # near and far
+    assert mask[:, 180:260].mean() < 0.002  # the pale strip: a stray pixel or two
+    # thresholds fixed at daylight's: the blurred line's middle is taken for a pale band
+    fixed = lane_mask(road, ThresholdConfig(daylight_road_lightness=1), scale=0.5) > 0
+    assert fixed[120:, 405:412].mean() < 0.5
 
 
 def test_gradient_needs_vertical_edges():
