@@ -345,8 +345,9 @@ class Renderer:
         yellow = coverage(half - np.abs(d + np.float32(w / 2)), fp_d) * strength
         white = (coverage(half - np.abs(d - np.float32(w / 2)), fp_d) * dash
                  + coverage(half - np.abs(np.abs(d) - np.float32(1.5 * w)), fp_d)) * strength
-        color += yellow[..., None] * (YELLOW - color)
-        color += white[..., None] * (WHITE - color)
+        gain = np.float32(scene.paint_gain)
+        color += yellow[..., None] * (YELLOW * gain - color)
+        color += white[..., None] * (WHITE * gain - color)
         light = 1 + fine * detail + coarse
         if self._shadow is not None:
             light *= 1 - cv2.remap(self._shadow, *self._texel(self._shadow, SHADOW_RES_M, s_rel, d, s_v),
@@ -409,7 +410,7 @@ class Renderer:
         if self._dashboard is not None:
             frame[self._dashboard] = cv2.convertScaleAbs(DASHBOARD, alpha=255.0).ravel()
             occluded[self._dashboard] = 255
-        sigma = OPTICS_BLUR_SIGMA_PX * scene.size[0] / REFERENCE_WIDTH_PX
+        sigma = OPTICS_BLUR_SIGMA_PX * scene.blur_scale * scene.size[0] / REFERENCE_WIDTH_PX
         frame = cv2.GaussianBlur(frame, (0, 0), sigma)
         if self._noise is not None:
             bank, offsets = self._noise

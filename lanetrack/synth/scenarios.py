@@ -72,6 +72,11 @@ class Scene(BaseModel):
     headlight_range_m: float | None = Field(
         None, gt=0, description="distance at which the headlights' light on the road has fallen to half (none:"
         " no headlights)")
+    paint_gain: float = Field(
+        1.0, ge=1, le=8, description="paint's lightness over daylight's (retroreflective paint under headlights"
+        " shines back several times as bright)")
+    blur_scale: float = Field(
+        1.0, ge=1, le=10, description="multiplies the lens's blur (a night's wide aperture and long exposure blur more)")
     dashboard: bool = Field(False, description="a dark dashboard over the image's lower left")
 
     @model_validator(mode="after")
@@ -134,11 +139,12 @@ SCENARIOS: dict[str, Scene] = {
     # road rising ahead): straight lines converge in the bird's-eye view, by over 1 m across it.
     "pitched_camera": Scene(seed=13, straight_probability=1.0, camera_pitch_offset_deg=-1.0, crack_m=1.6,
                             crack_wander_m=0.25, vehicles=1),
-    # Night: black sky, the road lit only by the headlights' cone, fading with distance, and a
-    # dark dashboard over the lower left of the image, hiding the left line near the car.
+    # Night: black sky, the road lit only by the headlights' cone, fading with distance, the
+    # retroreflective paint shining back, a blurrier lens, and a dark dashboard over the lower
+    # left of the image, hiding the left line near the car.
     "night": Scene(seed=14, radius_range_m=(800, 3000), straight_probability=0.3, ambient_light=0.03,
-                   headlight_range_m=22.0, dashboard=True, brightness_variation=0.05, noise_sigma=3.0,
-                   vehicles=1),
+                   headlight_range_m=22.0, paint_gain=3.0, blur_scale=3.0, dashboard=True,
+                   brightness_variation=0.05, noise_sigma=3.0, vehicles=1),
 }
 SAMPLE_SCENARIO = "mixed"
 
