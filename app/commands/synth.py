@@ -11,7 +11,7 @@ from pydantic import ValidationError
 from lanetrack.io.files import check_distinct, check_target, write_text_output
 from lanetrack.synth.renderer import render_clip
 from lanetrack.synth.rig import CAMERAS, PRESET_CAMERA
-from lanetrack.synth.scenarios import SAMPLE_SCENARIO, SCENARIOS, scenario
+from lanetrack.synth.scenarios import LANE_CHANGE_VARIANTS, SAMPLE_SCENARIO, SCENARIOS, scenario
 
 from ..errors import UserError
 from .common import add_config_options, config_from_args
@@ -27,8 +27,10 @@ def _size(text: str) -> tuple[int, int]:
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("synth", help="render a synthetic road clip with exact ground truth")
-    parser.add_argument("scenario", nargs="?", default=SAMPLE_SCENARIO, choices=sorted(SCENARIOS),
-                        help=f"named scene with a fixed seed (default: {SAMPLE_SCENARIO}, the embedded sample's)")
+    parser.add_argument("scenario", nargs="?", default=SAMPLE_SCENARIO, choices=[*sorted(SCENARIOS), LANE_CHANGE_VARIANTS],
+                        help=f"named scene with a fixed seed (default: {SAMPLE_SCENARIO}, the embedded sample's);"
+                             f" {LANE_CHANGE_VARIANTS}: a lane-change scene drawn from --seed (timing,"
+                             " direction, one or two changes, lane width, speed, curves)")
     parser.add_argument("-o", "--output", type=Path, default=None,
                         help="MP4 to write (default: out/<scenario>.mp4); truth goes to <name>.truth.jsonl")
     parser.add_argument("--truth", type=Path, default=None, help="ground-truth JSONL (default: next to the MP4)")

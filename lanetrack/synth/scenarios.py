@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from lanetrack.synth.paint import SEAM_STEP_GRAY
@@ -130,12 +131,37 @@ SCENARIOS: dict[str, Scene] = {
                             crack_wander_m=0.25, vehicles=1),
 }
 SAMPLE_SCENARIO = "mixed"
+LANE_CHANGE_VARIANTS = "lane_change_varied"
+CHANGE_DURATION_S = (2.0, 8.0)
+
+
+def lane_change_variant(seed: int) -> Scene:
+    """A lane-change scene drawn from `seed`: one or two changes (the second back to the first
+    lane, the road has one lane either side) over 2-8 s each, either direction, starting at
+    different times, on lanes 3.0-3.9 m wide at 15-33 m/s on straights and gentle curves."""
+    rng = np.random.default_rng([seed, 27])
+    width_m = float(rng.uniform(3.0, 3.9))
+    direction = 1.0 if rng.random() < 0.5 else -1.0
+    start_s, moves = float(rng.uniform(0.5, 2.5)), []
+    for _ in range(1 if rng.random() < 0.35 else 2):
+        duration_s = float(rng.uniform(*CHANGE_DURATION_S))
+        moves.append((round(start_s, 2), round(duration_s, 2), direction * width_m))
+        start_s += duration_s + float(rng.uniform(0.0, 2.0))
+        direction = -direction
+    end_s = moves[-1][0] + moves[-1][1] + 1.5
+    return Scene(seed=seed, duration_s=round(end_s, 2), lane_width_m=width_m, speed_mps=float(rng.uniform(15, 33)),
+                 radius_range_m=(float(rng.uniform(500, 1500)), 3000.0), straight_probability=0.4, drift_m=0.1,
+                 vehicles=0, lateral_moves=tuple(moves))
 
 
 def scenario(name: str, **overrides: Any) -> Scene:
     """A named scene (fixed seed) with some fields replaced, validated like the scene itself
-    (pydantic's ValidationError names the bad field); KeyError lists the names."""
-    if name not in SCENARIOS:
-        raise KeyError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
-    base = SCENARIOS[name]
+    (pydantic's ValidationError names the bad field); KeyError lists the names. LANE_CHANGE_VARIANTS
+    is a family: its `seed` override picks the variant (`lane_change_variant`)."""
+    if name == LANE_CHANGE_VARIANTS:
+        base = lane_change_variant(int(overrides.get("seed", 0)))
+    elif name not in SCENARIOS:
+        raise KeyError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}, {LANE_CHANGE_VARIANTS}")
+    else:
+        base = SCENARIOS[name]
     return Scene.model_validate({**base.model_dump(), **overrides}) if overrides else base
