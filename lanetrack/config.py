@@ -245,6 +245,9 @@ class TrackingConfig(StageConfig):
         4.0, ge=1, description="a lost line held off the other counts this many times less than a measurement")
     lane_change_position_std_px: float = Field(
         40.0, ge=0, description="after a lane change, how far (std) the new lane's far line may be from one lane width")
+    lane_change_hysteresis_m: float = Field(
+        0.15, ge=0, description="after a lane change, how far past the vehicle's center the crossed line must go"
+        " back before a change back is reported (measurement noise at the crossing is no change and change-back)")
     innovation_smoothing: float = Field(
         0.3, gt=0, le=1, description="weight of the newest innovation in each coefficient's lag average")
     manoeuvre_level: float = Field(

@@ -1,7 +1,7 @@
 """Lane changes over seeded `lane_change_varied` scenes: per seed and in total, changes reported
 once of the truth's, spurious ones and TuSimple accuracy (rendered and tracked in-process).
 
-    python scripts/lane_change_seeds.py --seeds 0-19 [--size 640x360] [--config udacity.toml]
+    python scripts/lane_change_seeds.py --seeds 0-19 [--size 640x360] [--config udacity.toml] [--set KEY=VALUE]
 """
 
 from __future__ import annotations
@@ -9,35 +9,26 @@ from __future__ import annotations
 import argparse
 
 from lanetrack.config import CONFIG_DIR, load_config
-from lanetrack.engine.pipeline import Pipeline
-from lanetrack.frame import Frame
-from lanetrack.io.video import VideoInfo
-from lanetrack.synth.renderer import renderer_for
 from lanetrack.synth.scenarios import LANE_CHANGE_VARIANTS, scenario
 from lanetrack.tools.evaluate import evaluate
+from lanetrack.tools.rendered import render_and_track
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0-19", help="FIRST-LAST")
     parser.add_argument("--size", default="640x360", help="WxH")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     parser.add_argument("--config", default="udacity.toml", help="a file in the config directory")
     args = parser.parse_args()
     first, last = (int(v) for v in args.seeds.split("-"))
     width, height = (int(v) for v in args.size.split("x"))
-    config = load_config(CONFIG_DIR / args.config)
+    config = load_config(CONFIG_DIR / args.config, args.set)
     totals = {"truth": 0, "reported": 0, "spurious": 0}
     accuracies = []
     for seed in range(first, last + 1):
         scene = scenario(LANE_CHANGE_VARIANTS, seed=seed, size=(width, height))
-        renderer = renderer_for(scene, config)
-        pipeline = Pipeline(config, VideoInfo(width, height, scene.fps, scene.frame_count))
-        truth, telemetry = [], []
-        for index in range(scene.frame_count):
-            rendered = renderer.frame(index)
-            truth.append(rendered.truth)
-            frame = Frame(index, index / scene.fps, rendered.image, 0.0)
-            telemetry.append(pipeline.process(frame).record.to_dict())
+        truth, telemetry = render_and_track(scene, config)
         report = evaluate(truth, telemetry)
         changes = report.lane_changes
         assert changes is not None

@@ -138,7 +138,8 @@ CHANGE_DURATION_S = (2.0, 8.0)
 def lane_change_variant(seed: int) -> Scene:
     """A lane-change scene drawn from `seed`: one or two changes (the second back to the first
     lane, the road has one lane either side) over 2-8 s each, either direction, starting at
-    different times, on lanes 3.0-3.9 m wide at 15-33 m/s on straights and gentle curves."""
+    different times, on lanes 3.0-3.9 m wide at 15-33 m/s, on straights and curves down to 300-1500 m radius,
+    with a drift of up to 0.35 m and up to 3 other vehicles."""
     rng = np.random.default_rng([seed, 27])
     width_m = float(rng.uniform(3.0, 3.9))
     direction = 1.0 if rng.random() < 0.5 else -1.0
@@ -150,8 +151,8 @@ def lane_change_variant(seed: int) -> Scene:
         direction = -direction
     end_s = moves[-1][0] + moves[-1][1] + 1.5
     return Scene(seed=seed, duration_s=round(end_s, 2), lane_width_m=width_m, speed_mps=float(rng.uniform(15, 33)),
-                 radius_range_m=(float(rng.uniform(500, 1500)), 3000.0), straight_probability=0.4, drift_m=0.1,
-                 vehicles=0, lateral_moves=tuple(moves))
+                 radius_range_m=(float(rng.uniform(300, 1500)), 3000.0), straight_probability=0.3,
+                 drift_m=float(rng.uniform(0.0, 0.35)), vehicles=int(rng.integers(0, 4)), lateral_moves=tuple(moves))
 
 
 def scenario(name: str, **overrides: Any) -> Scene:

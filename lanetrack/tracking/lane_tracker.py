@@ -111,6 +111,7 @@ class LaneTracker:
         self.recent_width_px: float | None = None  # see _WIDTH_MEMORY_GAIN
         self.trusted_width_px: float | None = None  # the recent width when both lines were last measured confidently
         self.lane_index = 0  # kept through a search restart: a lost lane is not a lane change
+        self.last_change: Side | None = None  # the direction of a lane change while the vehicle is near its line
         self.departure: Side | None = None
         self.held_back: Side | None = None  # a departure not warned of: the lane was uncertain
 
@@ -120,7 +121,7 @@ class LaneTracker:
         self.lane_width_px = self.recent_width_px = self.trusted_width_px = None
         self.heading_gap = 0.0
         self.converging_frames = 0
-        self.departure = self.held_back = None
+        self.departure = self.held_back = self.last_change = None
 
     def _search(self, mask: np.ndarray) -> SearchResult:
         b = self.birdseye
@@ -186,12 +187,20 @@ class LaneTracker:
         left_m, right_m = left.base_m, right.base_m  # None until the line has a filter
         if left_m is None or right_m is None or self.lane_width_px is None:
             return
-        if right.tracked and right_m < 0:  # the vehicle is right of the right line
+        # a change back is reported only once the line just crossed is clearly back on its side
+        margin_m = self.config.lane_change_hysteresis_m
+        right_past = right_m < (-margin_m if self.last_change == "left" else 0.0)
+        left_past = left_m > (margin_m if self.last_change == "right" else 0.0)
+        if abs(left_m + right_m) < abs(left_m - right_m) - 2 * margin_m:  # well inside a lane again
+            self.last_change = None
+        if right.tracked and right_past:  # the vehicle is right of the right line
+            self.last_change = "right"
             left.adopt(right)
             right.adopt(left, self.lane_width_px)
             self.lane_index += 1
             events.append("lane change right")
-        elif left.tracked and left_m > 0:
+        elif left.tracked and left_past:
+            self.last_change = "left"
             right.adopt(left)
             left.adopt(right, -self.lane_width_px)
             self.lane_index -= 1

@@ -19,13 +19,11 @@ import numpy as np
 import pytest
 
 from lanetrack.config import CONFIG_DIR, SAMPLE_TRUTH, SAMPLE_VIDEO, load_config
-from lanetrack.engine.pipeline import Pipeline
 from lanetrack.engine.session import track
-from lanetrack.frame import Frame
-from lanetrack.io.video import VideoInfo
 from lanetrack.outputs.telemetry import read_records
-from lanetrack.synth.renderer import render_clip, renderer_for
+from lanetrack.synth.renderer import render_clip
 from lanetrack.synth.scenarios import SCENARIOS, Scene, scenario
+from lanetrack.tools.rendered import render_and_track as tools_render_and_track
 from lanetrack.tools.evaluate import RADIUS_EVAL_MAX_M, TARGETS, EvalReport, evaluate, format_report
 
 pytestmark = pytest.mark.slow  # renders and tracks every scenario
@@ -59,15 +57,7 @@ def test_tracker_meets_targets_on_scenario(name, tmp_path):
 
 def render_and_track(scene: Scene) -> tuple[list[dict], list[dict]]:
     """The scene's truth and the pipeline's telemetry, frame by frame in-process."""
-    renderer = renderer_for(scene, CONFIG)
-    pipeline = Pipeline(CONFIG, VideoInfo(scene.size[0], scene.size[1], scene.fps, scene.frame_count))
-    truth, telemetry = [], []
-    for index in range(scene.frame_count):
-        rendered = renderer.frame(index)
-        truth.append(rendered.truth)
-        frame = Frame(index, index / scene.fps, rendered.image, 0.0)
-        telemetry.append(pipeline.process(frame).record.to_dict())
-    return truth, telemetry
+    return tools_render_and_track(scene, CONFIG)
 
 
 def assert_on_the_paint(scene: Scene, truth: list[dict], telemetry: list[dict]) -> None:
