@@ -66,9 +66,10 @@ def _finished(outdir: Path, name: str) -> bool:
 
 
 def _console_is_lanetrack_only(err: str) -> None:
-    """Nothing of Ray's on stderr: only lanetrack's own one-line messages (no trace)."""
+    """Nothing of Ray's on stderr: only lanetrack's own one-line messages (no trace), its errors and
+    warnings and the line of each failed video (which --quiet shows too)."""
     assert "Traceback" not in err
-    assert all(line.startswith("lanetrack batch: ") for line in err.splitlines()), err
+    assert all(line.startswith(("lanetrack batch: ", "failed  ")) for line in err.splitlines()), err
 
 
 def _sigterm_part_way(command: list[str], outdir: Path) -> tuple[str, str]:

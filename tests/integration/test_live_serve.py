@@ -22,7 +22,7 @@ from tests.support.streams import free_port
 pytestmark = pytest.mark.slow  # the CLI in a subprocess, serving until stopped
 
 FRAMES = 6
-STARTUP_TIMEOUT_S = 60
+STARTUP_TIMEOUT_S = 240  # the process starting Rerun's server and streaming every frame, on a busy machine too
 STOP_TIMEOUT_S = 20
 
 
@@ -51,6 +51,7 @@ def test_live_serve_answers_on_loopback_and_stops_cleanly(tmp_path):
                 break
             lines.append(line)
         assert any(web_viewer_url(grpc_port, web_port) in line for line in lines), lines
+        assert any("still serving" in line for line in lines), lines  # every frame streamed before the stop
         assert answers(grpc_port)
         with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=5) as page:
             assert page.status == 200
