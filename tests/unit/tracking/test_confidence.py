@@ -42,8 +42,8 @@ def confidences_and_rightness(name: str, camera: str = PRESET_CAMERA,
 def test_confident_lanes_are_right_and_wrong_lanes_are_not_confident():
     confidence, right = confidences_and_rightness("gentle_curves")
     assert right.all() and np.median(confidence) >= 0.9
-    # deep shadows over faded paint: the lane is lost, held and wrong on part of the frames
-    confidence, right = confidences_and_rightness("shadows_concrete", shadows=0.7, paint_contrast=0.3)
+    # deep shadows over faded, worn paint: the lane is lost, held and wrong on part of the frames
+    confidence, right = confidences_and_rightness("shadows_concrete", shadows=0.7, paint_contrast=0.3, paint_wear=0.5)
     assert (~right).sum() >= 5
     assert right[confidence >= 0.8].all()
     assert (confidence[~right] < 0.3).all()
